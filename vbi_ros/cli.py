@@ -1,0 +1,63 @@
+"""``vbi-ros`` command line: one sub-command per module in :mod:`vbi_ros.commands`.
+
+Sub-command modules are imported only when used, so ``vbi-ros simulate`` never imports ROS.
+Each module defines ``add_arguments(parser)`` and ``run(args) -> int``. Errors in user input
+raise :class:`vbi_ros.errors.UserError` and exit with code 2 and one clear line.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from vbi_ros.errors import UserError
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("vbi_ros.commands.simulate", "simulate a drive over the VBI model and write a rosbag2 MCAP"),
+    "reference": ("vbi_ros.commands.reference", "build or inspect bridge reference signatures"),
+    "detect": ("vbi_ros.commands.detect", "detect bridge entry/exit events in bags (JSON lines)"),
+    "sweep": ("vbi_ros.commands.sweep", "the paper's speed x noise experiment and accuracy suites"),
+    "plot": ("vbi_ros.commands.plot", "draw the paper's per-pass figures for a bag"),
+    "demo": ("vbi_ros.commands.demo", "live demo: sim_node + detector over ROS 2 on an isolated domain"),
+    "record": ("vbi_ros.commands.record", "record the contract topics from a live ROS 2 graph to MCAP"),
+    "fleet": ("vbi_ros.commands.fleet", "run the detector over many bags on Dask"),
+    "report": ("vbi_ros.commands.report", "per-bridge report (HTML/PNG) from a fleet output directory"),
+    "mqtt-bridge": ("vbi_ros.commands.mqtt_bridge", "forward bridge events to an MQTT broker (QoS 1, disk-backed)"),
+}
+
+
+def _build_parser(selected: str | None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vbi-ros", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        sub = subparsers.add_parser(name, help=help_text, description=help_text)
+        if name == selected:
+            importlib.import_module(module_name).add_arguments(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    selected = next((a for a in argv if not a.startswith("-")), None)
+    parser = _build_parser(selected if selected in COMMANDS else None)
+    args = parser.parse_args(argv)
+    if args.version:
+        from vbi_ros import __version__
+        print(__version__)
+        return 0
+    if not args.command:
+        parser.print_help()
+        return 2
+    module = importlib.import_module(COMMANDS[args.command][0])
+    try:
+        return int(module.run(args) or 0)
+    except UserError as exc:
+        print(f"vbi-ros {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Sub-commands of the ``vbi-ros`` CLI: each module defines ``add_arguments(parser)`` and ``run(args) -> int``."""
