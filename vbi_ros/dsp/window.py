@@ -19,10 +19,13 @@ was recorded ``wheelbase/speed`` seconds later). Gravity is removed. Samples the
 could not fill (gaps, NaN input) are NaN in both arrays and ``valid`` is False there; the
 detector does not call the alignment on windows whose signature part has a long gap.
 
-Window extent: the live window covers [reference entry - search_m - context_m,
+Window extent: the live window nominally covers [reference entry - search_m - context_m,
 reference exit + search_m + context_m] in GPS-predicted odometer metres, with
 ``AlignConfig.search_m`` (default 30 m) and ``context_m`` (default 20 m); a reference stores the
-same extent around its ends, so every shift |s| <= search_m keeps the whole signature inside.
+same extent around its ends, so every shift |s - prior| <= search_m keeps the whole signature
+inside. Near the start/end of a recording the window may be shorter (clipped to the data; the
+detector guarantees at least [predicted entry - search_m - 2 m, predicted exit + search_m... or
+the data end, >= true exit + 2 m when the prior is right]); the alignment must cope with that.
 """
 from __future__ import annotations
 
@@ -106,8 +109,9 @@ class DistanceWindow:
 class AlignConfig:
     """Parameters of the alignment (the detector builds one from its DetectorConfig).
 
-    ``search_m``: largest |shift| between the GPS-predicted and the true position to consider
-    (GNSS error). ``min_score``: alignments scoring below are rejected (``ok=False``).
+    ``prior_shift_m``: the GPS-predicted shift (live odometer position of the reference's entry
+    minus ``reference.entry_m``); the detector sets it per call with ``dataclasses.replace``.
+    ``search_m``: consider shifts with |shift - prior_shift_m| <= search_m (GNSS error). ``min_score``: alignments scoring below are rejected (``ok=False``).
     ``method``: "auto" (the alignment's hybrid), or a named method of ``align.py``.
     ``wheelbase_m`` and ``vehicle`` (a :class:`vbi_ros.params.VehicleParams`) for transfer-
     function based methods. ``extra`` holds method-specific options (str -> float/str).
@@ -115,6 +119,7 @@ class AlignConfig:
 
     search_m: float = 30.0
     context_m: float = 20.0
+    prior_shift_m: float = 0.0
     min_score: float = 0.5
     method: str = "auto"
     wheelbase_m: float = 3.75
