@@ -1,0 +1,334 @@
+"""Vectorised numpy CDR codec for the fixed-layout contract messages (Imu, Odometry, NavSatFix).
+
+ROS 2 serialises messages as XCDR1 (little endian: encapsulation header ``00 01 00 00``); a
+primitive of size n is aligned to n bytes counted from the end of that 4-byte header. With the
+string fields (``frame_id``, ``child_frame_id``) of fixed length, every message of a topic has the
+same byte layout, so a whole array of messages is encoded by patching a template (serialised
+once by rosbags) and decoded by gathering fields at fixed offsets -- no per-message Python.
+
+Layouts (offsets in bytes from the start of the serialised message):
+
+* header: ``stamp.sec`` int32 @4, ``stamp.nanosec`` uint32 @8, ``frame_id`` uint32 length @12
+  (including the NUL), characters @16.
+* Imu: 37 float64 from ``o = align8(after frame_id)``: orientation x,y,z,w, orientation_covariance
+  [9], angular_velocity [3], angular_velocity_covariance [9], linear_acceleration [3] @o+200,
+  linear_acceleration_covariance [9] @o+224.
+* Odometry: ``child_frame_id`` at align4; then 85 float64 from align8: pose.position @o,
+  orientation @o+24, pose covariance [36] @o+56, twist.linear @o+344, angular @o+368, covariance.
+* NavSatFix: status int8 @p, service uint16 @align2(p+1), latitude/longitude/altitude float64
+  from align8, position_covariance [9], position_covariance_type uint8.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vbi_ros.bag.typestore import IMU, NAVSATFIX, ODOMETRY, get_typestore
+
+CDR_LE_HEADER = b"\x00\x01\x00\x00"
+NS_PER_S = 1_000_000_000
+
+
+def _align(pos: int, n: int) -> int:
+    """Align an absolute offset to ``n`` bytes relative to the end of the encapsulation header."""
+    return 4 + ((pos - 4 + n - 1) // n) * n
+
+
+def _after_string(pos: int, nbytes_with_nul: int) -> int:
+    """Offset after a CDR string whose uint32 length field is at ``align4(pos)``."""
+    return _align(pos, 4) + 4 + nbytes_with_nul
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Byte offsets of the fields we read/write, for one combination of string lengths."""
+
+    size: int
+    fields: dict[str, tuple[int, str]]  # name -> (offset, numpy dtype string)
+
+
+def imu_layout(frame_len: int) -> Layout:
+    """Layout of a sensor_msgs/msg/Imu whose frame_id has ``frame_len`` characters."""
+    o = _align(_after_string(12, frame_len + 1), 8)
+    return Layout(
+        size=o + 37 * 8,
+        fields={
+            "sec": (4, "<i4"), "nanosec": (8, "<u4"),
+            "orientation_w": (o + 24, "<f8"),
+            "acc_x": (o + 200, "<f8"), "acc_y": (o + 208, "<f8"), "acc_z": (o + 216, "<f8"),
+        },
+    )
+
+
+def odometry_layout(frame_len: int, child_len: int) -> Layout:
+    """Layout of a nav_msgs/msg/Odometry with the given frame_id / child_frame_id lengths."""
+    o = _align(_after_string(_after_string(12, frame_len + 1), child_len + 1), 8)
+    return Layout(
+        size=o + 85 * 8,
+        fields={
+            "sec": (4, "<i4"), "nanosec": (8, "<u4"),
+            "pos_x": (o, "<f8"), "pos_y": (o + 8, "<f8"), "pos_z": (o + 16, "<f8"),
+            "twist_x": (o + 344, "<f8"),
+        },
+    )
+
+
+def odometry_child_offset(frame_len: int) -> int:
+    """Offset of the child_frame_id length field of an Odometry."""
+    return _align(_after_string(12, frame_len + 1), 4)
+
+
+def navsatfix_layout(frame_len: int) -> Layout:
+    """Layout of a sensor_msgs/msg/NavSatFix whose frame_id has ``frame_len`` characters."""
+    p = _after_string(12, frame_len + 1)
+    service = _align(p + 1, 2)
+    o = _align(service + 2, 8)
+    return Layout(
+        size=o + 12 * 8 + 1,
+        fields={
+            "sec": (4, "<i4"), "nanosec": (8, "<u4"),
+            "status": (p, "<i1"), "service": (service, "<u2"),
+            "lat": (o, "<f8"), "lon": (o + 8, "<f8"), "alt": (o + 16, "<f8"),
+            "cov_type": (o + 96, "<u1"),
+        },
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# encoding
+
+
+def split_stamp(stamp_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(sec int32, nanosec uint32) of non-negative integer nanosecond stamps."""
+    stamp_ns = np.asarray(stamp_ns, dtype=np.int64)
+    if stamp_ns.size and (stamp_ns.min() < 0 or stamp_ns.max() // NS_PER_S >= 2**31):
+        raise ValueError("stamps must be in [0, 2**31) s for builtin_interfaces/Time")
+    return (stamp_ns // NS_PER_S).astype(np.int32), (stamp_ns % NS_PER_S).astype(np.uint32)
+
+
+def patch_template(template: bytes, layout: Layout, columns: dict[str, np.ndarray]) -> np.ndarray:
+    """``(n, len(template))`` uint8 rows: the template repeated with ``columns`` written in."""
+    if len(template) != layout.size:
+        raise AssertionError(f"template is {len(template)} B, layout says {layout.size} B")
+    n = len(next(iter(columns.values()))) if columns else 0
+    rows = np.empty((n, layout.size), dtype=np.uint8)
+    rows[:] = np.frombuffer(template, dtype=np.uint8)
+    flat = rows.reshape(-1)
+    for name, values in columns.items():
+        offset, dtype = layout.fields[name]
+        view = np.ndarray(shape=(n,), dtype=np.dtype(dtype), buffer=flat, offset=offset,
+                          strides=(layout.size,))
+        view[:] = values
+    return rows
+
+
+def _header(store, stamp_ns: int, frame_id: str):
+    t = store.types
+    sec, nsec = divmod(int(stamp_ns), NS_PER_S)
+    return t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec),
+                                    frame_id=frame_id)
+
+
+def imu_message(stamp_ns: int, frame_id: str, acc_xyz=(0.0, 0.0, 0.0), acc_variance: float = 0.0):
+    """One rosbags Imu object as the contract specifies (orientation/angular velocity unknown)."""
+    store = get_typestore()
+    t = store.types
+    ori_cov = np.zeros(9)
+    ori_cov[0] = -1.0
+    av_cov = np.zeros(9)
+    av_cov[0] = -1.0
+    acc_cov = np.zeros(9)
+    acc_cov[[0, 4, 8]] = acc_variance
+    return t[IMU](
+        header=_header(store, stamp_ns, frame_id),
+        orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=ori_cov,
+        angular_velocity=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+        angular_velocity_covariance=av_cov,
+        linear_acceleration=t["geometry_msgs/msg/Vector3"](x=float(acc_xyz[0]), y=float(acc_xyz[1]),
+                                                           z=float(acc_xyz[2])),
+        linear_acceleration_covariance=acc_cov,
+    )
+
+
+def odometry_message(stamp_ns: int, frame_id: str, child_frame_id: str, x_m: float = 0.0,
+                     speed_mps: float = 0.0):
+    store = get_typestore()
+    t = store.types
+    pose = t["geometry_msgs/msg/Pose"](
+        position=t["geometry_msgs/msg/Point"](x=float(x_m), y=0.0, z=0.0),
+        orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
+    twist = t["geometry_msgs/msg/Twist"](
+        linear=t["geometry_msgs/msg/Vector3"](x=float(speed_mps), y=0.0, z=0.0),
+        angular=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0))
+    return t[ODOMETRY](
+        header=_header(store, stamp_ns, frame_id), child_frame_id=child_frame_id,
+        pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+        twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36)))
+
+
+def navsatfix_message(stamp_ns: int, frame_id: str, lat_deg: float = 0.0, lon_deg: float = 0.0,
+                      alt_m: float = 0.0, sigma_m: float = 0.0):
+    """A NavSatFix with STATUS_FIX, SERVICE_GPS and a diagonal known covariance (E, N, U)."""
+    store = get_typestore()
+    t = store.types
+    status_cls = t["sensor_msgs/msg/NavSatStatus"]
+    cov = np.zeros(9)
+    cov[[0, 4, 8]] = sigma_m**2
+    return t[NAVSATFIX](
+        header=_header(store, stamp_ns, frame_id),
+        status=status_cls(status=status_cls.STATUS_FIX, service=status_cls.SERVICE_GPS),
+        latitude=float(lat_deg), longitude=float(lon_deg), altitude=float(alt_m),
+        position_covariance=cov,
+        position_covariance_type=t[NAVSATFIX].COVARIANCE_TYPE_DIAGONAL_KNOWN)
+
+
+def _serialize(msg, msgtype: str) -> bytes:
+    return bytes(get_typestore().serialize_cdr(msg, msgtype))
+
+
+def encode_imu(stamp_ns: np.ndarray, acc_z: np.ndarray, frame_id: str, acc_variance: float,
+               acc_x: np.ndarray | None = None, acc_y: np.ndarray | None = None) -> np.ndarray:
+    """Serialised Imu messages, one row each, byte-identical to rosbags' ``serialize_cdr``."""
+    layout = imu_layout(len(frame_id.encode()))
+    template = _serialize(imu_message(0, frame_id, acc_variance=acc_variance), IMU)
+    sec, nsec = split_stamp(stamp_ns)
+    cols = {"sec": sec, "nanosec": nsec, "acc_z": np.asarray(acc_z, dtype=float)}
+    if acc_x is not None:
+        cols["acc_x"] = acc_x
+    if acc_y is not None:
+        cols["acc_y"] = acc_y
+    return patch_template(template, layout, cols)
+
+
+def encode_odometry(stamp_ns: np.ndarray, x_m: np.ndarray, speed_mps: np.ndarray, frame_id: str,
+                    child_frame_id: str) -> np.ndarray:
+    """Serialised Odometry messages (pose.position.x, twist.linear.x), one row each."""
+    layout = odometry_layout(len(frame_id.encode()), len(child_frame_id.encode()))
+    template = _serialize(odometry_message(0, frame_id, child_frame_id), ODOMETRY)
+    sec, nsec = split_stamp(stamp_ns)
+    return patch_template(template, layout, {"sec": sec, "nanosec": nsec, "pos_x": x_m,
+                                             "twist_x": speed_mps})
+
+
+def encode_navsatfix(stamp_ns: np.ndarray, lat_deg: np.ndarray, lon_deg: np.ndarray,
+                     alt_m: np.ndarray, frame_id: str, sigma_m: float) -> np.ndarray:
+    """Serialised NavSatFix messages, one row each."""
+    layout = navsatfix_layout(len(frame_id.encode()))
+    template = _serialize(navsatfix_message(0, frame_id, sigma_m=sigma_m), NAVSATFIX)
+    sec, nsec = split_stamp(stamp_ns)
+    return patch_template(template, layout, {"sec": sec, "nanosec": nsec, "lat": lat_deg,
+                                             "lon": lon_deg, "alt": alt_m})
+
+
+# ---------------------------------------------------------------------------------------------
+# decoding
+
+
+def gather(buf: np.ndarray, base: np.ndarray, rel: int, dtype: str, count: int = 1) -> np.ndarray:
+    """Values of ``dtype`` at ``buf[base + rel]`` for every base offset (``count`` consecutive)."""
+    dt = np.dtype(dtype)
+    k = dt.itemsize * count
+    idx = (base + rel)[:, None] + np.arange(k)
+    out = buf[idx].view(dt)
+    return out.reshape(-1) if count == 1 else out.reshape(len(base), count)
+
+
+def _strings(buf: np.ndarray, base: np.ndarray, rel: int, nbytes: int
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Strings of ``nbytes`` characters at ``base + rel``: (distinct names, index per message)."""
+    if nbytes == 0:
+        return np.array([""], dtype=object), np.zeros(len(base), dtype=np.intp)
+    raw = buf[(base + rel)[:, None] + np.arange(nbytes)]
+    uniq, inverse = np.unique(raw.view(f"S{nbytes}").reshape(-1), return_inverse=True)
+    names = np.array([u.decode("utf-8", "replace") for u in uniq], dtype=object)
+    return names, inverse.reshape(-1)
+
+
+def _empty(kind: str, n: int) -> dict[str, np.ndarray]:
+    f = np.full(n, np.nan)
+    if kind == IMU:
+        return {"acc_x": f.copy(), "acc_y": f.copy(), "acc_z": f, "frame_id": np.full(n, "", dtype=object)}
+    if kind == ODOMETRY:
+        return {"pos_x": f.copy(), "twist_x": f, "frame_id": np.full(n, "", dtype=object)}
+    return {"lat": f.copy(), "lon": f.copy(), "alt": f, "status": np.zeros(n, dtype=np.int8),
+            "frame_id": np.full(n, "", dtype=object)}
+
+
+def decode_fixed(msgtype: str, buf: np.ndarray, data_off: np.ndarray, data_len: np.ndarray
+                 ) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """Decode many messages of one type lying in ``buf`` at ``data_off`` (lengths ``data_len``).
+
+    Returns ``(stamp_ns, values, ok)``; ``ok[i]`` is False where message i is not little-endian
+    CDR of the expected layout (the caller decodes those with rosbags instead). ``frame_id`` is a
+    ``str`` when every message has the same one, else an object array. ``values`` keys:
+    Imu ``acc_x/acc_y/acc_z/frame_id``; Odometry ``pos_x/twist_x/frame_id``; NavSatFix
+    ``lat/lon/alt/status/frame_id``.
+    """
+    n = len(data_off)
+    stamp = np.zeros(n, dtype=np.int64)
+    values = _empty(msgtype, n)
+    ok = np.zeros(n, dtype=bool)
+    if n == 0:
+        return stamp, values, ok
+    data_off = data_off.astype(np.int64)
+    data_len = data_len.astype(np.int64)
+    cand = data_len >= 16
+    if cand.any():
+        hdr = np.zeros(n, dtype=np.uint16)
+        hdr[cand] = gather(buf, data_off[cand], 0, ">u2")
+        cand &= hdr == 0x0001
+    flen = np.full(n, -1, dtype=np.int64)
+    flen[cand] = gather(buf, data_off[cand], 12, "<u4").astype(np.int64) - 1
+    cand &= (flen >= 0) & (flen + 17 <= data_len)
+    frames: set[str] = set()
+    for fl in np.unique(flen[cand]):
+        sel = np.flatnonzero(cand & (flen == fl))
+        fl = int(fl)
+        if msgtype == ODOMETRY:
+            coff = odometry_child_offset(fl)
+            ok_c = data_len[sel] >= coff + 4
+            sel = sel[ok_c]
+            clen = gather(buf, data_off[sel], coff, "<u4").astype(np.int64) - 1
+            groups = [(sel[clen == c], odometry_layout(fl, int(c))) for c in np.unique(clen) if c >= 0]
+        elif msgtype == IMU:
+            groups = [(sel, imu_layout(fl))]
+        else:
+            groups = [(sel, navsatfix_layout(fl))]
+        for idx, layout in groups:
+            idx = idx[data_len[idx] == layout.size]
+            if idx.size == 0:
+                continue
+            base = data_off[idx]
+            f = layout.fields
+            sec = gather(buf, base, f["sec"][0], "<i4").astype(np.int64)
+            nsec = gather(buf, base, f["nanosec"][0], "<u4").astype(np.int64)
+            stamp[idx] = sec * NS_PER_S + nsec
+            for name in values:
+                if name == "frame_id":
+                    names, inverse = _strings(buf, base, 16, fl)
+                    values[name][idx] = names[inverse]
+                    frames.update(names.tolist())
+                else:
+                    off, dt = f[name]
+                    values[name][idx] = gather(buf, base, off, dt)
+            ok[idx] = True
+    if len(frames) == 1 and ok.all():
+        values["frame_id"] = frames.pop()  # one frame for all: a plain str
+    return stamp, values, ok
+
+
+def decode_with_rosbags(msgtype: str, raw: bytes) -> tuple[int, dict[str, object]]:
+    """Slow path for one message: rosbags' deserialiser, same keys as :func:`decode_fixed`."""
+    msg = get_typestore().deserialize_cdr(raw, msgtype)
+    stamp = int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
+    frame = msg.header.frame_id
+    if msgtype == IMU:
+        a = msg.linear_acceleration
+        return stamp, {"acc_x": a.x, "acc_y": a.y, "acc_z": a.z, "frame_id": frame}
+    if msgtype == ODOMETRY:
+        return stamp, {"pos_x": msg.pose.pose.position.x, "twist_x": msg.twist.twist.linear.x,
+                       "frame_id": frame}
+    return stamp, {"lat": msg.latitude, "lon": msg.longitude, "alt": msg.altitude,
+                   "status": msg.status.status, "frame_id": frame}

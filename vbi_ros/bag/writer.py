@@ -1,0 +1,213 @@
+"""``Drive`` -> rosbag2 MCAP directory (the bag topics of issue 2), written with rosbags.
+
+Message payloads are built for whole arrays at once by :mod:`vbi_ros.bag.cdr` (template
+serialised by rosbags, stamps and values patched in with numpy); the container (MCAP chunks,
+message indexes, summary, ``metadata.yaml``, rosbag2 version 9) is rosbags' own writer. Optional
+zstd chunk compression is rosbags' ``CompressionMode.STORAGE``.
+
+Bridge truth and drive parameters go in rosbag2 ``custom_data["vbi_ros"]`` (a JSON string, see
+:func:`drive_custom_data`); rosbags also copies ``custom_data`` into the MCAP ``rosbag2``
+metadata record, so a bare ``.mcap`` carries it too (:func:`vbi_ros.bag.reader.bag_info`).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.rosbag2 import Writer
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
+
+from vbi_ros.bag import cdr
+from vbi_ros.bag.typestore import IMU, NAVSATFIX, ODOMETRY, get_typestore
+from vbi_ros.drive import Drive
+from vbi_ros.errors import BagError
+from vbi_ros.params import GRAVITY_MPS2
+
+FRONT_IMU_TOPIC = "/vehicle/front_axle/imu"
+REAR_IMU_TOPIC = "/vehicle/rear_axle/imu"
+GPS_TOPIC = "/gps/fix"
+ODOM_TOPIC = "/vehicle/odom"
+TRUTH_TOPIC = "/ground_truth/odom"
+
+#: topic -> message type of the bag contract (issue 2), in tie-break order for equal stamps.
+CONTRACT_TOPICS: dict[str, str] = {
+    FRONT_IMU_TOPIC: IMU,
+    REAR_IMU_TOPIC: IMU,
+    GPS_TOPIC: NAVSATFIX,
+    ODOM_TOPIC: ODOMETRY,
+    TRUTH_TOPIC: ODOMETRY,
+}
+CUSTOM_DATA_KEY = "vbi_ros"
+CUSTOM_DATA_VERSION = 1
+COMPRESSIONS = (None, "none", "zstd")
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "__dataclass_fields__"):
+        return {k: getattr(obj, k) for k in obj.__dataclass_fields__}
+    return str(obj)
+
+
+def drive_custom_data(drive: Drive) -> str:
+    """The ``custom_data["vbi_ros"]`` JSON: format version, sampling, wheelbase, bridge truth
+    (chainage of entry/exit supports), sensor sigmas and ``drive.metadata``."""
+    doc = {
+        "version": CUSTOM_DATA_VERSION,
+        "t0_ns": int(drive.t0_ns),
+        "fs_hz": float(drive.fs_hz),
+        "wheelbase_m": float(drive.wheelbase_m),
+        "gravity_mps2": float(_gravity(drive)),
+        "bridges": [{"bridge_id": b.bridge_id, "entry_chainage_m": float(b.entry_chainage_m),
+                     "exit_chainage_m": float(b.exit_chainage_m)} for b in drive.bridges],
+        "imu_sigma_mps2": {"front": float(drive.imu.sigma_front_mps2),
+                           "rear": float(drive.imu.sigma_rear_mps2)},
+        "gps_sigma_m": float(drive.gps.sigma_m),
+        "metadata": drive.metadata,
+    }
+    return json.dumps(doc, default=_jsonable, allow_nan=True)
+
+
+def _gravity(drive: Drive) -> float:
+    g = drive.metadata.get("gravity_mps2", GRAVITY_MPS2) if drive.metadata else GRAVITY_MPS2
+    try:
+        g = float(g)
+    except (TypeError, ValueError):
+        raise BagError(f"drive.metadata['gravity_mps2'] must be a number, got {g!r}") from None
+    if not math.isfinite(g):
+        raise BagError(f"drive.metadata['gravity_mps2'] must be finite, got {g!r}")
+    return g
+
+
+def _series(name: str, t_s: np.ndarray, **cols: np.ndarray) -> None:
+    """Check one time series: 1-D finite non-decreasing times, columns of the same length."""
+    t = np.asarray(t_s)
+    if t.ndim != 1:
+        raise BagError(f"drive.{name}.t_s must be 1-D, got shape {t.shape}")
+    if t.size and not np.isfinite(t).all():
+        raise BagError(f"drive.{name}.t_s contains NaN/inf")
+    if t.size > 1 and np.any(np.diff(t) < 0):
+        raise BagError(f"drive.{name}.t_s is not non-decreasing")
+    for col, values in cols.items():
+        if np.shape(values) != t.shape:
+            raise BagError(f"drive.{name}.{col} has shape {np.shape(values)}, "
+                           f"expected {t.shape} like drive.{name}.t_s")
+
+
+def _stamps(drive: Drive, name: str, t_s: np.ndarray) -> np.ndarray:
+    stamps = drive.stamp_ns(t_s)
+    if stamps.size and (stamps.min() < 0 or stamps.max() // cdr.NS_PER_S >= 2**31):
+        raise BagError(f"drive.{name}: stamps t0_ns + t_s must lie in [0, 2**31) s, "
+                       f"got {stamps.min()}..{stamps.max()} ns")
+    return stamps
+
+
+def encode_drive(drive: Drive) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """topic -> (stamp_ns int64[n], serialised messages uint8[n, size]) for every contract topic."""
+    imu, odom, gps, truth = drive.imu, drive.odom, drive.gps, drive.truth
+    _series("imu", imu.t_s, acc_front_mps2=imu.acc_front_mps2, acc_rear_mps2=imu.acc_rear_mps2)
+    _series("odom", odom.t_s, distance_m=odom.distance_m, speed_mps=odom.speed_mps)
+    _series("gps", gps.t_s, latitude_deg=gps.latitude_deg, longitude_deg=gps.longitude_deg,
+            altitude_m=gps.altitude_m)
+    _series("truth", truth.t_s, chainage_m=truth.chainage_m, speed_mps=truth.speed_mps)
+    g = _gravity(drive)
+    t_imu = _stamps(drive, "imu", imu.t_s)
+    t_odom = _stamps(drive, "odom", odom.t_s)
+    t_gps = _stamps(drive, "gps", gps.t_s)
+    t_truth = _stamps(drive, "truth", truth.t_s)
+    f = lambda a: np.asarray(a, dtype=float)  # noqa: E731
+    return {
+        FRONT_IMU_TOPIC: (t_imu, cdr.encode_imu(t_imu, f(imu.acc_front_mps2) + g, "front_axle",
+                                                float(imu.sigma_front_mps2) ** 2)),
+        REAR_IMU_TOPIC: (t_imu, cdr.encode_imu(t_imu, f(imu.acc_rear_mps2) + g, "rear_axle",
+                                               float(imu.sigma_rear_mps2) ** 2)),
+        GPS_TOPIC: (t_gps, cdr.encode_navsatfix(t_gps, f(gps.latitude_deg), f(gps.longitude_deg),
+                                                f(gps.altitude_m), "gps", float(gps.sigma_m))),
+        ODOM_TOPIC: (t_odom, cdr.encode_odometry(t_odom, f(odom.distance_m), f(odom.speed_mps),
+                                                 "odom", "base_link")),
+        TRUTH_TOPIC: (t_truth, cdr.encode_odometry(t_truth, f(truth.chainage_m),
+                                                   f(truth.speed_mps), "map", "front_axle")),
+    }
+
+
+def write_encoded_bag(path: Path, topics: dict[str, tuple[str, np.ndarray, np.ndarray]], *,
+                      compression: str | None = None, custom_data: dict[str, str] | None = None
+                      ) -> None:
+    """Write pre-serialised messages ``topic -> (msgtype, stamp_ns, rows)`` as one rosbag2 MCAP
+    at ``path`` (must not exist), interleaved by stamp (ties in the given topic order); the
+    message log time equals the stamp."""
+    if compression not in COMPRESSIONS:
+        raise BagError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
+    store = get_typestore()
+    writer = Writer(path, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP)
+    if compression == "zstd":
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    for key, value in (custom_data or {}).items():
+        writer.set_custom_data(key, value)
+    writer.open()
+    try:
+        names = list(topics)
+        conns = [writer.add_connection(name, topics[name][0], typestore=store) for name in names]
+        stamps = [np.asarray(topics[name][1], dtype=np.int64) for name in names]
+        all_t = np.concatenate(stamps) if stamps else np.zeros(0, np.int64)
+        all_topic = np.concatenate([np.full(len(s), i, dtype=np.int64) for i, s in enumerate(stamps)])
+        all_row = np.concatenate([np.arange(len(s), dtype=np.int64) for s in stamps])
+        order = np.lexsort((all_topic, all_t))
+        views = [memoryview(np.ascontiguousarray(topics[n][2]).tobytes()) for n in names]
+        sizes = [int(topics[n][2].shape[1]) if len(stamps[i]) else 0 for i, n in enumerate(names)]
+        write = writer.write
+        for t, ti, r in zip(all_t[order].tolist(), all_topic[order].tolist(),
+                            all_row[order].tolist()):
+            size = sizes[ti]
+            write(conns[ti], t, views[ti][r * size:(r + 1) * size])
+        writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+
+
+def write_drive_bag(drive: Drive, path: str | os.PathLike, *, compression: str | None = None,
+                    overwrite: bool = False) -> Path:
+    """Write ``drive`` as a rosbag2 MCAP directory at ``path`` and return the path.
+
+    Topics and fields as issue 2's table: the two axle Imu topics (``linear_acceleration.z`` =
+    acc + g, variance on the covariance diagonal, orientation/angular velocity marked unknown),
+    ``/gps/fix``, ``/vehicle/odom``, ``/ground_truth/odom``. ``compression``: None or ``"zstd"``
+    (MCAP chunk compression). Atomic: the bag is written in a temporary directory beside
+    ``path`` and renamed into place; on any error nothing is left behind.
+    """
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise BagError(f"{path}: exists already (pass overwrite=True to replace it)")
+    if compression not in COMPRESSIONS:
+        raise BagError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
+    encoded = encode_drive(drive)
+    parent = path.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp_root = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=parent))
+    try:
+        staged = tmp_root / path.name  # rosbags names the .mcap after its directory
+        write_encoded_bag(
+            staged,
+            {topic: (CONTRACT_TOPICS[topic], t, rows) for topic, (t, rows) in encoded.items()},
+            compression=compression,
+            custom_data={CUSTOM_DATA_KEY: drive_custom_data(drive)},
+        )
+        if path.exists():
+            old = tmp_root / (path.name + ".old")
+            os.replace(path, old)
+        os.replace(staged, path)
+    finally:
+        shutil.rmtree(tmp_root, ignore_errors=True)
+    return path
