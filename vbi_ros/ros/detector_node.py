@@ -1,0 +1,401 @@
+"""detector_node: the streaming detection core, live on the contract topics (issue 4).
+
+Subscribes by relative names (``vehicle/front_axle/imu``, ``vehicle/rear_axle/imu``,
+``vehicle/odom``, ``gps/fix``; remap them or move the node with ``-r __ns:=/bus042``) with raw
+(serialized) best-effort subscriptions and deep queues. Each callback drains every message already
+waiting on its subscription, so the executor wakes once per burst, not once per sample; a timer
+decodes what arrived with the bag reader's numpy CDR decode and feeds the unchanged
+:class:`vbi_ros.detector.core.Detector`. Events go out on ``bridge_events`` (std_msgs/String, the
+JSON line of ``vbi-ros detect``; reliable + transient local), ``/diagnostics`` about once a second.
+
+A break in the input (stamps or odometer jumping back, a long hole in the stamps: the sensor
+publisher restarted) drops the pass in progress with a logged reason and starts a fresh detector.
+
+Usage: ``detector_node --ros-args --params-file config/detector.yaml [-r __ns:=/bus042]``
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from vbi_ros.ros.env import ensure_ament_prefix
+
+ensure_ament_prefix()
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType  # noqa: E402
+from rclpy.exceptions import ParameterUninitializedException  # noqa: E402
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from vbi_ros.errors import UserError  # noqa: E402
+from vbi_ros.ros import qos  # noqa: E402
+from vbi_ros.ros.msg_codec import decode_batch  # noqa: E402
+from vbi_ros.ros.runtime import shutdown, spin_in_thread  # noqa: E402
+from vbi_ros.ros.streams import BreakRules, StreamMonitor  # noqa: E402
+from vbi_ros.ros.topics import DIAGNOSTICS_TOPIC, EVENTS_TOPIC, FRONT_IMU, GPS, ODOM, REAR_IMU, msg_class  # noqa: E402
+
+_STREAMS = {"front": FRONT_IMU, "rear": REAR_IMU, "odom": ODOM, "gps": GPS}
+_PTYPE = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+
+
+def _desc(text: str, ptype: int) -> ParameterDescriptor:
+    return ParameterDescriptor(description=text, type=ptype)
+
+
+def _core():
+    """The detection core (imported late so a missing core is a clear error, not an ImportError)."""
+    from vbi_ros.detector import core, reference
+    return core, reference
+
+
+def config_fields(config_cls) -> list[dataclasses.Field]:
+    """The scalar fields of DetectorConfig that become ROS parameters (``core.<name>``)."""
+    out = []
+    defaults = config_cls()
+    for f in dataclasses.fields(config_cls):
+        value = getattr(defaults, f.name)
+        if type(value) in _PTYPE:
+            out.append(f)
+    return out
+
+
+class DetectorNode(Node):
+    """Live bridge detection for one vehicle."""
+
+    def __init__(self, *, detector_factory: Callable[[], Any] | None = None, **kwargs) -> None:
+        super().__init__("detector_node", **kwargs)
+        P = ParameterType
+        self.declare_parameter("references", Parameter.Type.STRING_ARRAY,
+                               _desc("reference signature files or directories (a library)",
+                                     P.PARAMETER_STRING_ARRAY))
+        self.declare_parameter("imu_queue_depth", qos.IMU_DEPTH, _desc("IMU subscription depth (1 kHz: "
+                                                                      "0.1-1 s of samples)", P.PARAMETER_INTEGER))
+        self.declare_parameter("odom_queue_depth", qos.ODOM_DEPTH, _desc("odometry subscription depth",
+                                                                        P.PARAMETER_INTEGER))
+        self.declare_parameter("gps_queue_depth", qos.GPS_DEPTH, _desc("GPS subscription depth",
+                                                                      P.PARAMETER_INTEGER))
+        self.declare_parameter("events_depth", qos.EVENTS_DEPTH, _desc("bridge_events history kept for "
+                                                                      "late subscribers", P.PARAMETER_INTEGER))
+        self.declare_parameter("process_period_s", 0.02, _desc("decode + detect period, s", P.PARAMETER_DOUBLE))
+        self.declare_parameter("diagnostics_period_s", 1.0, _desc("/diagnostics period, s", P.PARAMETER_DOUBLE))
+        self.declare_parameter("flush_after_silence_s", 2.0, _desc("no input for this long = end of the drive: "
+                                                                   "flush the core (0 = never), s",
+                                                                   P.PARAMETER_DOUBLE))
+        self.declare_parameter("break_backjump_s", 0.5, _desc("stamps going back by more than this drop the "
+                                                              "pass, s", P.PARAMETER_DOUBLE))
+        self.declare_parameter("break_gap_s", 2.0, _desc("a hole in the stamps longer than this drops the "
+                                                         "pass, s", P.PARAMETER_DOUBLE))
+        self.declare_parameter("break_odom_drop_m", 1.0, _desc("the odometer going back by more than this "
+                                                               "drops the pass, m", P.PARAMETER_DOUBLE))
+        g = lambda name: self.get_parameter(name).value  # noqa: E731
+        self.flush_after_silence_s = float(g("flush_after_silence_s"))
+        self._last_input_mono = time.monotonic()
+        self._fed_since_flush = False
+        self.rules = BreakRules(float(g("break_backjump_s")), float(g("break_gap_s")),
+                                float(g("break_odom_drop_m")))
+
+        if detector_factory is None:
+            detector_factory, self.references_loaded = self._core_factory()
+        else:
+            self.references_loaded = -1
+        self._factory = detector_factory
+        self.detector = detector_factory()
+
+        self.monitors = {name: StreamMonitor(spec.kind if name in ("odom", "gps") else f"{name} imu")
+                         for name, spec in _STREAMS.items()}
+        self._pending: dict[str, list[bytes]] = {name: [] for name in _STREAMS}
+        self._first_arrival: float | None = None
+        self._subs = {}
+        depths = {"front": g("imu_queue_depth"), "rear": g("imu_queue_depth"), "odom": g("odom_queue_depth"),
+                  "gps": g("gps_queue_depth")}
+        for name, spec in _STREAMS.items():
+            self._subs[name] = self.create_subscription(msg_class(spec.type_name), spec.name,
+                                                        self._make_callback(name),
+                                                        qos.sensor_qos(int(depths[name])), raw=True)
+        self.events_pub = self.create_publisher(String, EVENTS_TOPIC, qos.events_qos(int(g("events_depth"))))
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.reliable_qos(10))
+        self.events_published = 0
+        self.passes_dropped = 0
+        self.last_break_reason = ""
+        self.decode_rejected = 0
+        self.last_score = math.nan
+        self.newest_stamp_ns = 0
+        self.last_latency_s = math.nan        # publication - arrival of the data that completed the window
+        self.last_stamp_latency_s = math.nan  # publication - stamp of the newest sample fed (real time)
+        self.latencies_s: list[float] = []
+        self._diag_period = float(g("diagnostics_period_s"))
+        self._diag_t = time.monotonic()
+        self.create_timer(float(g("process_period_s")), self.process)
+        self.create_timer(self._diag_period, self.publish_diagnostics)
+        self.get_logger().info(f"listening on {', '.join(s.topic_name for s in self._subs.values())}; "
+                               f"events on {self.events_pub.topic_name}")
+
+    # -- set-up ---------------------------------------------------------------------------------
+    def _core_factory(self) -> tuple[Callable[[], Any], int]:
+        core, reference = _core()
+        cfg_cls = core.DetectorConfig
+        defaults = cfg_cls()
+        names = [f.name for f in config_fields(cfg_cls)]
+        for name in names:
+            default = getattr(defaults, name)
+            self.declare_parameter(name, default, _desc(f"DetectorConfig.{name} (detection core)",
+                                                        _PTYPE[type(default)]))
+        try:
+            config = cfg_cls.from_dict({n: self.get_parameter(n).value for n in names})
+        except ValueError as exc:
+            raise UserError(f"detector_node parameters: {exc}") from None
+        try:
+            paths = list(self.get_parameter("references").value or [])
+        except ParameterUninitializedException:
+            paths = []
+        if paths:
+            references = reference.load_library([Path(p) for p in paths])
+        else:
+            references = []
+            self.get_logger().warn("no references loaded (parameter 'references' is empty): no events")
+        self.get_logger().info(f"{len(references)} reference(s) loaded"
+                               + (f": {', '.join(r.bridge_id for r in references)}" if references else ""))
+        logger = _LoggerAdapter(self.get_logger())
+        return (lambda: core.Detector(references, config, logger=logger)), len(references)
+
+    def _make_callback(self, name: str):
+        def callback(raw: bytes) -> None:
+            if self._first_arrival is None:
+                self._first_arrival = time.monotonic()
+            pending = self._pending[name]
+            pending.append(raw)
+            sub = self._subs[name]
+            take = sub.handle.take_message
+            with sub.handle:
+                while True:
+                    got = take(sub.msg_type, True)
+                    if got is None:
+                        break
+                    pending.append(got[0])
+        return callback
+
+    # -- processing -------------------------------------------------------------------------------
+    def process(self) -> None:
+        """Decode what arrived, check for breaks, feed the core, publish its events."""
+        if not any(self._pending.values()):
+            if (self._fed_since_flush and self.flush_after_silence_s > 0
+                    and time.monotonic() - self._last_input_mono > self.flush_after_silence_s):
+                self._fed_since_flush = False
+                self.get_logger().info(f"no input for {self.flush_after_silence_s:g} s: end of drive, flushing")
+                self.finish()
+                self.detector = self._factory()
+                for mon in self.monitors.values():
+                    mon.reset()
+            return
+        self._last_input_mono = time.monotonic()
+        self._fed_since_flush = True
+        arrival = self._first_arrival
+        self._first_arrival = None
+        batches = {}
+        for name in _STREAMS:
+            raw, self._pending[name] = self._pending[name], []
+            # the callbacks hold the old list object: rebind them to the new one
+            batches[name] = decode_batch(_STREAMS[name].kind, raw) if raw else None
+        # breaks: the earliest of any stream decides; every stream restarts clean
+        for name, dec in batches.items():
+            if dec is None:
+                continue
+            self.decode_rejected += dec.n_rejected
+            dist = dec.values.get("distance_m") if name == "odom" else None
+            hit = self.monitors[name].find_break(dec.stamp_ns, dist, self.rules)
+            if hit is not None:
+                j, reason = hit
+                self._drop_pass(reason)
+                if j > 0:  # the tail of the old stream in this batch is dropped with its pass
+                    dec.stamp_ns = dec.stamp_ns[j:]
+                    dec.values = {k: v[j:] for k, v in dec.values.items()}
+        events = []
+        for name in ("odom", "gps", "front", "rear"):
+            dec = batches[name]
+            if dec is None or len(dec) == 0:
+                continue
+            mon = self.monitors[name]
+            if name in ("front", "rear"):
+                acc = dec.values["acc_z_mps2"]
+                mon.account(dec.stamp_ns, acc)
+                events += self.detector.feed_imu(name, dec.stamp_ns, acc)
+            elif name == "odom":
+                mon.account(dec.stamp_ns, dec.values["distance_m"], distance_m=dec.values["distance_m"])
+                events += self.detector.feed_odom(dec.stamp_ns, dec.values["distance_m"], dec.values["speed_mps"])
+            else:
+                mon.account(dec.stamp_ns, dec.values["latitude_deg"])
+                events += self.detector.feed_gps(dec.stamp_ns, dec.values["latitude_deg"],
+                                                 dec.values["longitude_deg"])
+            self.newest_stamp_ns = max(self.newest_stamp_ns, int(dec.stamp_ns.max()))
+        for event in events:
+            self._publish_event(event, arrival)
+
+    def _drop_pass(self, reason: str) -> None:
+        self.passes_dropped += 1
+        self.last_break_reason = reason
+        self.get_logger().warn(f"input break ({reason}): dropping the pass in progress, restarting the detector")
+        for mon in self.monitors.values():
+            mon.reset()
+        self.detector = self._factory()
+
+    def _publish_event(self, event, arrival: float | None) -> None:
+        line = event.to_json()
+        self.events_pub.publish(String(data=line))
+        now_mono, now_wall = time.monotonic(), time.time_ns()
+        self.events_published += 1
+        self.last_latency_s = (now_mono - arrival) if arrival is not None else math.nan
+        self.last_stamp_latency_s = (now_wall - self.newest_stamp_ns) / 1e9
+        self.latencies_s.append(self.last_latency_s)
+        score = getattr(event, "score", None)
+        if score is not None:
+            self.last_score = float(score)
+        self.get_logger().info(f"event: {line}")
+
+    def finish(self) -> list:
+        """End of input (shutdown): flush the core and publish what it still had."""
+        events = self.detector.flush()
+        for e in events:
+            self._publish_event(e, None)
+        return events
+
+    # -- diagnostics ----------------------------------------------------------------------------
+    def diagnostics_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for name, mon in self.monitors.items():
+            for k, v in mon.as_dict().items():
+                out[f"{name}.{k}"] = v
+        out.update({"references_loaded": self.references_loaded, "events_published": self.events_published,
+                    "passes_dropped": self.passes_dropped, "last_break_reason": self.last_break_reason,
+                    "decode_rejected": self.decode_rejected, "last_score": self.last_score,
+                    "last_event_latency_s": self.last_latency_s,
+                    "last_event_stamp_latency_s": self.last_stamp_latency_s})
+        try:
+            core_diag = self.detector.diagnostics()
+        except Exception as exc:  # diagnostics must never take the node down
+            core_diag = {"error": repr(exc)}
+        for k, v in _flatten(core_diag).items():
+            out[f"core.{k}"] = v
+        if "core.last_score" in out and not math.isfinite(float(out["last_score"])):
+            try:
+                out["last_score"] = float(out["core.last_score"])
+            except (TypeError, ValueError):
+                pass
+        return out
+
+    def publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        window = now - self._diag_t
+        self._diag_t = now
+        for mon in self.monitors.values():
+            mon.close_window(window)
+        values = self.diagnostics_dict()
+        status = DiagnosticStatus()
+        status.name = f"{self.get_name()}: bridge detector"
+        status.hardware_id = self.get_fully_qualified_name()
+        imu_ok = values["front.rate_hz"] > 0 and values["rear.rate_hz"] > 0
+        if self.references_loaded == 0:
+            status.level, status.message = DiagnosticStatus.WARN, "no references loaded"
+        elif not imu_ok:
+            status.level, status.message = DiagnosticStatus.WARN, "no IMU input"
+        else:
+            status.level, status.message = DiagnosticStatus.OK, "running"
+        status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [status]
+        self.diag_pub.publish(msg)
+
+
+class _LoggerAdapter:
+    """Python-logging-like methods over an rclpy logger (the core logs reasons through it)."""
+
+    def __init__(self, logger) -> None:
+        self._l = logger
+
+    def info(self, msg, *args) -> None:
+        self._l.info(str(msg) % args if args else str(msg))
+
+    def warning(self, msg, *args) -> None:
+        self._l.warn(str(msg) % args if args else str(msg))
+
+    warn = warning
+
+    def debug(self, msg, *args) -> None:
+        self._l.debug(str(msg) % args if args else str(msg))
+
+    def error(self, msg, *args) -> None:
+        self._l.error(str(msg) % args if args else str(msg))
+
+
+def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(d, dict):
+        return {prefix.rstrip("."): d} if prefix else {}
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return json.dumps(np.asarray(v).tolist())
+    return str(v)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node; SIGINT/SIGTERM flush the core, publish its last events and exit 0."""
+    import signal
+    import threading
+
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    node = executor = spinner = None
+    code = 0
+    try:
+        node = DetectorNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spinner = spin_in_thread(executor)
+        while not stop.is_set() and rclpy.ok() and spinner.is_alive():
+            stop.wait(0.2)
+        if stop.is_set() and rclpy.ok():
+            executor.shutdown(timeout_sec=2.0)   # the spin thread returns; nothing runs concurrently now
+            spinner.join(timeout=2.0)
+            node.process()
+            if node.finish():
+                time.sleep(0.3)                  # let reliable subscribers fetch the last events
+            node.get_logger().info("shutting down (signal)")
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except UserError as exc:
+        print(f"detector_node: error: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        shutdown(executor, spinner, [node])
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
