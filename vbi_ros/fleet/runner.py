@@ -1,0 +1,230 @@
+"""Batch runner: one Dask task per bag, results stored per bag as they arrive, merged at the end.
+
+The per-bag function is pluggable: ``task(bag_path: str, options: dict) -> dict`` returning
+``{"events": [event dicts], "n_imu_msgs": int, ...}`` (plain JSON-able values; the default is
+:func:`vbi_ros.fleet.process.process_bag`). Tasks run on a ``dask.distributed`` LocalCluster by
+default (threads, or a few processes with ``processes=True``) or on an existing cluster
+(``scheduler`` address). The client keys each bag by its content hash, skips bags already done
+in the ledger, and writes every result atomically as soon as its task finishes; a task that
+raises (or a worker that dies) becomes a failure record with its reason, and the other bags go on.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Callable, TextIO
+
+from vbi_ros.errors import UserError
+from vbi_ros.fleet.bags import BagRef, content_hash, imu_message_count, vehicle_id_for
+from vbi_ros.fleet.ledger import Ledger
+
+log = logging.getLogger(__name__)
+
+BagTask = Callable[[str, dict], dict]
+
+
+@dataclass
+class FleetSummary:
+    n_bags: int = 0
+    n_processed: int = 0
+    n_skipped: int = 0
+    n_failed: int = 0
+    n_events: int = 0
+    n_imu_msgs: int = 0
+    elapsed_s: float = 0.0
+    failures: list[dict] = field(default_factory=list)
+
+    @property
+    def bags_per_s(self) -> float:
+        return self.n_processed / self.elapsed_s if self.elapsed_s > 0 else 0.0
+
+    @property
+    def imu_msgs_per_s(self) -> float:
+        return self.n_imu_msgs / self.elapsed_s if self.elapsed_s > 0 else 0.0
+
+    def to_dict(self) -> dict:
+        return {"n_bags": self.n_bags, "n_processed": self.n_processed, "n_skipped": self.n_skipped,
+                "n_failed": self.n_failed, "n_events": self.n_events, "n_imu_msgs": self.n_imu_msgs,
+                "elapsed_s": self.elapsed_s, "bags_per_s": self.bags_per_s,
+                "imu_msgs_per_s": self.imu_msgs_per_s}
+
+
+class Progress:
+    """A one-line progress bar on a text stream (stderr), redrawn in place."""
+
+    def __init__(self, total: int, stream: TextIO | None = sys.stderr, width: int = 30) -> None:
+        self.total, self.stream, self.width = total, stream, width
+        self.done = self.failed = 0
+        self.t0 = time.perf_counter()
+
+    def update(self, ok: bool) -> None:
+        self.done += 1
+        self.failed += 0 if ok else 1
+        self.draw()
+
+    def draw(self, final: bool = False) -> None:
+        if self.stream is None:
+            return
+        frac = self.done / self.total if self.total else 1.0
+        bar = "#" * int(round(frac * self.width))
+        rate = self.done / max(time.perf_counter() - self.t0, 1e-9)
+        self.stream.write(f"\rfleet [{bar:<{self.width}}] {self.done}/{self.total} bags, "
+                          f"{self.failed} failed, {rate:.2f} bags/s")
+        if final:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _run_task(task: BagTask, bag_path: str, options: dict) -> dict:
+    """Worker side: run the task, turn any exception into a failure result with its reason."""
+    t0 = time.perf_counter()
+    try:
+        result = dict(task(bag_path, options))
+        result.setdefault("ok", True)
+    except Exception as exc:  # noqa: BLE001 - one bad bag must not stop the fleet
+        tb = traceback.extract_tb(exc.__traceback__)
+        where = f" at {tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno}" if tb else ""
+        result = {"ok": False, "reason": f"{type(exc).__name__}: {exc}{where}"}
+    result["elapsed_s"] = time.perf_counter() - t0
+    return result
+
+
+def stable_event_id(bag_hash: str, event: dict) -> str:
+    key = f"{bag_hash}:{event.get('bridge_id')}:{event.get('event')}:{event.get('stamp_ns')}"
+    return hashlib.sha256(key.encode("utf-8")).hexdigest()[:20]
+
+
+def _events_for_ledger(bag: BagRef, bag_hash: str, vehicle_id: str, events: list[dict]) -> list[dict]:
+    out = []
+    for e in events:
+        rec = dict(e)
+        if rec.get("vehicle_id") and rec["vehicle_id"] != vehicle_id:
+            rec["event_vehicle_id"] = rec["vehicle_id"]
+        rec.update(vehicle_id=vehicle_id, trip=bag.trip, bag_hash=bag_hash, bag_path=bag.path)
+        if not rec.get("event_id"):
+            rec["event_id"] = stable_event_id(bag_hash, rec)
+        out.append(rec)
+    return out
+
+
+def _make_client(scheduler: str | None, workers: int, processes: bool):
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError as exc:  # pragma: no cover - the 'fleet' extra
+        raise UserError("vbi-ros fleet needs dask[distributed] (pip install 'vbi_ros[fleet]')") from exc
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as exc:
+            raise UserError(f"cannot connect to the Dask scheduler at --scheduler {scheduler}: {exc}") from exc
+    if workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}")
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def run_fleet(bags: list[BagRef], out_dir: str, options: dict, *, task: BagTask | None = None,
+              scheduler: str | None = None, workers: int = 1, processes: bool = False,
+              vehicle_id_from: str = "dirname", progress_stream: TextIO | None = sys.stderr,
+              merge: bool = True, client=None) -> FleetSummary:
+    """Run ``task`` over ``bags`` on Dask, store each result in ``out_dir``'s ledger, then (if
+    ``merge``) rebuild the merged outputs. Returns counts and throughput of this run."""
+    if task is None:
+        from vbi_ros.fleet.process import process_bag
+        task = process_bag
+    ledger = Ledger(out_dir)
+    summary = FleetSummary(n_bags=len(bags))
+    t0 = time.perf_counter()
+
+    todo: dict[str, tuple[BagRef, str]] = {}
+    for bag in bags:
+        try:
+            vid = vehicle_id_for(bag, vehicle_id_from)
+            h = content_hash(bag)
+        except UserError as exc:
+            h = hashlib.sha256(bag.path.encode("utf-8")).hexdigest()
+            ledger.write_failure(h, bag.path, str(exc), stage="hash")
+            summary.n_failed += 1
+            summary.failures.append({"bag_path": bag.path, "reason": str(exc)})
+            continue
+        if ledger.is_done(h) or h in todo:
+            summary.n_skipped += 1
+            continue
+        todo[h] = (bag, vid or "")
+
+    prog = Progress(len(todo), progress_stream)
+    own_client = client is None
+    cluster = None
+    if todo:
+        if own_client:
+            client, cluster = _make_client(scheduler, workers, processes)
+        try:
+            _submit_and_collect(client, task, todo, options, ledger, summary, prog, vehicle_id_from)
+        finally:
+            if own_client:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+    prog.draw(final=True)
+    summary.elapsed_s = time.perf_counter() - t0
+    if merge:
+        from vbi_ros.fleet.merge import merge_outputs
+        merge_outputs(out_dir, options.get("aggregate", {}))
+    return summary
+
+
+def _submit_and_collect(client, task, todo, options, ledger, summary, prog, vehicle_id_from) -> None:
+    from dask.distributed import as_completed
+
+    futures = {}
+    for h, (bag, _vid) in todo.items():
+        fut = client.submit(_run_task, task, bag.path, options, key=f"vbi-bag-{h[:16]}-{time.time_ns()}",
+                            pure=False)
+        futures[fut] = h
+    for fut in as_completed(list(futures)):
+        h = futures[fut]
+        bag, vid = todo[h]
+        try:
+            result = fut.result()
+        except Exception as exc:  # noqa: BLE001 - a killed worker, a lost task
+            result = {"ok": False, "reason": f"{type(exc).__name__}: {exc}"}
+        if result.get("ok") and not vid:
+            vid = _vehicle_from_events(result.get("events", []))
+            if not vid:
+                result = {"ok": False, "reason": f"no vehicle_id for the bag (--vehicle-id-from "
+                                                 f"{vehicle_id_from}: none in its metadata nor its events)"}
+        if result.get("ok"):
+            events = _events_for_ledger(bag, h, vid, list(result.get("events", [])))
+            n_imu = result.get("n_imu_msgs")
+            if n_imu is None:
+                n_imu = imu_message_count(bag) or 0
+            header = {"bag_path": bag.path, "trip": bag.trip, "vehicle_id": vid,
+                      "n_imu_msgs": int(n_imu), "elapsed_s": result.get("elapsed_s"),
+                      "info": result.get("info", {}), "passes": result.get("passes", [])}
+            ledger.write_result(h, header, events)
+            summary.n_processed += 1
+            summary.n_events += len(events)
+            summary.n_imu_msgs += int(n_imu)
+        else:
+            reason = str(result.get("reason", "unknown failure"))
+            ledger.write_failure(h, bag.path, reason, stage="process", vehicle_id=vid)
+            summary.n_failed += 1
+            summary.failures.append({"bag_path": bag.path, "bag_hash": h, "reason": reason})
+            log.warning("fleet: bag %s failed: %s", bag.path, reason)
+        prog.update(bool(result.get("ok")))
+
+
+def _vehicle_from_events(events: list[dict]) -> str:
+    ids = {e.get("vehicle_id") for e in events if e.get("vehicle_id")}
+    return ids.pop() if len(ids) == 1 else ""
+
+
+def load_json_lines(path: str) -> list[dict]:
+    with open(path, encoding="utf-8") as fh:
+        return [json.loads(line) for line in fh if line.strip()]
