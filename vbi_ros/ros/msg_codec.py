@@ -18,7 +18,7 @@ from vbi_ros.bag.typestore import IMU, NAVSATFIX, ODOMETRY
 _MSGTYPE = {"imu": IMU, "odom": ODOMETRY, "truth": ODOMETRY, "gps": NAVSATFIX}
 # cdr field name -> contract (bag reader Batch.values) name
 _RENAME = {
-    IMU: {"acc_z": "acc_z_mps2", "frame_id": "frame_id"},
+    IMU: {"acc_z": "acc_z_mps2"},
     ODOMETRY: {"pos_x": "distance_m", "twist_x": "speed_mps"},
     NAVSATFIX: {"lat": "latitude_deg", "lon": "longitude_deg", "alt": "altitude_m", "status": "status"},
 }

@@ -1,0 +1,87 @@
+"""Record contract topics from a live graph into a rosbag2 MCAP (the pip wheels have no ``ros2 bag``).
+
+Raw subscriptions hand over the serialized CDR; those bytes go unchanged into a rosbags
+``Writer`` (rosbag2 version 9, MCAP storage, optional zstd chunk compression). The message log time
+is the header stamp, as in the simulator's bags, so ``vbi-ros detect`` reads a recording exactly
+like a simulated drive.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from rclpy.node import Node
+
+from vbi_ros.bag.typestore import get_typestore
+from vbi_ros.errors import BagError
+from vbi_ros.ros import qos
+from vbi_ros.ros.topics import ALL_TOPICS, by_bag_name, msg_class
+from sim_node.playlist import header_stamp_ns
+
+_DEPTHS = {"imu": qos.IMU_DEPTH, "odom": qos.ODOM_DEPTH, "truth": qos.ODOM_DEPTH, "gps": qos.GPS_DEPTH}
+
+
+def default_topics() -> list[str]:
+    return [spec.name for spec in ALL_TOPICS]
+
+
+class Recorder(Node):
+    """Subscribes to ``topics`` (relative names resolve in the node's namespace) and writes ``path``."""
+
+    def __init__(self, path: str | Path, topics: list[str] | None = None, compression: str | None = None,
+                 **kwargs) -> None:
+        super().__init__("vbi_recorder", **kwargs)
+        from rosbags.rosbag2 import Writer
+        from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
+
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f"{self.path}: exists already")
+        topics = topics or default_topics()
+        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compression == "zstd":
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        elif compression not in (None, "none"):
+            raise BagError(f"compression must be 'zstd' or 'none', got {compression!r}")
+        self._writer.open()
+        self._closed = False
+        store = get_typestore()
+        self.counts: dict[str, int] = {}
+        self._subs = []
+        for name in topics:
+            try:
+                spec = by_bag_name(name)
+            except KeyError:
+                raise BagError(f"--topics: {name} is not a contract topic "
+                               f"({', '.join(s.name for s in ALL_TOPICS)})") from None
+            topic = self.resolve_topic_name(name)   # namespace applied, as the bag will name it
+            conn = self._writer.add_connection(topic, spec.type_name, typestore=store)
+            self.counts[topic] = 0
+            holder: list = []
+            sub = self.create_subscription(msg_class(spec.type_name), name, self._make_callback(holder, conn, topic),
+                                           qos.sensor_qos(_DEPTHS[spec.kind]), raw=True)
+            holder.append(sub)
+            self._subs.append(sub)
+
+    def _make_callback(self, holder: list, conn, topic: str):
+        write = self._writer.write
+
+        def callback(raw: bytes) -> None:
+            if self._closed:
+                return
+            sub = holder[0]
+            n = 0
+            msg = raw
+            with sub.handle:
+                while msg is not None:
+                    write(conn, header_stamp_ns(msg), msg)
+                    n += 1
+                    got = sub.handle.take_message(sub.msg_type, True)
+                    msg = got[0] if got is not None else None
+            self.counts[topic] += n
+        return callback
+
+    def close(self) -> dict[str, int]:
+        if not self._closed:
+            self._closed = True
+            self._writer.close()
+        return dict(self.counts)
