@@ -278,3 +278,55 @@ class FadedLine:
             u = np.clip((x - self.x_start_m) / self.fade_in_m, 0.0, 1.0)
             z = z * (0.5 - 0.5 * np.cos(np.pi * u))
         return z
+
+
+def cosine_dip_m(x_m, at_m: float, length_m: float, depth_m: float) -> np.ndarray:
+    """A pothole or joint: -depth * (1 - cos(2 pi (x - at) / length)) / 2 on [at, at + length]."""
+    u = (np.asarray(x_m, dtype=float) - at_m) / length_m
+    inside = (u >= 0) & (u <= 1)
+    return np.where(inside, -depth_m * 0.5 * (1 - np.cos(2 * np.pi * np.clip(u, 0, 1))), 0.0)
+
+
+def taper_window(x_m, from_m: float, to_m: float, taper_m: float = 1.0) -> np.ndarray:
+    """1 on [from + taper, to - taper], raised-cosine tapers to 0 at ``from_m`` and ``to_m``."""
+    x = np.asarray(x_m, dtype=float)
+    taper = min(taper_m, 0.5 * (to_m - from_m))
+    up = np.clip((x - from_m) / taper, 0, 1)
+    down = np.clip((to_m - x) / taper, 0, 1)
+    return (0.5 - 0.5 * np.cos(np.pi * up)) * (0.5 - 0.5 * np.cos(np.pi * down))
+
+
+@dataclass(frozen=True)
+class Dip:
+    at_m: float
+    length_m: float
+    depth_m: float
+
+
+@dataclass(frozen=True)
+class Patch:
+    surface: Road
+    from_m: float
+    to_m: float
+    taper_m: float = 1.0
+
+
+class RoadWithFeatures:
+    """A base road plus local features (``Dip`` potholes/joints, rough ``Patch`` surfaces)."""
+
+    def __init__(self, base: Road, features: list):
+        self.base = base
+        self.features = list(features)
+
+    def elevation_m(self, x_m, y_m: float = 0.0) -> np.ndarray:
+        x = np.asarray(x_m, dtype=float)
+        z = np.array(self.base.elevation_m(x, y_m), dtype=float)
+        for f in self.features:
+            if isinstance(f, Dip):
+                z += cosine_dip_m(x, f.at_m, f.length_m, f.depth_m)
+            else:
+                inside = (x > f.from_m) & (x < f.to_m)
+                if np.any(inside):
+                    z[inside] += (f.surface.elevation_m(x[inside], y_m)
+                                  * taper_window(x[inside], f.from_m, f.to_m, f.taper_m))
+        return z
