@@ -1,0 +1,66 @@
+"""Detector parameters (one frozen dataclass; the ROS node and the CLI build it)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+from vbi_ros.params import GRAVITY_MPS2, VehicleParams
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Parameters of :class:`vbi_ros.detector.core.Detector`; SI units in the names.
+
+    Geometry: ``wheelbase_m`` (front to rear axle), ``step_m`` (distance grid).
+    Search: a referenced bridge is looked for when GPS puts the vehicle within ``search_m`` of
+    it (consumer GNSS errors reach 10-40 m); the window handed to the alignment extends
+    ``context_m`` further on both sides (road fingerprint context).
+    Robustness: IMU stamp gaps > ``max_imu_gap_s`` split the signal (never interpolated);
+    a NaN run longer than ``max_window_gap_m`` inside the signature window rejects the pass;
+    GPS silent for ``gps_dropout_timeout_s`` (in data time) lets the detector proceed without it.
+    """
+
+    vehicle_id: str = "vehicle"
+    wheelbase_m: float = 3.75
+    step_m: float = 0.01
+    gravity_mps2: float = GRAVITY_MPS2
+    search_m: float = 30.0
+    context_m: float = 20.0
+    min_score: float = 0.5
+    align_method: str = "auto"
+    max_imu_gap_s: float = 0.005
+    max_odom_gap_s: float = 0.5
+    max_window_gap_m: float = 0.2
+    gps_dropout_timeout_s: float = 2.0
+    max_cross_track_m: float = 50.0
+    flush_min_after_m: float = 5.0
+    min_speed_mps: float = 0.5
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first invalid field."""
+        for name in ("wheelbase_m", "step_m", "search_m", "max_imu_gap_s", "max_odom_gap_s",
+                     "gps_dropout_timeout_s", "max_cross_track_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value > 0):
+                raise ValueError(f"detector.{name} must be > 0, got {value!r}")
+        for name in ("context_m", "max_window_gap_m", "flush_min_after_m", "min_speed_mps"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value >= 0):
+                raise ValueError(f"detector.{name} must be >= 0, got {value!r}")
+        if not (0.0 <= self.min_score <= 1.0):
+            raise ValueError(f"detector.min_score must be in [0, 1], got {self.min_score!r}")
+        if self.step_m > 0.1:
+            raise ValueError(f"detector.step_m must be <= 0.1 m, got {self.step_m!r}")
+        if not self.vehicle_id or not isinstance(self.vehicle_id, str):
+            raise ValueError(f"detector.vehicle_id must be a non-empty string, got {self.vehicle_id!r}")
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "DetectorConfig":
+        """Build from a flat mapping (YAML/ROS parameters); unknown keys are an error."""
+        known = {f.name for f in fields(cls)} - {"vehicle"}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown detector parameter(s): {', '.join(unknown)}")
+        cfg = cls(**values)
+        cfg.validate()
+        return cfg

@@ -1,0 +1,409 @@
+"""The streaming bridge detector (issue 3 steps 1-5): feed samples, get BridgeEvents.
+
+Data flow: :class:`vbi_ros.dsp.subtraction.SpatialPipeline` turns IMU + odometry into joined
+distance-grid samples (S1, S2 wheelbase-shifted, speed, stamp); the detector *consumes* them in
+stamp order interleaved with the GPS fixes, so every decision depends only on data stamps and
+distances, never on how the input was chunked:
+
+* A grid sample with stamp t is consumed only once every GPS fix with stamp <= t is known (a
+  later fix has been resolved), or GPS has been silent for ``gps_dropout_timeout_s`` of input
+  time (counted as a GPS dropout), or at ``flush()``.
+* A fix within ``search_m`` (+ ``context_m`` before) of a referenced bridge opens a *pass*;
+  each fix in that region predicts the bridge entry in odometer metres (odom at the fix minus
+  the fix's along-track distance from the surveyed entry); the pass uses their median.
+* When the grid reaches predicted exit + ``search_m`` + ``context_m`` (the signature window is
+  past), the window is checked (coverage, gaps, speed, direction), handed to the alignment
+  (``vbi_ros.dsp.align.align_window``, contract in :mod:`vbi_ros.dsp.window`) and, if convincing,
+  an ``entry`` and an ``exit`` event are emitted with the stamps at which the FRONT axle was at
+  the aligned ends. Otherwise the pass is dropped with a logged, counted reason.
+
+Deterministic ordering requires only that the streams be fed with a skew smaller than the GPS
+dropout timeout (true live and for time-ordered bag batches), or GPS before the other streams.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import logging
+import math
+import uuid
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vbi_ros.detector.config import DetectorConfig
+from vbi_ros.detector.events import BridgeEvent
+from vbi_ros.detector.reference import ReferenceSignature, fill_short_gaps
+from vbi_ros.dsp.subtraction import DistanceRing, JoinedChunk, SpatialPipeline
+from vbi_ros.dsp.window import AlignConfig, Alignment, DistanceWindow
+
+_PASS_NS = uuid.UUID("1b3f0a51-9c3e-5d0e-8a41-7661692d7061")
+_MAX_ESTIMATES = 2000
+
+
+def _align_function():
+    """The alignment engineer's ``align_window`` if present, else the placeholder below."""
+    try:
+        from vbi_ros.dsp.align import align_window  # type: ignore
+        return align_window
+    except ImportError:
+        return placeholder_align
+
+
+def placeholder_align(reference, window: DistanceWindow, config: AlignConfig) -> Alignment:
+    """PLACEHOLDER (replaced by ``vbi_ros.dsp.align.align_window`` when present).
+
+    The paper's method: normalised cross-correlation of the live D(x) with the reference's D
+    over [entry - 5 m, exit + 5 m], shifts within ``prior_shift_m +- search_m``;
+    entry = reference entry + shift (paper Sec. III-C). Score = peak correlation.
+    """
+    rw = reference.window
+    step = window.step_m
+    if abs(rw.step_m - step) > 1e-12:
+        return Alignment(False, method="xcorr-placeholder", reason="reference grid step differs")
+    seg = rw.slice_m(reference.entry_m - 5.0, reference.exit_m + 5.0)
+    r = seg.subtraction
+    d = window.subtraction
+    n = r.size
+    if d.size < n + 2:
+        return Alignment(False, method="xcorr-placeholder", reason="window shorter than the signature")
+    # live index of seg sample 0 for shift s: (seg.x0 + s - window.x0)/step
+    base = (seg.x0_m + config.prior_shift_m - window.x0_m) / step
+    lo = int(np.floor(base - config.search_m / step))
+    hi = int(np.ceil(base + config.search_m / step))
+    lo, hi = max(lo, 0), min(hi, d.size - n)
+    if hi <= lo:
+        return Alignment(False, method="xcorr-placeholder", reason="search range outside the window")
+    from scipy.signal import correlate
+    rz = (r - r.mean()) / (np.linalg.norm(r - r.mean()) + 1e-30)
+    num = correlate(d, rz, mode="valid", method="fft")
+    cs = np.concatenate(([0.0], np.cumsum(d)))
+    cs2 = np.concatenate(([0.0], np.cumsum(d * d)))
+    s1 = cs[n:] - cs[:-n]
+    s2 = cs2[n:] - cs2[:-n]
+    var = np.maximum(s2 - s1 * s1 / n, 1e-30)
+    ncc = num / np.sqrt(var)
+    ncc = ncc[lo:hi + 1]
+    i = int(np.argmax(ncc))
+    frac = 0.0
+    if 0 < i < ncc.size - 1:
+        a, b, c = ncc[i - 1], ncc[i], ncc[i + 1]
+        den = a - 2 * b + c
+        if den < 0:
+            frac = float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+    idx = lo + i + frac
+    shift = window.x0_m + idx * step - seg.x0_m
+    score = float(np.clip(ncc[i], 0.0, 1.0))
+    return Alignment(True, reference.entry_m + shift, reference.exit_m + shift, shift, score,
+                     "xcorr-placeholder", "")
+
+
+@dataclass
+class _Pass:
+    ref: ReferenceSignature
+    first_stamp_ns: int
+    estimates: collections.deque = field(default_factory=lambda: collections.deque(maxlen=_MAX_ESTIMATES))
+    along: collections.deque = field(default_factory=lambda: collections.deque(maxlen=_MAX_ESTIMATES))
+    odom: collections.deque = field(default_factory=lambda: collections.deque(maxlen=_MAX_ESTIMATES))
+
+    @property
+    def pred_entry_m(self) -> float:
+        return float(np.median(np.asarray(self.estimates)))
+
+
+class Detector:
+    """Streaming detector; see the module docstring. API as in DESIGN.md."""
+
+    def __init__(self, references: list[ReferenceSignature], config: DetectorConfig | None = None,
+                 logger=None) -> None:
+        self.config = config = config or DetectorConfig()
+        config.validate()
+        self.log = logger if logger is not None else logging.getLogger("vbi_ros.detector")
+        refs = list(references)
+        ids = [r.bridge_id for r in refs]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"duplicate bridge ids in references: {ids}")
+        for r in refs:
+            if abs(r.window.step_m - config.step_m) > 1e-12:
+                raise ValueError(f"reference {r.bridge_id} has grid step {r.window.step_m} m but the "
+                                 f"detector uses {config.step_m} m")
+        self.references = refs
+        self.pipe = SpatialPipeline(step_m=config.step_m, wheelbase_m=config.wheelbase_m,
+                                    gravity_mps2=config.gravity_mps2, max_imu_gap_s=config.max_imu_gap_s,
+                                    max_odom_gap_s=config.max_odom_gap_s)
+        longest = max([r.span_m for r in refs] + [30.0])
+        history_m = longest + 2 * (config.search_m + config.context_m) + 40.0
+        self.ring = DistanceRing(int(np.ceil(history_m / config.step_m)), config.step_m)
+        self._staged: list[JoinedChunk] = []
+        self._fixes: collections.deque = collections.deque()
+        self._passes: dict[str, _Pass | None] = {r.bridge_id: None for r in refs}
+        self._armed: dict[str, bool] = {r.bridge_id: True for r in refs}
+        self._align = _align_function()
+        self._in_dropout = False
+        self._flushed = False
+        self.counts = collections.Counter()
+        self.last_score = float("nan")
+        self.last_reason = ""
+        self.last_method = ""
+        self._still_ns = 0
+        self._last_consumed: tuple[int, float] | None = None
+
+    # -- feeding ------------------------------------------------------------------------------
+    def feed_imu(self, axle: str, stamp_ns, acc_z_mps2) -> list[BridgeEvent]:
+        self.pipe.add_imu(axle, stamp_ns, acc_z_mps2)
+        return self._advance()
+
+    def feed_odom(self, stamp_ns, distance_m, speed_mps) -> list[BridgeEvent]:
+        self.pipe.add_odom(stamp_ns, distance_m, speed_mps)
+        return self._advance()
+
+    def feed_gps(self, stamp_ns, latitude_deg, longitude_deg) -> list[BridgeEvent]:
+        self.pipe.add_gps(stamp_ns, latitude_deg, longitude_deg)
+        return self._advance()
+
+    def flush(self) -> list[BridgeEvent]:
+        """End of input: consume everything and decide the passes still open."""
+        if self._flushed:
+            return []
+        self._flushed = True
+        events = self._advance(final=True)
+        end_m = None if self.ring.k_next is None else (self.ring.k_next - 1) * self.config.step_m
+        for bid, p in list(self._passes.items()):
+            if p is None:
+                continue
+            need = p.pred_entry_m + p.ref.span_m + self.config.flush_min_after_m
+            if end_m is None or end_m < need:
+                self._reject(p, "recording ends before the bridge signature is complete")
+            else:
+                events += self._decide(p, end_m)
+            self._passes[bid] = None
+        return events
+
+    # -- consumption --------------------------------------------------------------------------
+    def _advance(self, final: bool = False) -> list[BridgeEvent]:
+        joined = self.pipe.process(final=final)
+        if len(joined):
+            self._staged.append(joined)
+        t, o, la, lo = self.pipe.take_gps()
+        for i in range(t.size):
+            self._fixes.append((int(t[i]), float(o[i]), float(la[i]), float(lo[i])))
+        if not self._staged and not self._fixes:
+            return []
+        if final:
+            limit = np.iinfo(np.int64).max
+        else:
+            h = self.pipe.gps_resolved_until_ns
+            newest = self.pipe.newest_input_ns
+            limit = np.iinfo(np.int64).min if h is None else h
+            if newest is not None:
+                limit = max(limit, newest - int(self.config.gps_dropout_timeout_s * 1e9))
+        events: list[BridgeEvent] = []
+        staged = JoinedChunk.concat(self._staged)
+        self._staged = []
+        pos = 0
+        h = self.pipe.gps_resolved_until_ns
+        while True:
+            tf = self._fixes[0][0] if self._fixes else None
+            upto = limit if tf is None or tf > limit else tf
+            n_ok = int(np.searchsorted(staged.stamp_ns, upto, side="right")) if len(staged) else 0
+            if n_ok > pos:
+                block = staged.slice(pos, n_ok)
+                if not final and (h is None or int(block.stamp_ns[-1]) > h):
+                    if not self._in_dropout:
+                        self.counts["gps_dropouts"] += 1
+                        self.log.warning("GPS silent for more than %.1f s: proceeding without it",
+                                         self.config.gps_dropout_timeout_s)
+                    self._in_dropout = True
+                else:
+                    self._in_dropout = False
+                self._consume(block)
+                pos = n_ok
+                events += self._check_decisions()
+            if tf is not None and tf <= limit:
+                self._apply_fix(*self._fixes.popleft())
+                events += self._check_decisions()
+                continue
+            break
+        if pos < len(staged):
+            self._staged = [staged.slice(pos, len(staged))]
+        return events
+
+    def _consume(self, block: JoinedChunk) -> None:
+        self.ring.push(block)
+        # standing-still time: grid advances are distance-driven, so measure by stamps
+        if self._last_consumed is not None:
+            t_prev, _ = self._last_consumed
+            dt = np.diff(np.concatenate(([t_prev], block.stamp_ns)))
+            slow = dt > int(1e9 * self.config.step_m / max(self.config.min_speed_mps, 1e-3))
+            self._still_ns += int(dt[slow].sum())
+        self._last_consumed = (int(block.stamp_ns[-1]), 0.0)
+
+    def _apply_fix(self, stamp_ns: int, odom_m: float, lat: float, lon: float) -> None:
+        if not (math.isfinite(lat) and math.isfinite(lon)):
+            self.counts["gps_no_fix"] += 1
+            return
+        c = self.config
+        for ref in self.references:
+            along, cross = ref.along_cross_m(lat, lon)
+            along, cross = float(along), float(cross)
+            in_region = (-c.search_m - c.context_m <= along <= ref.span_m + c.search_m
+                         and abs(cross) <= c.max_cross_track_m)
+            p = self._passes[ref.bridge_id]
+            if p is not None:
+                if in_region:
+                    p.estimates.append(odom_m - along)
+                    p.along.append(along)
+                    p.odom.append(odom_m)
+            elif in_region and self._armed[ref.bridge_id]:
+                p = _Pass(ref, stamp_ns)
+                p.estimates.append(odom_m - along)
+                p.along.append(along)
+                p.odom.append(odom_m)
+                self._passes[ref.bridge_id] = p
+                self._armed[ref.bridge_id] = False
+                self.counts["passes_opened"] += 1
+                self.log.info("approaching bridge %s (GPS: %.1f m to the entry)", ref.bridge_id, -along)
+            elif not in_region:
+                far = (along < -c.search_m - c.context_m - 5.0 or along > ref.span_m + c.search_m +
+                       c.context_m + 5.0 or abs(cross) > c.max_cross_track_m)
+                if far:
+                    self._armed[ref.bridge_id] = True
+
+    def _check_decisions(self) -> list[BridgeEvent]:
+        if self.ring.k_next is None:
+            return []
+        c = self.config
+        end_m = (self.ring.k_next - 1) * c.step_m
+        events: list[BridgeEvent] = []
+        for bid, p in list(self._passes.items()):
+            if p is None:
+                continue
+            dec = p.pred_entry_m + p.ref.span_m + c.search_m + c.context_m
+            if end_m >= dec:
+                events += self._decide(p, dec)
+                self._passes[bid] = None
+        return events
+
+    # -- decision -----------------------------------------------------------------------------
+    def _reject(self, p: _Pass, reason: str) -> list[BridgeEvent]:
+        self.counts["passes_rejected"] += 1
+        self.last_reason = reason
+        self.log.warning("bridge %s: no event: %s", p.ref.bridge_id, reason)
+        return []
+
+    def _decide(self, p: _Pass, end_m: float) -> list[BridgeEvent]:
+        c = self.config
+        ref = p.ref
+        pred = p.pred_entry_m
+        step = c.step_m
+        lo_m = pred - c.search_m - c.context_m
+        k0 = int(np.ceil(lo_m / step - 1e-9))
+        k1 = int(np.floor(end_m / step + 1e-9)) + 1
+        win = self.ring.window(k0, k1)
+        margin = c.flush_min_after_m
+        if win is None or win.x0_m > pred - margin or win.x_end_m < pred + ref.span_m + margin:
+            return self._reject(p, "distance window around the bridge is incomplete")
+        odom = np.asarray(p.odom)
+        if odom.size >= 3 and np.ptp(odom) > 10.0:
+            slope = np.polyfit(odom, np.asarray(p.along), 1)[0]
+            if slope < 0:
+                return self._reject(p, "vehicle crosses the bridge in the opposite direction to the "
+                                       "reference")
+        # gaps: fill short NaN runs, reject a long one inside the signature search region
+        max_fill = max(1, int(round(c.max_window_gap_m / step)))
+        front, lf = fill_short_gaps(win.front_mps2, max_fill)
+        rear, lr = fill_short_gaps(win.rear_mps2, max_fill)
+        speed = win.speed_mps
+        if lf or lr:
+            finite = np.isfinite(front) & np.isfinite(rear)
+            x = win.x_m
+            core = (x >= pred - c.search_m) & (x <= pred + ref.span_m + c.search_m)
+            if not finite[core].all():
+                bad_x = x[core & ~finite]
+                self.counts["passes_rejected_gap"] += 1
+                return self._reject(p, f"data gap of {max(lf, lr) * step:.2f} m near x={bad_x[0]:.2f} m "
+                                       f"inside the signature window")
+            ic = np.flatnonzero(core)
+            a, b = ic[0], ic[-1]
+            while a > 0 and finite[a - 1]:
+                a -= 1
+            while b < finite.size - 1 and finite[b + 1]:
+                b += 1
+            win = DistanceWindow(win.x0_m + a * step, step, front[a:b + 1], rear[a:b + 1],
+                                 speed[a:b + 1], win.stamp_ns[a:b + 1])
+        else:
+            win = DistanceWindow(win.x0_m, step, front, rear, speed, win.stamp_ns)
+        sp = win.speed_mps[np.isfinite(win.speed_mps)]
+        if sp.size == 0 or float(np.median(sp)) < c.min_speed_mps:
+            return self._reject(p, "vehicle too slow over the bridge window")
+        acfg = AlignConfig(search_m=c.search_m, context_m=c.context_m, prior_shift_m=pred - ref.entry_m,
+                           min_score=c.min_score, method=c.align_method, wheelbase_m=c.wheelbase_m,
+                           vehicle=c.vehicle)
+        try:
+            al = self._align(ref, win, acfg)
+        except Exception as exc:  # a bug or a degenerate window must not kill the service
+            self.counts["alignment_errors"] += 1
+            self.log.exception("alignment of bridge %s failed", ref.bridge_id)
+            return self._reject(p, f"alignment failed: {type(exc).__name__}: {exc}")
+        self.counts["alignments"] += 1
+        self.last_score = float(al.score)
+        self.last_method = al.method
+        if not al.ok:
+            return self._reject(p, f"alignment not convincing ({al.method}): {al.reason}")
+        if not (al.score >= c.min_score):
+            return self._reject(p, f"alignment score {al.score:.3f} below {c.min_score} ({al.method})")
+        if not (math.isfinite(al.entry_m) and math.isfinite(al.exit_m)
+                and win.x0_m <= al.entry_m < al.exit_m <= win.x_end_m):
+            return self._reject(p, f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window")
+        pass_id = str(uuid.uuid5(_PASS_NS, f"{c.vehicle_id}/{ref.bridge_id}/{p.first_stamp_ns}"))
+        offset = float(al.entry_m - pred)
+        out = []
+        for kind, x, lat, lon in (("entry", al.entry_m, ref.entry_lat, ref.entry_lon),
+                                  ("exit", al.exit_m, ref.exit_lat, ref.exit_lon)):
+            out.append(BridgeEvent(
+                bridge_id=ref.bridge_id, event=kind, stamp_ns=win.stamp_at(float(x)), odom_m=float(x),
+                latitude=lat, longitude=lon, score=float(al.score), method=al.method,
+                gps_offset_m=offset, vehicle_id=c.vehicle_id, speed_mps=win.speed_at(float(x)),
+                ends_source=ref.ends_source, pass_id=pass_id))
+        self.counts["passes_detected"] += 1
+        self.counts["events"] += 2
+        self.last_reason = "ok"
+        self.log.info("bridge %s: entry at %.3f m, exit at %.3f m (score %.2f, %s, GPS offset %+.2f m)",
+                      ref.bridge_id, al.entry_m, al.exit_m, al.score, al.method, offset)
+        return out
+
+    # -- diagnostics --------------------------------------------------------------------------
+    def diagnostics(self) -> dict:
+        """Counters for logs and the ROS /diagnostics topic (plain JSON-able values)."""
+        d: dict = {}
+        for name, q in self.pipe.axles.items():
+            c = q.counters
+            d[f"{name}_samples_in"] = c.samples_in
+            d[f"{name}_nonfinite_dropped"] = c.nonfinite_dropped
+            d[f"{name}_out_of_order_dropped"] = c.out_of_order_dropped
+            d[f"{name}_duplicate_dropped"] = c.duplicate_dropped
+            d[f"{name}_no_odometry_dropped"] = c.no_odometry_dropped
+            d[f"{name}_gaps"] = q.resampler.counters["gaps"]
+            d[f"{name}_longest_gap_s"] = q.resampler.counters["longest_gap_s"]
+            d[f"{name}_collapsed"] = q.resampler.counters["collapsed"]
+        oc = self.pipe.odometer.counters
+        d.update(odom_samples_in=oc.samples_in, odom_nonfinite_dropped=oc.nonfinite_dropped,
+                 odom_out_of_order_dropped=oc.out_of_order_dropped,
+                 odom_duplicate_dropped=oc.duplicate_dropped, odom_backwards_clamped=oc.backwards_clamped,
+                 odom_integrated_from_speed=oc.integrated_from_speed, odom_gaps=oc.gaps,
+                 odom_longest_gap_s=oc.longest_gap_s)
+        g = self.pipe.gps_counters
+        d.update(gps_samples_in=g.samples_in, gps_invalid=g.nonfinite_dropped,
+                 gps_out_of_order_dropped=g.out_of_order_dropped, gps_duplicate_dropped=g.duplicate_dropped,
+                 gps_dropouts=self.counts["gps_dropouts"], gps_no_fix=self.counts["gps_no_fix"])
+        d.update(rear_unpaired=self.pipe.joiner.rear_missing, front_unpaired=self.pipe.joiner.front_missing,
+                 standing_still_s=self._still_ns * 1e-9, buffer_samples=len(self.ring),
+                 buffer_capacity=self.ring.capacity, pending_samples=self.pipe.pending_samples +
+                 sum(len(s) for s in self._staged), references_loaded=len(self.references),
+                 passes_open=sum(p is not None for p in self._passes.values()),
+                 passes_opened=self.counts["passes_opened"], passes_detected=self.counts["passes_detected"],
+                 passes_rejected=self.counts["passes_rejected"], events=self.counts["events"],
+                 alignment_errors=self.counts["alignment_errors"], last_score=self.last_score,
+                 last_method=self.last_method, last_reason=self.last_reason,
+                 odometer_m=None if self.ring.k_next is None else (self.ring.k_next - 1) * self.config.step_m)
+        return d

@@ -1,0 +1,169 @@
+"""Odometer distance at arbitrary stamps (pipeline step 1).
+
+Wheel odometry (``/vehicle/odom``: pose.x = distance, twist.x = speed, typically 100 Hz) is
+interpolated linearly at every IMU / GPS stamp. When a message carries no finite distance, the
+distance is the speed integrated by the trapezoidal rule from the previous sample. Only stamps
+bracketed by two odometry samples are resolved; later stamps wait for the next odometry message,
+so the result never depends on how the input was chunked.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class OdomCounters:
+    samples_in: int = 0
+    nonfinite_dropped: int = 0
+    out_of_order_dropped: int = 0
+    duplicate_dropped: int = 0
+    backwards_clamped: int = 0
+    integrated_from_speed: int = 0
+    gaps: int = 0
+    longest_gap_s: float = 0.0
+
+
+@dataclass
+class Resolved:
+    """Distance and speed at the first ``n`` queried stamps (those bracketed by odometry)."""
+
+    n: int
+    distance_m: np.ndarray
+    speed_mps: np.ndarray
+    ok: np.ndarray          # False where the bracketing odometry gap exceeded ``max_gap_s`` or
+                            # the stamp precedes the first odometry sample
+
+
+def monotonic_keep(stamp_ns: np.ndarray, last_ns: int) -> tuple[np.ndarray, int, int]:
+    """Mask of samples whose stamp exceeds every earlier stamp (and ``last_ns``).
+
+    Returns (keep, n_duplicates, n_out_of_order). Chunk-invariant: the same samples are kept
+    whatever the chunking, because the running maximum carries over in ``last_ns``.
+    """
+    s = np.asarray(stamp_ns, dtype=np.int64)
+    if s.size == 0:
+        return np.zeros(0, bool), 0, 0
+    prev_max = np.maximum.accumulate(np.concatenate(([np.int64(last_ns)], s[:-1])))
+    keep = s > prev_max
+    dup = int(np.count_nonzero(s == prev_max))
+    return keep, dup, int(s.size - np.count_nonzero(keep) - dup)
+
+
+@dataclass
+class OdometerInterpolator:
+    """Streaming odometry buffer; ``resolve(stamps)`` interpolates distance and speed.
+
+    ``max_gap_s``: two odometry samples further apart than this do not bracket anything
+    (samples in between come back with ``ok=False``). ``keep_s``: odometry older than the
+    newest sample by more than this is discarded even if a consumer still lags (bounded memory).
+    """
+
+    max_gap_s: float = 0.5
+    keep_s: float = 120.0
+    counters: OdomCounters = field(default_factory=OdomCounters)
+
+    def __post_init__(self) -> None:
+        self._t = np.zeros(0, np.int64)
+        self._d = np.zeros(0)
+        self._v = np.zeros(0)
+        self._last_ns = np.iinfo(np.int64).min
+
+    @property
+    def last_stamp_ns(self) -> int | None:
+        return int(self._t[-1]) if self._t.size else None
+
+    def __len__(self) -> int:
+        return int(self._t.size)
+
+    def add(self, stamp_ns, distance_m, speed_mps) -> None:
+        t = np.atleast_1d(np.asarray(stamp_ns, dtype=np.int64))
+        d = np.atleast_1d(np.asarray(distance_m, dtype=float))
+        v = np.atleast_1d(np.asarray(speed_mps, dtype=float))
+        if not (t.shape == d.shape == v.shape):
+            raise ValueError(f"odometry arrays differ in length: stamp {t.shape}, distance {d.shape}, "
+                             f"speed {v.shape}")
+        c = self.counters
+        c.samples_in += int(t.size)
+        keep, dup, ooo = monotonic_keep(t, self._last_ns)
+        c.duplicate_dropped += dup
+        c.out_of_order_dropped += ooo
+        if t.size:
+            self._last_ns = max(self._last_ns, int(t.max()))
+        t, d, v = t[keep], d[keep], v[keep]
+        usable = np.isfinite(d) | np.isfinite(v)
+        c.nonfinite_dropped += int(np.count_nonzero(~usable))
+        t, d, v = t[usable], d[usable], v[usable]
+        if t.size == 0:
+            return
+        # Distance: given, or speed integrated from the previous sample (sequential, rare path).
+        missing = ~np.isfinite(d)
+        if missing.any():
+            c.integrated_from_speed += int(np.count_nonzero(missing))
+            prev_t = int(self._t[-1]) if self._t.size else None
+            prev_d = float(self._d[-1]) if self._d.size else 0.0
+            prev_v = float(self._v[-1]) if self._v.size else 0.0
+            for i in range(t.size):
+                vi = v[i] if np.isfinite(v[i]) else prev_v
+                if missing[i]:
+                    dt = 0.0 if prev_t is None else (int(t[i]) - prev_t) * 1e-9
+                    d[i] = prev_d + 0.5 * (vi + prev_v) * dt if prev_t is not None else 0.0
+                prev_t, prev_d, prev_v = int(t[i]), float(d[i]), float(vi)
+        # Speed missing: finite difference of distance (else 0).
+        badv = ~np.isfinite(v)
+        if badv.any():
+            v[badv] = 0.0
+        # An odometer never runs backwards: clamp to the running maximum.
+        start = self._d[-1] if self._d.size else -np.inf
+        dmax = np.maximum.accumulate(np.concatenate(([start], d)))[1:]
+        c.backwards_clamped += int(np.count_nonzero(dmax > d))
+        d = dmax
+        if self._t.size:
+            dt_s = np.diff(np.concatenate(([self._t[-1]], t))) * 1e-9
+        else:
+            dt_s = np.diff(t) * 1e-9
+        big = dt_s > self.max_gap_s
+        c.gaps += int(np.count_nonzero(big))
+        if big.any():
+            c.longest_gap_s = max(c.longest_gap_s, float(dt_s[big].max()))
+        self._t = np.concatenate((self._t, t))
+        self._d = np.concatenate((self._d, d))
+        self._v = np.concatenate((self._v, np.abs(v)))
+        # Bounded memory whatever the consumers do.
+        cut = np.searchsorted(self._t, self._t[-1] - int(self.keep_s * 1e9), side="left")
+        if cut > 1:
+            self.trim_before(int(self._t[cut - 1]))
+
+    def resolve(self, stamp_ns: np.ndarray) -> Resolved:
+        """Interpolate at the leading stamps that are <= the newest odometry stamp.
+
+        ``stamp_ns`` must be increasing. Stamps before the first odometry sample are resolved
+        with ``ok=False`` (they can never be bracketed).
+        """
+        s = np.asarray(stamp_ns, dtype=np.int64)
+        if self._t.size == 0:
+            return Resolved(0, np.zeros(0), np.zeros(0), np.zeros(0, bool))
+        n = int(np.searchsorted(s, self._t[-1], side="right"))
+        s = s[:n]
+        j = np.searchsorted(self._t, s, side="right")  # t[j-1] <= s < t[j]
+        before = j == 0
+        jj = np.clip(j, 1, self._t.size - 1) if self._t.size > 1 else np.zeros_like(j)
+        if self._t.size == 1:
+            exact = s == self._t[0]
+            return Resolved(n, np.full(n, self._d[0]), np.full(n, self._v[0]), exact)
+        t0, t1 = self._t[jj - 1], self._t[jj]
+        frac = np.clip((s - t0) / np.maximum(t1 - t0, 1).astype(float), 0.0, 1.0)
+        d = self._d[jj - 1] + frac * (self._d[jj] - self._d[jj - 1])
+        v = self._v[jj - 1] + frac * (self._v[jj] - self._v[jj - 1])
+        ok = (~before) & ((t1 - t0) * 1e-9 <= self.max_gap_s)
+        ok |= s == self._t[jj]  # exactly on a sample
+        return Resolved(n, d, v, ok)
+
+    def trim_before(self, stamp_ns: int) -> None:
+        """Drop odometry not needed to resolve stamps >= ``stamp_ns`` (keeps one sample before)."""
+        if self._t.size < 2:
+            return
+        i = int(np.searchsorted(self._t, stamp_ns, side="right")) - 1
+        if i > 0:
+            self._t, self._d, self._v = self._t[i:], self._d[i:], self._v[i:]

@@ -1,0 +1,209 @@
+"""Spatial synchronisation (pipeline step 2): one axle's samples onto a uniform distance grid.
+
+Each IMU sample carries the odometer distance of the FRONT axle at its stamp; the rear axle
+stream is fed ``distance - wheelbase_m`` so that its grid value at x is the rear axle's
+acceleration when the REAR axle was at x. The grid is global, ``x_k = k * step_m``, so
+output never depends on chunking.
+
+Three streaming stages, all chunk-invariant:
+
+1. *Collapse*: of consecutive samples whose distance falls in the same cell of width
+   ``merge_m`` (default step/4) only the first is kept. At normal speeds (> merge_m * fs,
+   2.5 m/s at 1 kHz) nothing is dropped; a vehicle standing still keeps one sample, so memory
+   stays bounded and no distance difference is ever zero.
+2. *Breaks*: a stamp gap larger than ``max_gap_s`` (IMU drop-out, NaN samples removed) splits
+   the stream into segments; grid points between two segments are NaN, never interpolated.
+3. *Resampling*: grid points inside interval [d_j, d_{j+1}) are the cubic Lagrange interpolant
+   through samples j-1..j+2 (local cubic, the paper's spline need at 20 m/s), falling back to
+   linear next to a break. Output for an interval is final once sample j+2 (or a break) is
+   known.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class GridChunk:
+    """Consecutive grid samples ``k0 .. k0+len-1`` (x = k * step_m)."""
+
+    k0: int
+    value: np.ndarray
+    stamp_ns: np.ndarray
+    speed_mps: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.value.size)
+
+
+def empty_chunk(k0: int = 0) -> GridChunk:
+    return GridChunk(k0, np.zeros(0), np.zeros(0, np.int64), np.zeros(0))
+
+
+def lagrange4(x: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Cubic through 4 points per row: xs, ys of shape (n, 4), x of shape (n,)."""
+    out = np.zeros(x.shape)
+    for i in range(4):
+        w = np.ones(x.shape)
+        for j in range(4):
+            if j != i:
+                w *= (x - xs[:, j]) / (xs[:, i] - xs[:, j])
+        out += w * ys[:, i]
+    return out
+
+
+@dataclass
+class AxleResampler:
+    """Streaming resampler of one axle onto the distance grid."""
+
+    step_m: float = 0.01
+    merge_m: float | None = None
+    max_gap_s: float = 0.005
+    counters: dict = field(default_factory=lambda: {"gaps": 0, "longest_gap_s": 0.0, "collapsed": 0})
+
+    def __post_init__(self) -> None:
+        if not (self.step_m > 0):
+            raise ValueError(f"step_m must be > 0, got {self.step_m!r}")
+        if self.merge_m is None:
+            self.merge_m = self.step_m / 4.0
+        self._last_t: int | None = None
+        self._last_cell = np.iinfo(np.int64).min
+        self._pending_break = True      # the very first sample starts a segment
+        # tail of closed (merged) samples: d, a, v, t, brk (break BEFORE the sample)
+        self._d = np.zeros(0)
+        self._a = np.zeros(0)
+        self._v = np.zeros(0)
+        self._t = np.zeros(0, np.int64)
+        self._b = np.zeros(0, bool)
+        self._next_k: int | None = None   # first grid index not yet emitted
+
+    # -- stage 1 and 2 ------------------------------------------------------------------------
+    def _collapse(self, t: np.ndarray, d: np.ndarray, a: np.ndarray, v: np.ndarray,
+                  ok: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Keep the first sample of each distance cell; flag breaks (gap or unusable sample)."""
+        empty = (np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, np.int64), np.zeros(0, bool))
+        n = t.size
+        if n == 0:
+            return empty
+        prev_t = np.concatenate(([self._last_t if self._last_t is not None else t[0]], t[:-1]))
+        gap_s = (t - prev_t) * 1e-9
+        brk = gap_s > self.max_gap_s
+        if brk.any():
+            self.counters["gaps"] += int(np.count_nonzero(brk))
+            self.counters["longest_gap_s"] = max(self.counters["longest_gap_s"], float(gap_s[brk].max()))
+        self._last_t = int(t[-1])
+        # a break before a usable sample: a stamp gap or an unusable sample since the last usable
+        ev = brk | ~ok
+        ev[0] |= self._pending_break
+        cum = np.cumsum(ev)
+        okidx = np.flatnonzero(ok)
+        if okidx.size == 0:
+            self._pending_break = True
+            return empty
+        prev = np.concatenate(([-1], okidx[:-1]))
+        cum_prev = np.where(prev >= 0, cum[np.maximum(prev, 0)], 0)
+        brk = (cum[okidx] - cum_prev) > 0
+        self._pending_break = bool(cum[-1] - cum[okidx[-1]] > 0)
+        t, d, a, v = t[okidx], d[okidx], a[okidx], v[okidx]
+        cell = np.floor(d / self.merge_m).astype(np.int64)
+        prev_cell = np.concatenate(([self._last_cell], cell[:-1]))
+        keep = (cell != prev_cell) | brk
+        self._last_cell = int(cell[-1])
+        self.counters["collapsed"] += int(keep.size - np.count_nonzero(keep))
+        return d[keep], a[keep], v[keep], t[keep], brk[keep]
+
+    # -- stage 3 ------------------------------------------------------------------------------
+    def feed(self, stamp_ns: np.ndarray, distance_m: np.ndarray, acc_mps2: np.ndarray,
+             speed_mps: np.ndarray, ok: np.ndarray | None = None, final: bool = False) -> GridChunk:
+        """Add time-ordered samples (distance non-decreasing); return newly final grid samples."""
+        t = np.asarray(stamp_ns, dtype=np.int64)
+        d = np.asarray(distance_m, dtype=float)
+        a = np.asarray(acc_mps2, dtype=float)
+        v = np.asarray(speed_mps, dtype=float)
+        ok = np.ones(t.size, bool) if ok is None else np.asarray(ok, bool)
+        nd, na, nv, nt, nb = self._collapse(t, d, a, v, ok)
+        D = np.concatenate((self._d, nd))
+        A = np.concatenate((self._a, na))
+        V = np.concatenate((self._v, nv))
+        T = np.concatenate((self._t, nt))
+        B = np.concatenate((self._b, nb))
+        return self._emit(D, A, V, T, B, final)
+
+    def flush(self) -> GridChunk:
+        z = np.zeros(0)
+        return self.feed(np.zeros(0, np.int64), z, z, z, np.zeros(0, bool), final=True)
+
+    def _emit(self, D, A, V, T, B, final: bool) -> GridChunk:
+        n = D.size
+        step = self.step_m
+        if n == 0:
+            self._d, self._a, self._v, self._t, self._b = D, A, V, T, B
+            return empty_chunk(self._next_k or 0)
+        if self._next_k is None:
+            k = int(np.ceil(D[0] / step))
+            while (k - 1) * step >= D[0]:
+                k -= 1
+            while k * step < D[0]:
+                k += 1
+            self._next_k = k
+        # intervals j (between j and j+1) that are final: need j+2 known, or a break at j+2
+        # (or final input). Interval j is "last emit-able" index m = n-3 normally.
+        if final:
+            jmax = n - 2
+        else:
+            jmax = n - 3
+            if n >= 2 and B[n - 1]:
+                jmax = n - 2  # a break after j+1 means j+2 is in another segment
+        if jmax < 0:
+            self._d, self._a, self._v, self._t, self._b = D, A, V, T, B
+            return empty_chunk(self._next_k)
+        # Grid points from next_k to the last one < D[jmax+1] (final: <= D[-1]).
+        x_hi = D[jmax + 1]
+        k_end = int(np.ceil(x_hi / step))  # exclusive: first k with k*step >= x_hi (exactly)
+        while k_end > -(2**62) and (k_end - 1) * step >= x_hi:
+            k_end -= 1
+        while k_end * step < x_hi:
+            k_end += 1
+        if final and k_end * step == x_hi:
+            k_end += 1
+        k0 = self._next_k
+        if k_end <= k0:
+            chunk = empty_chunk(k0)
+        else:
+            ks = np.arange(k0, k_end)
+            x = ks * step
+            j = np.searchsorted(D, x, side="right") - 1   # D[j] <= x < D[j+1]
+            j = np.clip(j, 0, max(n - 2, 0))
+            val = np.full(x.size, np.nan)
+            spd = np.full(x.size, np.nan)
+            stp = np.zeros(x.size, np.int64)
+            inside = x >= D[0]
+            if n >= 2:
+                j1 = np.minimum(j + 1, n - 1)
+                seg_ok = inside & ~B[j1]           # no break between j and j+1
+                # exactly on the last sample (final)
+                frac = np.clip((x - D[j]) / np.where(D[j1] > D[j], D[j1] - D[j], 1.0), 0, 1)
+                lin = A[j] + frac * (A[j1] - A[j])
+                jm, jp = j - 1, j + 2
+                cubic_ok = seg_ok & (jm >= 0) & (jp <= n - 1)
+                cubic_ok &= ~B[np.clip(j, 0, n - 1)] & ~B[np.clip(jp, 0, n - 1)]
+                val[seg_ok] = lin[seg_ok]
+                if cubic_ok.any():
+                    idx = np.flatnonzero(cubic_ok)
+                    cols = np.stack([j[idx] - 1, j[idx], j[idx] + 1, j[idx] + 2], axis=1)
+                    val[idx] = lagrange4(x[idx], D[cols], A[cols])
+                spd[seg_ok] = (V[j] + frac * (V[j1] - V[j]))[seg_ok]
+                stp = T[j] + np.round(frac * (T[j1] - T[j]).astype(float)).astype(np.int64)
+                stp[~seg_ok] = T[j][~seg_ok]
+            else:
+                on = np.abs(x - D[0]) < 1e-9
+                val[on], spd[on], stp[on] = A[0], V[0], T[0]
+            chunk = GridChunk(k0, val, stp, spd)
+            self._next_k = k_end
+        # keep the tail needed for later intervals: samples jmax .. n-1 plus one before
+        keep_from = max(0, jmax - 1)
+        self._d, self._a, self._v, self._t, self._b = (D[keep_from:], A[keep_from:], V[keep_from:],
+                                                       T[keep_from:], B[keep_from:])
+        return chunk
