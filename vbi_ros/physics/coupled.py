@@ -35,6 +35,7 @@ from vbi_ros.physics.vehicle import AXLE_DOFS, suspension_matrices, tyre_propert
 
 NEWMARK_BETA = 0.25
 NEWMARK_GAMMA = 0.5
+FLUSH = 1e-200  # modal amplitudes below this are set to zero (see _kernel)
 
 
 @dataclass
@@ -283,9 +284,17 @@ def _kernel(dyn, nm, Mv, Cs, Ks, Avinv, kt, ct, W, R, Rd, ab, idx, val,
                 o = off[bb]
                 for j in range(o, o + nb_dof[bb]):
                     an = a0 * (y[j] - eta[j]) - a2 * deta[j] - a3 * ddeta[j]
-                    deta[j] = a1 * (y[j] - eta[j]) - a4 * deta[j] - a5 * ddeta[j]
+                    vn = a1 * (y[j] - eta[j]) - a4 * deta[j] - a5 * ddeta[j]
+                    qn = y[j]
+                    # flush decayed (strongly damped) modes to zero before they turn subnormal,
+                    # which would slow the arithmetic ~100x; changes results by < 1e-200
+                    if abs(qn) < FLUSH and abs(vn) < FLUSH and abs(an) < FLUSH:
+                        qn = 0.0
+                        vn = 0.0
+                        an = 0.0
+                    eta[j] = qn
+                    deta[j] = vn
                     ddeta[j] = an
-                    eta[j] = y[j]
         _outputs(k, dyn, ab, idx, val, off, nb_dof, phi_pad, mid, started, kt, ct, W, R, Rd,
                  qv, vv, av, eta, deta, phin, out_q, out_v, out_a, out_u, out_p, out_mid)
         if rec:
