@@ -1,15 +1,16 @@
-"""Where sim_node's drive comes from: a scenario file (simulated now) or a recorded drive bag."""
+"""Where sim_node's drive comes from: a scenario file (simulated at start-up) or a recorded drive bag."""
 from __future__ import annotations
 
 import dataclasses
 import math
-import tempfile
 from pathlib import Path
 from typing import Any
 
-from vbi_ros.errors import ScenarioError, UserError
+import numpy as np
 
-from .playlist import Playlist, load_bag
+from vbi_ros.errors import UserError
+
+from .playlist import Playlist, TopicTrack, load_bag, merge_tracks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -22,64 +23,49 @@ class Overrides:
     gps_sigma_m: float = math.nan
     seed: int = -1
 
-    def as_dict(self) -> dict[str, Any]:
+    def any(self) -> bool:
+        return bool(self.nested())
+
+    def nested(self) -> dict[str, Any]:
+        """As nested scenario keys for :func:`vbi_ros.scenario.load_scenario` ``overrides``."""
+        imu: dict[str, Any] = {}
+        gps: dict[str, Any] = {}
         out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.name == "seed":
-                if v >= 0:
-                    out[f.name] = int(v)
-            elif not math.isnan(v):
-                out[f.name] = float(v)
+        if not math.isnan(self.noise_pct) and not math.isnan(self.noise_sigma_mps2):
+            raise UserError("give noise_pct or noise_sigma_mps2, not both")
+        if not math.isnan(self.noise_pct):
+            imu = {"noise_pct": float(self.noise_pct), "sigma_mps2": None}
+        if not math.isnan(self.noise_sigma_mps2):
+            imu = {"noise_pct": None, "sigma_mps2": float(self.noise_sigma_mps2)}
+        if not math.isnan(self.gps_offset_m):
+            gps["offset_m"] = float(self.gps_offset_m)
+        if not math.isnan(self.gps_sigma_m):
+            gps["sigma_m"] = float(self.gps_sigma_m)
+        if imu or gps:
+            out["sensors"] = {k: v for k, v in (("imu", imu), ("gps", gps)) if v}
+        if self.seed >= 0:
+            out["seed"] = int(self.seed)
         return out
 
 
-def _replace_path(obj: Any, dotted: str, value: Any) -> Any:
-    """``dataclasses.replace`` along a dotted attribute path of nested (frozen) dataclasses."""
-    head, _, rest = dotted.partition(".")
-    if not hasattr(obj, head):
-        raise AttributeError(dotted)
-    if rest:
-        return dataclasses.replace(obj, **{head: _replace_path(getattr(obj, head), rest, value)})
-    return dataclasses.replace(obj, **{head: value})
-
-
-# candidate attribute paths of each override in the scenario object, first match wins
-_OVERRIDE_PATHS = {
-    "noise_pct": ("sensors.noise_pct", "sensors.imu.noise_pct", "noise_pct"),
-    "noise_sigma_mps2": ("sensors.noise_sigma_mps2", "sensors.imu.sigma_mps2", "sensors.imu_sigma_mps2",
-                         "noise_sigma_mps2"),
-    "gps_offset_m": ("sensors.gps_offset_m", "sensors.gps.offset_m", "gps_offset_m"),
-    "gps_sigma_m": ("sensors.gps_sigma_m", "sensors.gps.sigma_m", "gps_sigma_m"),
-    "seed": ("seed", "sensors.seed"),
-}
-
-
-def apply_overrides(scenario: Any, overrides: Overrides) -> Any:
-    """The scenario with the overrides applied; an override the scenario has no field for is an error."""
-    for name, value in overrides.as_dict().items():
-        for path in _OVERRIDE_PATHS[name]:
-            try:
-                scenario = _replace_path(scenario, path, value)
-                break
-            except (AttributeError, TypeError):
-                continue
-        else:
-            raise ScenarioError(f"override {name}: the scenario has no such field")
-    return scenario
-
-
-def simulate_to_bag(scenario_path: str | Path, overrides: Overrides, out_dir: Path) -> tuple[Path, Any]:
-    """Simulate a scenario file (issue 2 API) and write its drive bag; returns (bag path, drive)."""
-    from vbi_ros.bag.writer import write_drive_bag
+def simulate_drive(scenario_path: str | Path, overrides: Overrides):
+    """The issue-2 simulator on a scenario file with the overrides applied."""
     from vbi_ros.scenario import load_scenario
     from vbi_ros.simulate import simulate
 
-    scenario = apply_overrides(load_scenario(scenario_path), overrides)
-    drive = simulate(scenario)
-    bag = out_dir / "drive"
-    write_drive_bag(drive, bag)
-    return bag, drive
+    return simulate(load_scenario(scenario_path, overrides=overrides.nested()))
+
+
+def playlist_from_drive(drive) -> Playlist:
+    """Serialize a ``Drive`` with the bag writer's numpy CDR encoder (no bag file needed)."""
+    from vbi_ros.bag.writer import CONTRACT_TOPICS, encode_drive
+
+    tracks = []
+    for topic, (stamps, rows) in encode_drive(drive).items():
+        rows = np.ascontiguousarray(rows)
+        tracks.append(TopicTrack(topic, CONTRACT_TOPICS[topic], np.asarray(stamps, np.int64),
+                                 [r.tobytes() for r in rows]))
+    return merge_tracks(tracks)
 
 
 def load_source(scenario: str, bag: str, overrides: Overrides, save_bag: str = "") -> Playlist:
@@ -87,20 +73,13 @@ def load_source(scenario: str, bag: str, overrides: Overrides, save_bag: str = "
     if bag and scenario:
         raise UserError("give either the 'scenario' or the 'bag' parameter, not both")
     if bag:
-        if overrides.as_dict():
+        if overrides.any():
             raise UserError("noise/GPS/seed overrides need a scenario; a bag is played as recorded")
         return load_bag(bag)
     if not scenario:
         raise UserError("sim_node needs a 'scenario' (YAML) or a 'bag' parameter")
+    drive = simulate_drive(scenario, overrides)
     if save_bag:
-        out = Path(save_bag)
-        out.parent.mkdir(parents=True, exist_ok=True)
         from vbi_ros.bag.writer import write_drive_bag
-        from vbi_ros.scenario import load_scenario
-        from vbi_ros.simulate import simulate
-        drive = simulate(apply_overrides(load_scenario(scenario), overrides))
-        write_drive_bag(drive, out)
-        return load_bag(out)
-    with tempfile.TemporaryDirectory(prefix="vbi_sim_") as tmp:
-        path, _ = simulate_to_bag(scenario, overrides, Path(tmp))
-        return load_bag(path)
+        write_drive_bag(drive, Path(save_bag), compression="zstd")
+    return playlist_from_drive(drive)

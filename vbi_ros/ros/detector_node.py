@@ -235,9 +235,12 @@ class DetectorNode(Node):
                 mon.account(dec.stamp_ns, dec.values["distance_m"], distance_m=dec.values["distance_m"])
                 events += self.detector.feed_odom(dec.stamp_ns, dec.values["distance_m"], dec.values["speed_mps"])
             else:
-                mon.account(dec.stamp_ns, dec.values["latitude_deg"])
-                events += self.detector.feed_gps(dec.stamp_ns, dec.values["latitude_deg"],
-                                                 dec.values["longitude_deg"])
+                lat, lon = dec.values["latitude_deg"], dec.values["longitude_deg"]
+                nofix = np.asarray(dec.values["status"]) < 0      # NavSatStatus.STATUS_NO_FIX
+                if nofix.any():
+                    lat, lon = np.where(nofix, np.nan, lat), np.where(nofix, np.nan, lon)
+                mon.account(dec.stamp_ns, lat)
+                events += self.detector.feed_gps(dec.stamp_ns, lat, lon)
             self.newest_stamp_ns = max(self.newest_stamp_ns, int(dec.stamp_ns.max()))
         for event in events:
             self._publish_event(event, arrival)

@@ -1,0 +1,25 @@
+# detector_node parameters (the single source; config/detector.yaml links here).
+#   detector_node --ros-args --params-file config/detector.yaml -p 'references:=["bags/references"]'
+# The key matches the node in any namespace (-r __ns:=/bus042). Floats must be written as floats.
+/**/detector_node:
+  ros__parameters:
+    # references: ["bags/references"]   # reference files or directories (a library); set per deployment
+    # --- detection core (vbi_ros.detector.config.DetectorConfig); the paper's vehicle (Table I) ---
+    vehicle_id: vehicle
+    wheelbase_m: 3.75          # d1 + d2 = 1.875 + 1.875 m
+    step_m: 0.01               # distance grid, m
+    search_m: 30.0             # look for a referenced bridge when GPS is within this, m
+    context_m: 20.0            # extra window on both sides for the road fingerprint, m
+    min_score: 0.5             # no event below this alignment score
+    align_method: auto
+    # --- live plumbing ---
+    imu_queue_depth: 1000      # 1 s at 1 kHz (depth 5 loses bursts)
+    odom_queue_depth: 200
+    gps_queue_depth: 50
+    events_depth: 100          # bridge_events kept for late subscribers (transient local)
+    process_period_s: 0.02     # decode + detect period
+    diagnostics_period_s: 1.0
+    flush_after_silence_s: 3.0 # no input this long = end of drive: flush the core
+    break_backjump_s: 0.5      # stamps going back more than this: drop the pass, restart
+    break_gap_s: 2.0           # a hole in the stamps longer than this: drop the pass, restart
+    break_odom_drop_m: 1.0     # odometer going back more than this: drop the pass, restart
