@@ -117,22 +117,22 @@ def _check_inputs(vehicle, bridges, x_front_m, road_front_m, road_rear_m, dt_s):
     return bridges, arrays["x_front_m"], arrays["road_front_m"], arrays["road_rear_m"]
 
 
-def _axle_geometry(models: Sequence[BeamModel], x_axle: np.ndarray):
-    """Bridge index (n, 2), shape-function indices (n, 2, 4) and values (n, 2, 4) of each axle."""
-    n = x_axle.shape[0]
-    ab = -np.ones((n, 2), dtype=np.int64)
-    idx = -np.ones((n, 2, 4), dtype=np.int64)
-    val = np.zeros((n, 2, 4))
+def _axle_bridge_index(models: Sequence[BeamModel], x_axle: np.ndarray) -> np.ndarray:
+    """Index of the bridge under each axle (n, 2), -1 if none (start <= x <= end)."""
+    ab = -np.ones(x_axle.shape, dtype=np.int64)
     for j, m in enumerate(models):
         x_local = x_axle - m.params.start_chainage_m
-        on = (x_local >= 0.0) & (x_local <= m.span_m) & (ab < 0)
-        if not on.any():
-            continue
-        ab[on] = j
-        ii, vv = shape_vectors(m, x_local[on])
-        idx[on] = ii
-        val[on] = vv
-    return ab, idx, val
+        ab[(x_local >= 0.0) & (x_local <= m.span_m) & (ab < 0)] = j
+    return ab
+
+
+def _axle_shape(models: Sequence[BeamModel], ab: np.ndarray, x_axle: np.ndarray, k: int, i: int):
+    """Shape-function (idx, val) of axle i at step k (free DOFs of its bridge), or None off bridges."""
+    b = ab[k, i]
+    if b < 0:
+        return None
+    idx, val = shape_vectors(models[b], np.array([x_axle[k, i] - models[b].params.start_chainage_m]))
+    return idx[0], val[0]
 
 
 def _road_velocity(road: np.ndarray, dt_s: float, needed: bool) -> np.ndarray:
@@ -146,7 +146,33 @@ def _road_velocity(road: np.ndarray, dt_s: float, needed: bool) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 @njit(cache=True)
-def _kernel(dyn, nm, Mv, Cs, Ks, Avinv, kt, ct, W, R, Rd, ab, idx, val,
+def _modal_shape(out, x_local, le, ne, g2f, phi, nb):
+    """out[:nb] = Phi^T N(x_local): the Hermite shape vector (beam.shape_vectors) in modal coordinates."""
+    for j in range(out.shape[0]):
+        out[j] = 0.0
+    e = np.floor(x_local / le)
+    if e < 0.0:
+        e = 0.0
+    if e > ne - 1:
+        e = ne - 1.0
+    xi = x_local / le - e
+    if xi < 0.0:
+        xi = 0.0
+    if xi > 1.0:
+        xi = 1.0
+    ie = int(e)
+    n4 = (1.0 - 3.0 * xi**2 + 2.0 * xi**3, le * (xi - 2.0 * xi**2 + xi**3),
+          3.0 * xi**2 - 2.0 * xi**3, le * (xi**3 - xi**2))
+    for m in range(4):
+        d = g2f[2 * ie + m]
+        if d >= 0:
+            c = n4[m]
+            for j in range(nb):
+                out[j] += c * phi[d, j]
+
+
+@njit(cache=True)
+def _kernel(dyn, nm, Mv, Cs, Ks, Avinv, kt, ct, W, R, Rd, ab, x_axle, bstart, ble, bne, g2f,
             off, nb_dof, phi_pad, om2, cm, dinv, mid, started,
             qv, vv, av, eta, deta, ddeta,
             out_q, out_v, out_a, out_u, out_p, out_mid, rec, out_eta, out_deta, out_ddeta):
@@ -171,7 +197,7 @@ def _kernel(dyn, nm, Mv, Cs, Ks, Avinv, kt, ct, W, R, Rd, ab, idx, val,
         s[i] = kt[i] + a1 * ct[i]
 
     # outputs at step 0
-    _outputs(0, dyn, ab, idx, val, off, nb_dof, phi_pad, mid, started, kt, ct, W, R, Rd,
+    _outputs(0, dyn, ab, x_axle, bstart, ble, bne, g2f, off, nb_dof, phi_pad, mid, started, kt, ct, W, R, Rd,
              qv, vv, av, eta, deta, phin, out_q, out_v, out_a, out_u, out_p, out_mid)
     if rec:
         out_eta[0, :] = eta
@@ -182,17 +208,9 @@ def _kernel(dyn, nm, Mv, Cs, Ks, Avinv, kt, ct, W, R, Rd, ab, idx, val,
         # shape vectors in modal coordinates, phin_i = Phi_b^T N_i(x_i(t_{k}))
         for i in range(2):
             b = ab[k, i]
-            for j in range(nmax):
-                phin[i, j] = 0.0
             if b >= 0:
                 started[b] = True
-                nb = nb_dof[b]
-                for m in range(4):
-                    d = idx[k, i, m]
-                    if d >= 0:
-                        c = val[k, i, m]
-                        for j in range(nb):
-                            phin[i, j] += c * phi_pad[b, d, j]
+                _modal_shape(phin[i], x_axle[k, i] - bstart[b], ble[b], bne[b], g2f[b], phi_pad[b], nb_dof[b])
         # right-hand side r = F + M(a0 q + a2 v + a3 a) + C(a1 q + a4 v + a5 a)
         for j in range(n_tot):
             weta[j] = a1 * eta[j] + a4 * deta[j] + a5 * ddeta[j]
@@ -295,7 +313,7 @@ def _kernel(dyn, nm, Mv, Cs, Ks, Avinv, kt, ct, W, R, Rd, ab, idx, val,
                     eta[j] = qn
                     deta[j] = vn
                     ddeta[j] = an
-        _outputs(k, dyn, ab, idx, val, off, nb_dof, phi_pad, mid, started, kt, ct, W, R, Rd,
+        _outputs(k, dyn, ab, x_axle, bstart, ble, bne, g2f, off, nb_dof, phi_pad, mid, started, kt, ct, W, R, Rd,
                  qv, vv, av, eta, deta, phin, out_q, out_v, out_a, out_u, out_p, out_mid)
         if rec:
             out_eta[k, :] = eta
@@ -304,11 +322,10 @@ def _kernel(dyn, nm, Mv, Cs, Ks, Avinv, kt, ct, W, R, Rd, ab, idx, val,
 
 
 @njit(cache=True)
-def _outputs(k, dyn, ab, idx, val, off, nb_dof, phi_pad, mid, started, kt, ct, W, R, Rd,
+def _outputs(k, dyn, ab, x_axle, bstart, ble, bne, g2f, off, nb_dof, phi_pad, mid, started, kt, ct, W, R, Rd,
              qv, vv, av, eta, deta, phin, out_q, out_v, out_a, out_u, out_p, out_mid):
     """Write step k's outputs; ``phin`` must hold Phi^T N_i at step k (recomputed here at k = 0)."""
     n_br = off.shape[0]
-    nmax = phi_pad.shape[2]
     for p in range(4):
         out_q[k, p] = qv[p]
         out_v[k, p] = vv[p]
@@ -327,13 +344,7 @@ def _outputs(k, dyn, ab, idx, val, off, nb_dof, phi_pad, mid, started, kt, ct, W
             out_p[k, i] = np.nan
             continue
         if k == 0:
-            for j in range(nmax):
-                phin[i, j] = 0.0
-            for m in range(4):
-                d = idx[k, i, m]
-                if d >= 0:
-                    for j in range(nb_dof[b]):
-                        phin[i, j] += val[k, i, m] * phi_pad[b, d, j]
+            _modal_shape(phin[i], x_axle[k, i] - bstart[b], ble[b], bne[b], g2f[b], phi_pad[b], nb_dof[b])
         o = off[b]
         yb = 0.0
         dyb = 0.0
@@ -432,16 +443,23 @@ def simulate_coupled(vehicle: VehicleParams, bridges: Sequence[BridgeParams], x_
     nm = newmark_constants(dt_s)
     dinv = 1.0 / (om2 + nm[0] + nm[1] * cm)
     Avinv = np.linalg.inv(Ks + nm[0] * Mv + nm[1] * Cs)
-    ab, idx, val = _axle_geometry(models, x_axle)
+    ab = _axle_bridge_index(models, x_axle)
+    bstart = np.array([m.params.start_chainage_m for m in models], dtype=float)
+    ble = np.array([m.element_length_m for m in models], dtype=float)
+    bne = np.array([m.params.n_elements for m in models], dtype=np.int64)
+    g2f = -np.ones((max(n_br, 1), 2 * (int(bne.max()) if n_br else 0) + 2), dtype=np.int64)
+    for j, m in enumerate(models):
+        g2f[j, :m.global_to_free.size] = m.global_to_free
 
     phin0 = np.zeros((2, n_tot))
     for i in range(2):
-        b = ab[0, i]
-        if b >= 0:
+        sv = _axle_shape(models, ab, x_axle, 0, i)
+        if sv is not None:
+            b = ab[0, i]
             v = np.zeros(nb_dof[b])
             for m in range(4):
-                if idx[0, i, m] >= 0:
-                    v += val[0, i, m] * phis[b][idx[0, i, m]]
+                if sv[0][m] >= 0:
+                    v += sv[1][m] * phis[b][sv[0][m]]
             phin0[i, off[b]:off[b] + nb_dof[b]] = v
     qv, av, eta, ddeta = _initial_state(dyn, Mv, Cs, Ks, kt, ct, W, R[0], Rd[0], ab[0], phin0, off, om2, cm, n_tot)
     if not dyn:
@@ -463,7 +481,7 @@ def simulate_coupled(vehicle: VehicleParams, bridges: Sequence[BridgeParams], x_
     out_eta = np.zeros((rows, n_tot))
     out_deta = np.zeros((rows, n_tot))
     out_ddeta = np.zeros((rows, n_tot))
-    _kernel(dyn, nm, Mv, Cs, Ks, Avinv, kt, ct, W, R, Rd, ab, idx, val, off, nb_dof, phi_pad, om2, cm,
+    _kernel(dyn, nm, Mv, Cs, Ks, Avinv, kt, ct, W, R, Rd, ab, x_axle, bstart, ble, bne, g2f, off, nb_dof, phi_pad, om2, cm,
             dinv, mid, started, qv.copy(), vv, av.copy(), eta.copy(), deta, ddeta.copy(),
             out_q, out_v, out_a, out_u, out_p, out_mid, bool(record_bridge_states), out_eta, out_deta, out_ddeta)
     states = None
@@ -513,7 +531,7 @@ def simulate_coupled_dense(vehicle: VehicleParams, bridges: Sequence[BridgeParam
         s = slice(offs[j], offs[j + 1])
         M0[s, s], C0[s, s], K0[s, s] = m.M, m.C, m.K
         mids.append((s, midspan_shape_vector(m)))
-    ab, idx, val = _axle_geometry(models, x_axle)
+    ab = _axle_bridge_index(models, x_axle)
 
     def system(k):
         K, C = K0.copy(), C0.copy()
@@ -524,10 +542,11 @@ def simulate_coupled_dense(vehicle: VehicleParams, bridges: Sequence[BridgeParam
             if dyn:
                 g[AXLE_DOFS[i]] = 1.0
             b = ab[k, i]
-            if b >= 0:
+            sv = _axle_shape(models, ab, x_axle, k, i)
+            if sv is not None:
                 for mm in range(4):
-                    if idx[k, i, mm] >= 0:
-                        g[offs[b] + idx[k, i, mm]] -= val[k, i, mm]
+                    if sv[0][mm] >= 0:
+                        g[offs[b] + sv[0][mm]] -= sv[1][mm]
                 F[offs[b]:offs[b + 1]] += g[offs[b]:offs[b + 1]] * W[i]
             if dyn:
                 K += kt[i] * np.outer(g, g)
