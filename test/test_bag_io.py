@@ -228,6 +228,24 @@ def test_rosbags_anyreader_reads_our_bag(bag, drive):
     assert (truth.header.frame_id, truth.child_frame_id) == ("map", "front_axle")
 
 
+@pytest.mark.parametrize("compression", [None, "zstd"])
+def test_bulk_writer_equals_rosbags_per_message_writer(tmp_path, compression):
+    """Our chunk-at-once MCAP storage writes exactly the bytes of rosbags' own write loop."""
+    from vbi_ros.bag.writer import encode_drive
+
+    drive = make_drive(duration_s=7.0, seed=2)  # > 4 MiB: several chunks
+    topics = {t: (CONTRACT_TOPICS[t], s, rows) for t, (s, rows) in encode_drive(drive).items()}
+    out = {}
+    for bulk in (True, False):
+        path = tmp_path / str(bulk) / "bag"
+        write_encoded_bag(path, topics, compression=compression, bulk=bulk,
+                          custom_data={"k": "v"})
+        out[bulk] = ((path / "bag.mcap").read_bytes(), (path / "metadata.yaml").read_text())
+    assert out[True][0] == out[False][0]
+    assert out[True][1] == out[False][1]
+    assert len(bag_info(tmp_path / "True" / "bag").compression) == 1
+
+
 def test_metadata_compression_and_custom_data(bag, plain_bag, drive):
     from mcap.reader import make_reader
 

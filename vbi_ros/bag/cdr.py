@@ -21,6 +21,7 @@ Layouts (offsets in bytes from the start of the serialised message):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -188,11 +189,21 @@ def _serialize(msg, msgtype: str) -> bytes:
     return bytes(get_typestore().serialize_cdr(msg, msgtype))
 
 
+@lru_cache(maxsize=64)
+def _template(kind: str, frame_id: str, child_or_variance) -> bytes:
+    """A serialised message with zero stamp and values (the patching template), cached."""
+    if kind == IMU:
+        return _serialize(imu_message(0, frame_id, acc_variance=child_or_variance), IMU)
+    if kind == ODOMETRY:
+        return _serialize(odometry_message(0, frame_id, child_or_variance), ODOMETRY)
+    return _serialize(navsatfix_message(0, frame_id, sigma_m=child_or_variance), NAVSATFIX)
+
+
 def encode_imu(stamp_ns: np.ndarray, acc_z: np.ndarray, frame_id: str, acc_variance: float,
                acc_x: np.ndarray | None = None, acc_y: np.ndarray | None = None) -> np.ndarray:
     """Serialised Imu messages, one row each, byte-identical to rosbags' ``serialize_cdr``."""
     layout = imu_layout(len(frame_id.encode()))
-    template = _serialize(imu_message(0, frame_id, acc_variance=acc_variance), IMU)
+    template = _template(IMU, frame_id, float(acc_variance))
     sec, nsec = split_stamp(stamp_ns)
     cols = {"sec": sec, "nanosec": nsec, "acc_z": np.asarray(acc_z, dtype=float)}
     if acc_x is not None:
@@ -206,7 +217,7 @@ def encode_odometry(stamp_ns: np.ndarray, x_m: np.ndarray, speed_mps: np.ndarray
                     child_frame_id: str) -> np.ndarray:
     """Serialised Odometry messages (pose.position.x, twist.linear.x), one row each."""
     layout = odometry_layout(len(frame_id.encode()), len(child_frame_id.encode()))
-    template = _serialize(odometry_message(0, frame_id, child_frame_id), ODOMETRY)
+    template = _template(ODOMETRY, frame_id, child_frame_id)
     sec, nsec = split_stamp(stamp_ns)
     return patch_template(template, layout, {"sec": sec, "nanosec": nsec, "pos_x": x_m,
                                              "twist_x": speed_mps})
@@ -216,7 +227,7 @@ def encode_navsatfix(stamp_ns: np.ndarray, lat_deg: np.ndarray, lon_deg: np.ndar
                      alt_m: np.ndarray, frame_id: str, sigma_m: float) -> np.ndarray:
     """Serialised NavSatFix messages, one row each."""
     layout = navsatfix_layout(len(frame_id.encode()))
-    template = _serialize(navsatfix_message(0, frame_id, sigma_m=sigma_m), NAVSATFIX)
+    template = _template(NAVSATFIX, frame_id, float(sigma_m))
     sec, nsec = split_stamp(stamp_ns)
     return patch_template(template, layout, {"sec": sec, "nanosec": nsec, "lat": lat_deg,
                                              "lon": lon_deg, "alt": alt_m})
