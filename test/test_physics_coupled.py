@@ -10,7 +10,7 @@ import pytest
 from vbi_ros.errors import ScenarioError
 from vbi_ros.params import BridgeParams, VehicleParams
 from vbi_ros.physics import analytical
-from vbi_ros.physics.beam import assemble_beam, shape_vector_dense
+from vbi_ros.physics.beam import assemble_beam, midspan_shape_vector, shape_vector_dense
 from vbi_ros.physics.coupled import simulate_coupled, simulate_coupled_dense
 from vbi_ros.physics.vehicle import suspension_matrices, tyre_properties
 
@@ -124,6 +124,8 @@ def test_undamped_coupled_energy_conserved():
     rf[0] = rr[0] = 0.0  # static on a flat road at t = 0, then a step of the wheel heights
     res = simulate_coupled(v, [B], x, rf, rr, dt, record_bridge_states=True)
     E = _full_energy(res, v, B, x0, (rf[1], rr[1]))[1:]
+    np.testing.assert_allclose(res.bridge_states[0][0] @ midspan_shape_vector(assemble_beam(B)),
+                               res.bridge_midspan_disp_m[:, 0], rtol=1e-9, atol=1e-15)
     swing = np.ptp(res.bridge_midspan_disp_m[1:, 0])
     assert swing > 1e-4  # the bridge does vibrate
     e_scale = np.max(np.abs(0.5 * np.einsum("ki,ij,kj->k", res.vehicle_vel, suspension_matrices(v)[0], res.vehicle_vel)))
