@@ -115,7 +115,8 @@ class Detector:
     """Streaming detector; see the module docstring. API as in DESIGN.md."""
 
     def __init__(self, references: list[ReferenceSignature], config: DetectorConfig | None = None,
-                 logger=None) -> None:
+                 logger=None, align=None) -> None:
+        """``align``: an ``align_window``-compatible callable (default: vbi_ros.dsp.align)."""
         self.config = config = config or DetectorConfig()
         config.validate()
         self.log = logger if logger is not None else logging.getLogger("vbi_ros.detector")
@@ -138,7 +139,7 @@ class Detector:
         self._fixes: collections.deque = collections.deque()
         self._passes: dict[str, _Pass | None] = {r.bridge_id: None for r in refs}
         self._armed: dict[str, bool] = {r.bridge_id: True for r in refs}
-        self._align = _align_function()
+        self._align = align if align is not None else _align_function()
         self._in_dropout = False
         self._flushed = False
         self.counts = collections.Counter()

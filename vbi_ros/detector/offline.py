@@ -244,8 +244,14 @@ class GriddedPass:
 
 def gridded_pass(path, config: DetectorConfig | None = None) -> GriddedPass:
     """Synchronise a whole bag onto the distance grid (pipeline steps 1-3, no detection)."""
-    config = config or DetectorConfig()
     check_topics(path)
+    return gridded_batches(iter_bag(path), config, where=str(path))
+
+
+def gridded_batches(batches: Iterable, config: DetectorConfig | None = None,
+                    where: str = "input") -> GriddedPass:
+    """Synchronise batches (DESIGN.md Batch contract) of a whole pass onto the distance grid."""
+    config = config or DetectorConfig()
     pipe = SpatialPipeline(step_m=config.step_m, wheelbase_m=config.wheelbase_m,
                            gravity_mps2=config.gravity_mps2, max_imu_gap_s=config.max_imu_gap_s,
                            max_odom_gap_s=config.max_odom_gap_s)
@@ -253,7 +259,7 @@ def gridded_pass(path, config: DetectorConfig | None = None) -> GriddedPass:
     gps: list[tuple] = []
     first_front: list[np.ndarray] = []
     n_front = 0
-    for b in iter_bag(path):
+    for b in batches:
         if b.topic in (TOPIC_FRONT, TOPIC_REAR):
             axle = "front" if b.topic == TOPIC_FRONT else "rear"
             pipe.add_imu(axle, b.stamp_ns, b.values["acc_z_mps2"])
@@ -279,7 +285,7 @@ def gridded_pass(path, config: DetectorConfig | None = None) -> GriddedPass:
     gps.append(pipe.take_gps())
     j = JoinedChunk.concat(chunks)
     if len(j) < 2:
-        raise BagError(f"{path}: no usable IMU + odometry data (nothing on the distance grid)")
+        raise BagError(f"{where}: no usable IMU + odometry data (nothing on the distance grid)")
     grid = DistanceWindow(j.k0 * config.step_m, config.step_m, j.front_mps2, j.rear_mps2, j.speed_mps,
                           j.stamp_ns)
     g = [np.concatenate([x[i] for x in gps]) for i in range(4)]

@@ -1,0 +1,428 @@
+"""Streaming detector: known-offset synthetic drives, chunk invariance, bad input, shared drives."""
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from vbi_ros.detector.config import DetectorConfig
+from vbi_ros.detector.core import Detector, placeholder_align
+from vbi_ros.detector.events import BridgeEvent
+from vbi_ros.detector.offline import (_Batch, detect_bag, detect_batches, gridded_batches,
+                                      gridded_pass, iter_bag, TOPIC_FRONT, TOPIC_GPS, TOPIC_ODOM,
+                                      TOPIC_REAR)
+from vbi_ros.detector.reference import make_reference
+from vbi_ros.geo import chainage_to_latlon
+
+G = 9.81
+LAT0, LON0 = 36.08, 140.11
+
+
+# ---------------------------------------------------------------------------------------------
+# synthetic drive: a spatial road pattern both axles see, a bridge pattern only in D
+# ---------------------------------------------------------------------------------------------
+def road_acc(x):
+    """Road-induced axle acceleration as a fixed function of position (same for both axles)."""
+    rng = np.random.default_rng(7)
+    k = rng.uniform(0.05, 2.0, 40)
+    ph = rng.uniform(0, 2 * np.pi, 40)
+    a = 0.02 / np.sqrt(k)
+    return (a[None, :] * np.sin(2 * np.pi * k[None, :] * np.asarray(x)[:, None] + ph[None, :])).sum(1)
+
+
+def bridge_acc(x, entry, span, axle):
+    """A spatial bridge signature (front and rear differ, so D shows it)."""
+    x = np.asarray(x)
+    out = np.zeros_like(x, dtype=float)
+    for end, sgn in ((entry, 1.0), (entry + span, -1.0)):
+        s = x - end
+        on = s >= 0
+        out[on] += sgn * 0.08 * np.exp(-s[on] / 2.0) * np.sin(2 * np.pi * s[on] / 0.9)
+    on = (x > entry) & (x < entry + span)
+    out[on] += 0.03 * np.sin(np.pi * (x[on] - entry) / span) * np.sin(2 * np.pi * x[on] / 2.3)
+    return out if axle == "front" else 0.3 * out
+
+
+@dataclass
+class Synth:
+    batches: list
+    t_ns: np.ndarray          # 1 kHz sample stamps
+    chainage_m: np.ndarray    # true front-axle chainage at t_ns
+    entry_c: float
+    exit_c: float
+    odom_offset_m: float      # odometer = chainage - start chainage + offset
+
+    def x_true(self, stamp_ns: int) -> float:
+        return float(np.interp(stamp_ns, self.t_ns, self.chainage_m))
+
+
+def make_drive(speed_mps=10.0, gps_offset_m=0.0, start_c=950.0, end_c=1090.0, entry_c=1000.0,
+               span_m=30.0, seed=1, sigma=1e-3, stop_at_c=None, stop_s=0.0, odom_offset_m=0.0,
+               wheelbase_m=3.75, t0_ns=1_767_225_600_000_000_000) -> Synth:
+    fs = 1000.0
+    rng = np.random.default_rng(seed)
+    # speed profile: constant, optionally a stop (decelerate 1 m/s^2, stand, accelerate)
+    dt = 1.0 / fs
+    t, c, v = [0.0], [start_c], [speed_mps]
+    state, stood = "run", 0.0
+    while c[-1] < end_c:
+        vi = v[-1]
+        if stop_at_c is not None and state == "run" and c[-1] >= stop_at_c - vi * vi / 2.0:
+            state = "brake"
+        if state == "brake":
+            vi = max(0.0, vi - 1.0 * dt)
+            if vi == 0.0:
+                state = "stand"
+        elif state == "stand":
+            stood += dt
+            if stood >= stop_s:
+                state = "go"
+        elif state == "go":
+            vi = min(speed_mps, vi + 1.0 * dt)
+            if vi >= speed_mps:
+                state = "done"
+        t.append(t[-1] + dt)
+        c.append(c[-1] + 0.5 * (vi + v[-1]) * dt)
+        v.append(vi)
+    t, c, v = np.array(t), np.array(c), np.array(v)
+    t_ns = t0_ns + np.round(t * 1e9).astype(np.int64)
+    front = road_acc(c) + bridge_acc(c, entry_c, span_m, "front") + rng.normal(0, sigma, c.size)
+    rear = (road_acc(c - wheelbase_m) + bridge_acc(c - wheelbase_m, entry_c, span_m, "rear")
+            + rng.normal(0, sigma, c.size))
+    odo = slice(None, None, 10)
+    gps = slice(None, None, 100)
+    lat, lon = chainage_to_latlon(c[gps] + gps_offset_m + rng.normal(0, 0.3, c[gps].size), LAT0, LON0)
+    batches = []
+    # one-second slices, all topics, time-ordered like a bag reader
+    for i0 in range(0, c.size, 1000):
+        sl = slice(i0, min(i0 + 1000, c.size))
+        idx = np.arange(c.size)[sl]
+        batches.append(_Batch(TOPIC_FRONT, "imu", t_ns[sl], {"acc_z_mps2": front[sl] + G}))
+        batches.append(_Batch(TOPIC_REAR, "imu", t_ns[sl], {"acc_z_mps2": rear[sl] + G}))
+        o = idx[idx % 10 == 0]
+        batches.append(_Batch(TOPIC_ODOM, "odom", t_ns[o], {"distance_m": c[o] - start_c + odom_offset_m,
+                                                           "speed_mps": v[o]}))
+        gi = idx[idx % 100 == 0] // 100
+        batches.append(_Batch(TOPIC_GPS, "gps", t_ns[::100][gi], {"latitude_deg": lat[gi],
+                                                                 "longitude_deg": lon[gi]}))
+    return Synth(batches, t_ns, c, entry_c, entry_c + span_m, odom_offset_m)
+
+
+def synth_reference(drive: Synth, bridge_id="SYN", **kw):
+    gp = gridded_batches(drive.batches)
+    start_c = drive.chainage_m[0]
+    entry = drive.entry_c - start_c + drive.odom_offset_m
+    exit_ = drive.exit_c - start_c + drive.odom_offset_m
+    return make_reference(gp.grid, gp.gps_odom_m, gp.gps_lat, gp.gps_lon, bridge_id=bridge_id,
+                          entry_m=entry, exit_m=exit_, ends_source="surveyed", **kw)
+
+
+@pytest.fixture(scope="module")
+def syn_ref():
+    return synth_reference(make_drive(speed_mps=10.0, seed=1))
+
+
+def errors(drive: Synth, events: list[BridgeEvent]) -> dict[str, float]:
+    out = {}
+    for e in events:
+        end = drive.entry_c if e.event == "entry" else drive.exit_c
+        out[e.event] = drive.x_true(e.stamp_ns) - end
+    return out
+
+
+def run(drive, refs, config=None, align=placeholder_align, **kw):
+    det = Detector(refs, config or DetectorConfig(), align=align, **kw)
+    ev = detect_batches(drive.batches, refs, detector=det)
+    return ev, det
+
+
+# ---------------------------------------------------------------------------------------------
+def test_synthetic_known_offset_found(syn_ref):
+    """GPS off by +8 m, 13 m/s, odometer starting elsewhere: ends to a few cm, offset found."""
+    d = make_drive(speed_mps=13.0, gps_offset_m=8.0, seed=2, odom_offset_m=123.4, start_c=945.0)
+    ev, det = run(d, [syn_ref])
+    assert [e.event for e in ev] == ["entry", "exit"], det.diagnostics()
+    err = errors(d, ev)
+    assert abs(err["entry"]) < 0.03 and abs(err["exit"]) < 0.03, err
+    # GPS says 8 m ahead: the bridge is 8 m further on the odometer than GPS predicted
+    assert ev[0].gps_offset_m == pytest.approx(8.0, abs=0.5)
+    assert ev[0].odom_m == pytest.approx(1000.0 - 945.0 + 123.4, abs=0.03)
+    assert ev[0].latitude == pytest.approx(syn_ref.entry_lat) and ev[1].longitude == pytest.approx(syn_ref.exit_lon)
+    assert ev[0].event_id != ev[1].event_id and ev[0].pass_id == ev[1].pass_id
+    assert det.diagnostics()["passes_detected"] == 1
+
+
+def test_events_emitted_as_soon_as_window_is_past(syn_ref):
+    """The events come out while feeding, at the batch where the rear axle passes
+    predicted exit + search + context, not at flush()."""
+    d = make_drive(speed_mps=12.0, gps_offset_m=-5.0, seed=3, end_c=1150.0)
+    det = Detector([syn_ref], align=placeholder_align)
+    got_at = None
+    for b in d.batches:
+        from vbi_ros.detector.offline import _feed
+        if _feed(det, b):
+            got_at = int(b.stamp_ns[-1])
+            break
+    assert got_at is not None, "no event before the end of input"
+    # predicted exit = 1030 + 5 (GPS 5 m behind) ; decision at +30 +20 for the rear axle
+    x_front_at = d.x_true(got_at)
+    assert 1030 + 5 + 50 + 3.75 - 1.5 < x_front_at < 1030 + 5 + 50 + 3.75 + 13.0
+
+
+def test_no_event_on_a_pass_that_misses_the_bridge(syn_ref):
+    """A drive on the same road that stops 100 m before the bridge: no pass, no event."""
+    d = make_drive(speed_mps=10.0, start_c=700.0, end_c=880.0, seed=4)
+    ev, det = run(d, [syn_ref])
+    assert ev == [] and det.diagnostics()["passes_opened"] == 0
+
+
+def test_unconvincing_alignment_gives_no_event(syn_ref):
+    """A pass whose D does not contain the signature (no bridge) under a high score bar."""
+    d = make_drive(speed_mps=11.0, seed=5)
+    # same road, but the bridge signature removed from the test pass
+    for b in d.batches:
+        if b.topic in (TOPIC_FRONT, TOPIC_REAR):
+            c = np.interp(b.stamp_ns, d.t_ns, d.chainage_m)
+            L = 0.0 if b.topic == TOPIC_FRONT else 3.75
+            b.values["acc_z_mps2"] = b.values["acc_z_mps2"] - bridge_acc(c - L, d.entry_c, 30.0,
+                                                                         "front" if L == 0 else "rear")
+    ev, det = run(d, [syn_ref], DetectorConfig(min_score=0.5))
+    diag = det.diagnostics()
+    assert ev == [] and diag["passes_rejected"] == 1 and "score" in diag["last_reason"]
+
+
+def _split_samples(batches):
+    """Every batch split into single samples, merged across topics by stamp."""
+    rows = []
+    for b in batches:
+        for i in range(len(b.stamp_ns)):
+            vals = {k: (v[i:i + 1] if isinstance(v, np.ndarray) else v) for k, v in b.values.items()}
+            rows.append((int(b.stamp_ns[i]), b.topic, _Batch(b.topic, b.kind, b.stamp_ns[i:i + 1], vals)))
+    rows.sort(key=lambda r: (r[0], r[1]))
+    return [r[2] for r in rows]
+
+
+def _one_chunk(batches):
+    """Each topic in one batch (GPS and odometry first)."""
+    out = []
+    for topic in (TOPIC_GPS, TOPIC_ODOM, TOPIC_FRONT, TOPIC_REAR):
+        bs = [b for b in batches if b.topic == topic]
+        vals = {k: (np.concatenate([b.values[k] for b in bs]) if np.ndim(bs[0].values[k]) else bs[0].values[k])
+                for k in bs[0].values}
+        out.append(_Batch(topic, bs[0].kind, np.concatenate([b.stamp_ns for b in bs]), vals))
+    return out
+
+
+def _random_chunks(batches, seed):
+    rng = np.random.default_rng(seed)
+    out = []
+    for b in batches:
+        n = len(b.stamp_ns)
+        cuts = np.unique(np.concatenate(([0, n], rng.integers(0, n + 1, 4))))
+        for a, c in zip(cuts[:-1], cuts[1:]):
+            if c > a:
+                vals = {k: (v[a:c] if isinstance(v, np.ndarray) else v) for k, v in b.values.items()}
+                out.append(_Batch(b.topic, b.kind, b.stamp_ns[a:c], vals))
+    return out
+
+
+def test_identical_events_whatever_the_chunking(syn_ref):
+    d = make_drive(speed_mps=14.0, gps_offset_m=12.0, seed=6, start_c=955.0, end_c=1070.0)
+    ref_ev = [e.to_json() for e in run(d, [syn_ref])[0]]
+    assert len(ref_ev) == 2
+    for batches, inter in ((_one_chunk(d.batches), False), (_random_chunks(d.batches, 1), True),
+                           (_split_samples(d.batches), False)):
+        det = Detector([syn_ref], align=placeholder_align)
+        ev = detect_batches(batches, [syn_ref], detector=det, interleave=inter)
+        assert [e.to_json() for e in ev] == ref_ev
+
+
+# ---------------------------------------------------------------------------------------------
+# bad input
+# ---------------------------------------------------------------------------------------------
+def test_nan_inf_duplicate_and_out_of_order_samples_are_counted(syn_ref, caplog):
+    d = make_drive(speed_mps=12.0, gps_offset_m=6.0, seed=7)
+    rng = np.random.default_rng(0)
+    bad = []
+    for b in d.batches:
+        if b.topic == TOPIC_FRONT:
+            a = b.values["acc_z_mps2"].copy()
+            i = rng.choice(a.size, 3, replace=False)
+            a[i[0]], a[i[1]], a[i[2]] = np.nan, np.inf, -np.inf
+            b.values["acc_z_mps2"] = a
+        if b.topic == TOPIC_REAR:   # every rear sample twice (duplicate stamps, other value)
+            b = _Batch(b.topic, b.kind, np.repeat(b.stamp_ns, 2),
+                       {"acc_z_mps2": np.stack([b.values["acc_z_mps2"], np.full(len(b.stamp_ns), 50.0)],
+                                               axis=1).ravel()})
+        bad.append(b)
+    # and an old batch again, late (out of order)
+    bad.append(_Batch(TOPIC_REAR, "imu", d.batches[1].stamp_ns[:5], {"acc_z_mps2": np.zeros(5)}))
+    ev, det = run(_Holder(bad), [syn_ref])
+    diag = det.diagnostics()
+    n_front = sum(1 for b in d.batches if b.topic == TOPIC_FRONT)
+    assert diag["front_nonfinite_dropped"] == 3 * n_front
+    assert diag["rear_duplicate_dropped"] == d.t_ns.size and diag["rear_out_of_order_dropped"] == 5
+    err = errors(d, ev)
+    assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05
+
+
+@dataclass
+class _Holder:
+    batches: list
+
+
+def test_gap_inside_signature_window_gives_no_event(syn_ref):
+    d = make_drive(speed_mps=12.0, seed=8)
+    cut = []
+    for b in d.batches:       # 0.3 s of front IMU missing while on the bridge (3.6 m)
+        if b.topic == TOPIC_FRONT:
+            c = np.interp(b.stamp_ns, d.t_ns, d.chainage_m)
+            keep = ~((c > 1010.0) & (c < 1013.6))
+            b = _Batch(b.topic, b.kind, b.stamp_ns[keep], {"acc_z_mps2": b.values["acc_z_mps2"][keep]})
+        cut.append(b)
+    ev, det = run(_Holder(cut), [syn_ref])
+    diag = det.diagnostics()
+    assert ev == []
+    assert diag["passes_rejected"] == 1 and "gap" in diag["last_reason"]
+    assert diag["front_gaps"] == 1 and diag["front_longest_gap_s"] == pytest.approx(0.3, abs=0.002)
+
+
+def test_short_gap_far_from_the_bridge_is_tolerated(syn_ref):
+    d = make_drive(speed_mps=12.0, gps_offset_m=3.0, seed=9, start_c=900.0)
+    cut = []
+    for b in d.batches:       # 20 ms missing 80 m before the bridge
+        if b.topic == TOPIC_REAR:
+            c = np.interp(b.stamp_ns, d.t_ns, d.chainage_m)
+            keep = ~((c > 920.0) & (c < 920.24))
+            b = _Batch(b.topic, b.kind, b.stamp_ns[keep], {"acc_z_mps2": b.values["acc_z_mps2"][keep]})
+        cut.append(b)
+    ev, det = run(_Holder(cut), [syn_ref])
+    assert det.diagnostics()["rear_gaps"] == 1
+    err = errors(d, ev)
+    assert max(map(abs, err.values())) < 0.05
+
+
+def test_gps_dropout_after_trigger_dead_reckons(syn_ref):
+    """GPS lost from 20 m before the bridge to the end: the odometer carries the prediction."""
+    d = make_drive(speed_mps=12.0, gps_offset_m=-7.0, seed=10)
+    out = []
+    for b in d.batches:
+        if b.topic == TOPIC_GPS:
+            c = np.interp(b.stamp_ns, d.t_ns, d.chainage_m)
+            keep = c < 980.0
+            if not keep.any():
+                continue
+            b = _Batch(b.topic, b.kind, b.stamp_ns[keep], {k: v[keep] for k, v in b.values.items()})
+        out.append(b)
+    ev, det = run(_Holder(out), [syn_ref])
+    assert det.diagnostics()["gps_dropouts"] >= 1
+    err = errors(d, ev)
+    assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05
+
+
+def test_no_gps_at_all_gives_no_event_and_counts_dropout(syn_ref):
+    d = make_drive(speed_mps=12.0, seed=11)
+    ev, det = run(_Holder([b for b in d.batches if b.topic != TOPIC_GPS]), [syn_ref])
+    diag = det.diagnostics()
+    assert ev == [] and diag["gps_dropouts"] == 1 and diag["passes_opened"] == 0
+
+
+def test_vehicle_standing_for_minutes_before_the_bridge(syn_ref):
+    """Stops 15 m before the entry for 3 minutes: bounded buffers, still the right ends."""
+    d = make_drive(speed_mps=10.0, gps_offset_m=4.0, seed=12, stop_at_c=985.0, stop_s=180.0)
+    ev, det = run(d, [syn_ref])
+    diag = det.diagnostics()
+    assert diag["standing_still_s"] > 170.0
+    assert diag["buffer_samples"] <= diag["buffer_capacity"]
+    assert diag["front_collapsed"] > 170_000          # the standing samples collapsed
+    assert diag["pending_samples"] < 1000
+    err = errors(d, ev)
+    assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05, err
+
+
+def test_bad_feed_arguments_raise_clear_errors(syn_ref):
+    det = Detector([syn_ref])
+    with pytest.raises(ValueError, match="axle"):
+        det.feed_imu("middle", [1], [9.81])
+    with pytest.raises(ValueError, match="stamps"):
+        det.feed_imu("front", [1, 2], [9.81])
+    with pytest.raises(ValueError, match="search_m"):
+        Detector([syn_ref], DetectorConfig(search_m=-1.0))
+    with pytest.raises(ValueError, match="grid step"):
+        Detector([syn_ref], DetectorConfig(step_m=0.02))
+
+
+def test_alignment_exception_is_a_counted_rejection(syn_ref, caplog):
+    def broken(ref, win, cfg):
+        raise RuntimeError("boom")
+    d = make_drive(speed_mps=12.0, seed=13)
+    with caplog.at_level(logging.ERROR):
+        ev, det = run(d, [syn_ref], align=broken)
+    assert ev == [] and det.diagnostics()["alignment_errors"] == 1
+    assert "boom" in det.diagnostics()["last_reason"]
+
+
+# ---------------------------------------------------------------------------------------------
+# shared drives of an independent simulator (README there): error = x_true(stamp) - true end
+# ---------------------------------------------------------------------------------------------
+def _shared_case(reference_data, ref_name, test_name):
+    drives = reference_data / "drives"
+    tr = json.loads((drives / f"{ref_name}.truth.json").read_text())
+    gp = gridded_pass(drives / ref_name)
+    ref = make_reference(gp.grid, gp.gps_odom_m, gp.gps_lat, gp.gps_lon, bridge_id=tr["bridge_id"],
+                         entry_m=tr["entry_odom_m"], exit_m=tr["exit_odom_m"], ends_source="surveyed")
+    tt = json.loads((drives / f"{test_name}.truth.json").read_text())
+    tab = np.asarray(tt["table"]["rows"], dtype=float)
+    return drives / test_name, ref, tt, tab
+
+
+def _shared_errors(events, tt, tab):
+    out = {}
+    for e in events:
+        end = tt["bridge"]["entry_chainage_m" if e.event == "entry" else "exit_chainage_m"]
+        out[e.event] = float(np.interp(e.stamp_ns, tab[:, 0], tab[:, 1])) - end
+    return out
+
+
+@pytest.mark.parametrize("ref_name,test_name,tol_m", [
+    ("smooth_ref_v10_X1", "smooth_v13_X2.5_gps+8", 0.10),
+    pytest.param("roadA2D_ref_v10", "roadA2D_v16_wander0.15_gps-12", 0.10, marks=pytest.mark.xfail(
+        reason="align.py's road fingerprint finds 'no overlap' with only ~40 m of road before the "
+               "bridge in these sample drives (window 8..102 m); reported to the alignment side",
+        strict=False)),
+])
+def test_shared_drives_against_truth(reference_data, ref_name, test_name, tol_m):
+    pytest.importorskip("vbi_ros.dsp.align", reason="needs the alignment (vbi_ros.dsp.align)")
+    bag, ref, tt, tab = _shared_case(reference_data, ref_name, test_name)
+    det = Detector([ref])
+    ev = detect_bag(bag, [ref], detector=det)
+    err = _shared_errors(ev, tt, tab)
+    assert set(err) == {"entry", "exit"}, det.diagnostics()
+    assert abs(err["entry"]) <= tol_m and abs(err["exit"]) <= tol_m, err
+
+
+def test_shared_drive_pipeline_and_gps_prior(reference_data):
+    """Whatever the alignment: the pass is found from GPS, the window holds the bridge, and the
+    chunking does not change the events (one chunk vs 1 s slices vs single samples)."""
+    bag, ref, tt, tab = _shared_case(reference_data, "smooth_ref_v10_X1", "smooth_v13_X2.5_gps+8")
+    seen = {}
+
+    def spy(r, win, cfg):
+        seen["window"] = (win.x0_m, win.x_end_m)
+        seen["prior"] = cfg.prior_shift_m
+        return placeholder_align(r, win, cfg)
+
+    batches = list(iter_bag(bag))
+    ev = detect_batches(batches, [ref], detector=Detector([ref], DetectorConfig(min_score=0.0), align=spy))
+    # GPS is +8 m: predicted entry 8 m early on the odometer; true entry odometer = tt entry_odom_m
+    assert seen["prior"] + ref.entry_m == pytest.approx(tt["entry_odom_m"] - 8.0, abs=0.5)
+    assert seen["window"][0] <= tt["entry_odom_m"] - 30 and seen["window"][1] >= tt["exit_odom_m"] + 20
+    want = [e.to_json() for e in ev]
+    assert len(want) == 2
+    for variant, inter in ((_one_chunk(batches), False), (_split_samples(batches), False)):
+        got = detect_batches(variant, [ref], detector=Detector([ref], DetectorConfig(min_score=0.0),
+                                                                align=placeholder_align), interleave=inter)
+        assert [e.to_json() for e in got] == want

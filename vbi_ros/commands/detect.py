@@ -1,0 +1,67 @@
+"""``vbi-ros detect BAG [BAG ...] --references REF [REF ...] [-o EVENTS.jsonl]``.
+
+Runs the streaming detector over each bag (rosbag2 directory or bare ``.mcap``) exactly as the
+ROS node would, and writes one JSON bridge event per line (schema in
+:mod:`vbi_ros.detector.events`) to stdout or ``-o``. REF may be a file or a directory of
+references (a library). Diagnostics go to stderr with ``--diagnostics``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+from vbi_ros.errors import UserError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directory or .mcap file")
+    p.add_argument("--references", "-r", nargs="+", required=True, metavar="REF",
+                   help="reference file(s) or directory (library)")
+    p.add_argument("-o", "--output", default=None, help="events JSON-lines file (default stdout)")
+    p.add_argument("--vehicle-id", default="vehicle", help="vehicle id stamped on events")
+    p.add_argument("--wheelbase-m", type=float, default=3.75, help="front-to-rear axle distance (m)")
+    p.add_argument("--search-m", type=float, default=30.0, help="GPS search window (m, default 30)")
+    p.add_argument("--min-score", type=float, default=0.5, help="reject alignments scoring below")
+    p.add_argument("--diagnostics", action="store_true", help="print detector counters per bag to stderr")
+    p.add_argument("-v", "--verbose", action="store_true", help="log passes and reasons to stderr")
+
+
+def run(args: argparse.Namespace) -> int:
+    from vbi_ros.detector.config import DetectorConfig
+    from vbi_ros.detector.core import Detector
+    from vbi_ros.detector.offline import detect_bag
+    from vbi_ros.detector.reference import load_library
+
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
+                        format="%(levelname)s %(name)s: %(message)s")
+    refs = load_library(args.references)
+    try:
+        cfg = DetectorConfig(vehicle_id=args.vehicle_id, wheelbase_m=args.wheelbase_m,
+                             search_m=args.search_m, min_score=args.min_score)
+        cfg.validate()
+    except (ValueError, TypeError) as exc:
+        raise UserError(str(exc)) from None
+    for b in args.bags:
+        if not Path(b).exists():
+            raise UserError(f"{b}: no such bag")
+    out = open(args.output, "w", encoding="utf-8") if args.output else sys.stdout
+    n = 0
+    try:
+        for b in args.bags:
+            det = Detector(refs, cfg)
+            events = detect_bag(b, refs, cfg, detector=det)
+            for ev in events:
+                out.write(ev.to_json() + "\n")
+            n += len(events)
+            out.flush()
+            if args.diagnostics:
+                print(json.dumps({"bag": str(b), **det.diagnostics()}, default=str), file=sys.stderr)
+    finally:
+        if out is not sys.stdout:
+            out.close()
+    if args.output:
+        print(f"{n} events from {len(args.bags)} bag(s) -> {args.output}", file=sys.stderr)
+    return 0

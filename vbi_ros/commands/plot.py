@@ -1,0 +1,94 @@
+"""``vbi-ros plot BAG [--reference REF] -o OUT.png``: the paper's per-pass figures.
+
+Panels (paper Figs. 4-6, 10, 11): S1/S2 overlay against odometer distance, S1 vs S2 scatter,
+the subtraction D = S1 - S2 (Eq. 12), the spectrogram of D (segments of ``--segment-m``
+metres, Fig. 10), and, with ``--reference``, the normalised cross-correlation of D with the
+reference's D over the bridge and the matched reference (Fig. 11). Matplotlib Agg, no display.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from vbi_ros.errors import UserError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("bag", metavar="BAG")
+    p.add_argument("-o", "--output", required=True, help="output image (.png)")
+    p.add_argument("--reference", default=None, metavar="REF", help="reference to correlate with")
+    p.add_argument("--from-odom", type=float, default=None, metavar="M", help="first odometer metre shown")
+    p.add_argument("--to-odom", type=float, default=None, metavar="M", help="last odometer metre shown")
+    p.add_argument("--segment-m", type=float, default=1.0, help="spectrogram segment length (m)")
+    p.add_argument("--wheelbase-m", type=float, default=3.75)
+
+
+def run(args: argparse.Namespace) -> int:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.signal import spectrogram
+
+    from vbi_ros.detector.config import DetectorConfig
+    from vbi_ros.detector.offline import gridded_pass
+    from vbi_ros.detector.reference import load_reference
+
+    if not (args.segment_m > 0):
+        raise UserError("--segment-m must be > 0")
+    cfg = DetectorConfig(wheelbase_m=args.wheelbase_m)
+    ref = load_reference(args.reference) if args.reference else None
+    gp = gridded_pass(args.bag, cfg)
+    g = gp.grid
+    lo = g.x0_m if args.from_odom is None else args.from_odom
+    hi = g.x_end_m if args.to_odom is None else args.to_odom
+    w = g.slice_m(lo, hi)
+    if len(w) < 16:
+        raise UserError(f"nothing to plot between {lo} and {hi} m of odometer")
+    x, s1, s2, d = w.x_m, w.front_mps2, w.rear_mps2, w.subtraction
+    rows = 5 if ref is not None else 4
+    fig, ax = plt.subplots(rows, 1, figsize=(10, 2.6 * rows), constrained_layout=True)
+    ax[0].plot(x, s1, lw=0.6, label="S1 front")
+    ax[0].plot(x, s2, lw=0.6, label="S2 rear (wheelbase-shifted)")
+    ax[0].set(xlabel="odometer distance (m)", ylabel="acc (m/s²)", title=f"{args.bag}: spatially synchronised")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ok = np.isfinite(s1) & np.isfinite(s2)
+    ax[1].plot(s1[ok], s2[ok], ".", ms=1)
+    ax[1].set(xlabel="S1 (m/s²)", ylabel="S2 (m/s²)", title="scatter (Fig. 5)")
+    ax[2].plot(x, d, lw=0.6, color="k")
+    ax[2].set(xlabel="odometer distance (m)", ylabel="D (m/s²)", title="subtraction S1 - S2 (Eq. 12)")
+    nseg = max(8, int(round(args.segment_m / w.step_m)))
+    dd = np.nan_to_num(d)
+    if dd.size > nseg:
+        f, xs, sxx = spectrogram(dd, fs=1.0 / w.step_m, nperseg=nseg, noverlap=nseg // 2)
+        ax[3].pcolormesh(w.x0_m + xs, f, 10 * np.log10(sxx + 1e-20), shading="auto")
+    ax[3].set(xlabel="odometer distance (m)", ylabel="cycles/m",
+              title=f"spectrogram of D ({args.segment_m:g} m segments, Fig. 10)")
+    if ref is not None:
+        seg = ref.window.slice_m(ref.entry_m - 5.0, ref.exit_m + 5.0)
+        r = seg.subtraction
+        if dd.size > r.size:
+            from scipy.signal import correlate
+            rz = (r - r.mean()) / (np.linalg.norm(r - r.mean()) + 1e-30)
+            num = correlate(dd, rz, mode="valid", method="fft")
+            cs = np.concatenate(([0.0], np.cumsum(dd)))
+            cs2 = np.concatenate(([0.0], np.cumsum(dd * dd)))
+            n = r.size
+            var = np.maximum((cs2[n:] - cs2[:-n]) - (cs[n:] - cs[:-n]) ** 2 / n, 1e-30)
+            ncc = num / np.sqrt(var)
+            shift = w.x0_m + np.arange(ncc.size) * w.step_m - seg.x0_m
+            i = int(np.argmax(ncc))
+            ax[4].plot(shift, ncc, lw=0.7)
+            ax[4].axvline(shift[i], color="r", lw=0.8)
+            ax[4].set(xlabel="shift (m) = live odometer - reference odometer", ylabel="NCC",
+                      title=f"cross-correlation with {ref.bridge_id}: peak {ncc[i]:.2f} at {shift[i]:+.2f} m "
+                            f"(entry ~ {ref.entry_m + shift[i]:.2f} m)")
+            ax[2].plot(seg.x_m + shift[i], r, lw=0.6, color="r", alpha=0.7, label="reference D, matched")
+            ax[2].legend(loc="upper right", fontsize=8)
+        else:
+            ax[4].set_title("window shorter than the reference signature")
+    fig.savefig(args.output, dpi=110)
+    plt.close(fig)
+    print(f"wrote {args.output}", file=sys.stderr)
+    return 0
