@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 from vbi_ros.bag.typestore import IMU, NAVSATFIX, ODOMETRY, get_typestore
 
@@ -241,9 +242,20 @@ def gather(buf: np.ndarray, base: np.ndarray, rel: int, dtype: str, count: int =
     """Values of ``dtype`` at ``buf[base + rel]`` for every base offset (``count`` consecutive)."""
     dt = np.dtype(dtype)
     k = dt.itemsize * count
-    idx = (base + rel)[:, None] + np.arange(k)
-    out = buf[idx].view(dt)
+    out = byte_rows(buf, base + rel, k).view(dt)
     return out.reshape(-1) if count == 1 else out.reshape(len(base), count)
+
+
+def byte_rows(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
+    """``[n, width]`` copy of ``buf[s:s + width]`` for every start (IndexError if out of range).
+
+    Row-indexing a strided window view is several times faster than a 2-D fancy index.
+    """
+    if width > len(buf):
+        raise IndexError(f"{width} bytes requested from a {len(buf)}-byte buffer")
+    win = as_strided(buf, shape=(len(buf) - width + 1, width), strides=(buf.strides[0],) * 2,
+                     writeable=False)
+    return win[starts]
 
 
 def _strings(buf: np.ndarray, base: np.ndarray, rel: int, nbytes: int
@@ -251,7 +263,7 @@ def _strings(buf: np.ndarray, base: np.ndarray, rel: int, nbytes: int
     """Strings of ``nbytes`` characters at ``base + rel``: (distinct names, index per message)."""
     if nbytes == 0:
         return np.array([""], dtype=object), np.zeros(len(base), dtype=np.intp)
-    raw = buf[(base + rel)[:, None] + np.arange(nbytes)]
+    raw = np.ascontiguousarray(byte_rows(buf, base + rel, nbytes))
     uniq, inverse = np.unique(raw.view(f"S{nbytes}").reshape(-1), return_inverse=True)
     names = np.array([u.decode("utf-8", "replace") for u in uniq], dtype=object)
     return names, inverse.reshape(-1)

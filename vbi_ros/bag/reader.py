@@ -40,6 +40,8 @@ DETECTOR_TOPICS = ("/vehicle/front_axle/imu", "/vehicle/rear_axle/imu", "/gps/fi
 
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
 _OP_CHUNK, _OP_MSG_INDEX, _OP_METADATA, _OP_DATA_END = 0x06, 0x07, 0x0C, 0x0F
+_MESSAGE_HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("cid", "<u2"), ("seq", "<u4"),
+                          ("log", "<u8")])  # first 23 bytes of a Message record (packed)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -352,29 +354,30 @@ def _walk_chunk(info: _McapFile, data: bytes, where: str) -> dict[int, tuple[np.
             for cid, (t, o) in found.items()}
 
 
-def _chunk_messages(info: _McapFile, ch: _Chunk, data: bytes
-                    ) -> tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
-    """Decompressed chunk -> (buffer, cid -> (log_time, data offset, data length)), validated."""
+def _chunk_index(info: _McapFile, ch: _Chunk, data: bytes) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """cid -> (log_time, record offset) of a decompressed chunk: its MessageIndex records, or a
+    walk over its records when it has none (or refers to channels not yet known)."""
     where = f"{info.path}: chunk at byte {ch.data_offset}"
     index = ch.index
     if not index or ch.loose is not None or any(cid not in info.channels for cid in index):
         index = _walk_chunk(info, data, where)
-    buf = np.frombuffer(data, dtype=np.uint8)
-    out = {}
-    for cid, (t, off) in index.items():
-        if off.size == 0:
-            continue
-        if off.min() < 0 or off.max() + 31 > len(data):
+    for _, off in index.values():
+        if off.size and (off.min() < 0 or off.max() + 31 > len(data)):
             raise BagError(f"{where}: message index points outside the chunk (corrupt MCAP)")
-        op = buf[off]
-        reclen = cdr.gather(buf, off, 1, "<u8").astype(np.int64)
-        rec_cid = cdr.gather(buf, off, 9, "<u2")
-        rec_t = cdr.gather(buf, off, 15, "<u8").astype(np.int64)
-        if (np.any(op != _OP_MESSAGE) or np.any(rec_cid != cid) or np.any(rec_t != t)
-                or np.any(reclen < 22) or np.any(off + 9 + reclen > len(data))):
-            raise BagError(f"{where}: message index disagrees with the chunk's records (corrupt MCAP)")
-        out[cid] = (t, off + 31, reclen - 22)
-    return buf, out
+    return index
+
+
+def _locate(buf: np.ndarray, t: np.ndarray, off: np.ndarray, end: np.ndarray, cid: int,
+            where: str) -> tuple[np.ndarray, np.ndarray]:
+    """Check the Message records at ``off`` (each within its chunk, ending by ``end``) against
+    the index; returns (data offset, data length)."""
+    head = cdr.byte_rows(buf, off, 23).view(_MESSAGE_HEAD).reshape(-1)
+    reclen = head["len"].astype(np.int64)
+    if (np.any(head["op"] != _OP_MESSAGE) or np.any(head["cid"] != cid)
+            or np.any(head["log"].astype(np.int64) != t) or np.any(reclen < 22)
+            or np.any(off + 9 + reclen > end)):
+        raise BagError(f"{where}: message index disagrees with the chunk's records (corrupt MCAP)")
+    return off + 31, reclen - 22
 
 
 # ---------------------------------------------------------------------------------------------
@@ -626,6 +629,38 @@ def iter_batches(path, topics: Iterable[str] | None = None, max_batch: int = 50_
     return _iter(bag, files, meta, selected, max_batch, stats)
 
 
+_GROUP_BYTES = 8 << 20  # decode ~8 MiB of chunks at once (fewer, larger numpy operations)
+
+
+def _decode_group(info: _McapFile, group: list[tuple[bytes, dict]], selected: dict[str, str],
+                  kinds: dict[str, str], stats: ReadStats) -> Iterator[tuple[str, _Piece]]:
+    """Decode the selected channels of consecutive chunks of one file in one pass."""
+    where = f"{info.path}: chunks of {len(group)}"
+    buf = np.frombuffer(b"".join(d for d, _ in group) if len(group) > 1 else group[0][0],
+                        dtype=np.uint8)
+    bases = np.cumsum([0] + [len(d) for d, _ in group])
+    cids: dict[int, list[int]] = {}
+    for i, (_, index) in enumerate(group):
+        for cid, (t, _) in index.items():
+            if t.size:
+                cids.setdefault(cid, []).append(i)
+    for cid, members in cids.items():
+        chan = info.channels.get(cid)
+        if chan is None:
+            raise BagError(f"{where}: messages on unknown channel {cid} (corrupt MCAP)")
+        if chan.topic not in selected:
+            continue
+        if chan.encoding != "cdr":
+            raise BagError(f"{info.path}: topic {chan.topic} has message encoding "
+                           f"{chan.encoding!r}, expected 'cdr'")
+        t = np.concatenate([group[i][1][cid][0] for i in members])
+        off = np.concatenate([group[i][1][cid][1] + bases[i] for i in members])
+        end = np.concatenate([np.full(group[i][1][cid][1].size, bases[i + 1]) for i in members])
+        data_off, data_len = _locate(buf, t, off, end, cid, where)
+        yield chan.topic, _decode_channel(chan.topic, chan.msgtype, kinds[chan.topic], buf, t,
+                                          data_off, data_len, stats, where)
+
+
 def _iter(bag: Path, files: list[_McapFile], meta: dict | None, selected: dict[str, str],
           max_batch: int, stats: ReadStats) -> Iterator[Batch]:
     kinds = {t: _kind(t, m) for t, m in selected.items()}
@@ -637,31 +672,26 @@ def _iter(bag: Path, files: list[_McapFile], meta: dict | None, selected: dict[s
                     for ci, ch in enumerate(info.chunks)))
     merger = _Merger(kinds, max_batch)
     handles = [info.path.open("rb") for info in files]
+    group: list[tuple[bytes, dict]] = []  # decompressed chunks decoded together
+    group_bytes = 0
     try:
         for k, (_, fi, ci) in enumerate(order):
             info, ch = files[fi], files[fi].chunks[ci]
             wanted = {cid for cid, c in info.channels.items() if c.topic in selected}
-            if ch.index and not ch.loose and info.channels and not (set(ch.index) & wanted) \
-                    and all(cid in info.channels for cid in ch.index):
-                continue  # nothing we want in this chunk
-            where = f"{info.path}: chunk at byte {ch.data_offset}"
-            buf, msgs = _chunk_messages(info, ch, _decompress(info, ch, handles[fi]))
-            stats.chunks += 1
-            for cid, (t, off, length) in msgs.items():
-                chan = info.channels.get(cid)
-                if chan is None:
-                    raise BagError(f"{where}: messages on unknown channel {cid} (corrupt MCAP)")
-                if chan.topic not in selected:
-                    continue
-                if chan.encoding != "cdr":
-                    raise BagError(f"{info.path}: topic {chan.topic} has message encoding "
-                                   f"{chan.encoding!r}, expected 'cdr'")
-                piece = _decode_channel(chan.topic, chan.msgtype, kinds[chan.topic], buf, t, off,
-                                        length, stats, where)
-                stats.messages[chan.topic] += len(t)
-                merger.add(chan.topic, piece)
-            safe = float(order[k + 1][0]) if k + 1 < len(order) else math.inf
-            yield from merger.emit(safe)
+            skip = (ch.index and ch.loose is None and not (set(ch.index) & wanted)
+                    and all(cid in info.channels for cid in ch.index))
+            if not skip:  # else nothing we want in this chunk
+                data = _decompress(info, ch, handles[fi])
+                group.append((data, _chunk_index(info, ch, data)))
+                group_bytes += len(data)
+                stats.chunks += 1
+            last = k + 1 == len(order)
+            if group and (last or group_bytes >= _GROUP_BYTES or order[k + 1][1] != fi):
+                for topic, piece in _decode_group(info, group, selected, kinds, stats):
+                    stats.messages[topic] += len(piece.log)
+                    merger.add(topic, piece)
+                group, group_bytes = [], 0
+                yield from merger.emit(math.inf if last else float(order[k + 1][0]))
         yield from merger.emit(math.inf)
     finally:
         for h in handles:
