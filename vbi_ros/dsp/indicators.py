@@ -34,7 +34,16 @@ class IndicatorConfig:
     finer zero-padded grid ``fine_df_hz``. ``exclude_hz``: bands (lo, hi) never taken as the
     bridge peak (e.g. the vehicle's axle-hop mode). ``taper``: "none" (the mode shape already
     tapers the bridge part) or "hann". ``min_duration_s``/``min_valid_fraction``: below these
-    the pass yields ``ok=False`` with a reason instead of a number.
+    the pass yields ``ok=False`` with a reason instead of a number. ``detrend_order``: a
+    polynomial of this order in time is removed first (the quasi-static response of the beam
+    under the axle loads, well below f_1), -1 for none. ``off_bridge``: subtract the power
+    spectrum of D on the road either side of the bridge (stretches of the span's length, from
+    ``off_bridge_margin_m`` beyond each end -- more than a wheelbase, so neither axle is on the
+    bridge -- up to ``off_bridge_max_m``), i.e. what the road and the sensor noise leave in D,
+    so the peak is the bridge's own (excess) content. ``first_peak_rel``: the *first* bridge
+    frequency is the lowest local maximum of the band spectrum reaching this fraction of the
+    band's largest (a stronger higher mode, e.g. mode 2 at 4 f_1 excited by a rough road, does
+    not hide mode 1); 1.0 = plain argmax.
     """
 
     f_min_hz: float = 1.0
@@ -43,9 +52,14 @@ class IndicatorConfig:
     fine_df_hz: float = 0.005
     exclude_hz: tuple[tuple[float, float], ...] = ()
     taper: str = "none"
+    detrend_order: int = 2
+    off_bridge: bool = True
+    off_bridge_margin_m: float = 6.0
+    off_bridge_max_m: float = 60.0
     max_resample_hz: float = 2000.0
     min_duration_s: float = 0.5
     min_valid_fraction: float = 0.9
+    first_peak_rel: float = 0.3
     include_spectrum: bool = True
     spectrum_digits: int = 4
 
@@ -56,8 +70,25 @@ class IndicatorConfig:
         for name in ("spectrum_df_hz", "fine_df_hz", "max_resample_hz"):
             if not (getattr(self, name) > 0.0):
                 raise ValueError(f"IndicatorConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if not (0.0 < self.first_peak_rel <= 1.0):
+            raise ValueError(f"IndicatorConfig.first_peak_rel must be in (0, 1], got {self.first_peak_rel!r}")
         if self.taper not in ("none", "hann"):
             raise ValueError(f"IndicatorConfig.taper must be 'none' or 'hann', got {self.taper!r}")
+
+
+def vehicle_exclusion_bands(frequencies_hz, rel_lo: float = 0.8, rel_hi: float = 1.25,
+                            body_rel: tuple[float, float] = (0.6, 1.4), split_hz: float = 4.0
+                            ) -> tuple[tuple[float, float], ...]:
+    """Bands around the vehicle's own modes (body bounce/pitch below ``split_hz``, axle hop
+    above), where D's peaks belong to the vehicle, not the bridge."""
+    f = np.sort(np.asarray(frequencies_hz, dtype=float))
+    body, hop = f[f < split_hz], f[f >= split_hz]
+    bands = []
+    if body.size:
+        bands.append((float(body.min() * body_rel[0]), float(body.max() * body_rel[1])))
+    if hop.size:
+        bands.append((float(hop.min() * rel_lo), float(hop.max() * rel_hi)))
+    return tuple(bands)
 
 
 def _failed(reason: str, **extra) -> dict:
@@ -73,14 +104,31 @@ def _band_mask(f_hz: np.ndarray, config: IndicatorConfig) -> np.ndarray:
     return mask
 
 
-def refine_peak(f_hz: np.ndarray, power: np.ndarray, mask: np.ndarray | None = None) -> tuple[float, int]:
-    """Frequency of the largest ``power`` (within ``mask``), refined by a parabola through the
-    log-power at the peak bin and its neighbours (exact for a Gaussian lobe). Returns (f, index)."""
+def refine_peak(f_hz: np.ndarray, power: np.ndarray, mask: np.ndarray | None = None,
+                first_rel: float = 1.0) -> tuple[float, int]:
+    """Frequency of the peak of ``power`` (within ``mask``), refined by a parabola through the
+    log-power at the peak bin and its neighbours (exact for a Gaussian lobe). Returns (f, index).
+
+    With ``first_rel < 1`` the peak is the lowest-frequency local maximum whose power is at
+    least ``first_rel`` times the largest in the mask (the first mode, not the strongest)."""
     p = np.asarray(power, dtype=float)
     candidates = np.flatnonzero(mask) if mask is not None else np.arange(len(p))
     if len(candidates) == 0 or not np.any(p[candidates] > 0):
         return float("nan"), -1
     k = int(candidates[np.argmax(p[candidates])])
+    if first_rel < 1.0:
+        inside = np.zeros(len(p), dtype=bool)
+        inside[candidates] = True
+        left = np.concatenate(([-np.inf], p[:-1]))
+        right = np.concatenate((p[1:], [-np.inf]))
+        local = inside & (p >= left) & (p > right) & (p >= first_rel * p[k])
+        # a maximum at the edge of an excluded band is leakage from outside, not a peak
+        edge = np.zeros(len(p), dtype=bool)
+        edge[1:] |= inside[1:] & ~inside[:-1]
+        edge[:-1] |= inside[:-1] & ~inside[1:]
+        local &= ~edge
+        if np.any(local):
+            k = int(np.flatnonzero(local)[0])
     if 0 < k < len(p) - 1 and p[k - 1] > 0 and p[k + 1] > 0:
         a, b, c = np.log(p[k - 1]), np.log(p[k]), np.log(p[k + 1])
         denom = a - 2.0 * b + c
@@ -116,7 +164,7 @@ def spectrum_of_series(t_s: np.ndarray, d: np.ndarray, config: IndicatorConfig
     """Energy spectrum |X(f)|^2 of a (possibly non-uniformly sampled) series on a fine grid.
 
     The series is re-sampled uniformly in time (linear interpolation at the median sampling
-    rate, capped), its mean removed, optionally Hann-tapered, and zero-padded to ``fine_df_hz``.
+    rate, capped), a low-order polynomial (``detrend_order``) removed, optionally Hann-tapered, and zero-padded to ``fine_df_hz``.
     X(f) approximates the continuous Fourier transform (units of d times seconds). Returns
     (f_hz, energy, dt_s)."""
     duration = float(t_s[-1] - t_s[0])
@@ -125,7 +173,9 @@ def spectrum_of_series(t_s: np.ndarray, d: np.ndarray, config: IndicatorConfig
     n = int(np.floor(duration / dt)) + 1
     tu = t_s[0] + dt * np.arange(n)
     du = np.interp(tu, t_s, d)
-    du = du - du.mean()
+    if config.detrend_order >= 0:
+        tt = (tu - tu[0]) / max(duration, 1e-12) * 2.0 - 1.0
+        du = du - np.polynomial.legendre.legval(tt, np.polynomial.legendre.legfit(tt, du, config.detrend_order))
     if config.taper == "hann":
         du = du * np.hanning(n) * np.sqrt(8.0 / 3.0)  # energy-preserving on white input
     nfft = max(n, int(np.ceil(1.0 / (config.fine_df_hz * dt))))
@@ -143,7 +193,8 @@ def bridge_indicators(window: DistanceWindow, entry_m: float, exit_m: float,
     band, the first bridge frequency on a pass of a simply supported span); ``peak_to_mean``
     (peak energy / mean band energy, a quality measure); ``band_energy`` (integral of |D|^2 dt
     in the band, (m/s^2)^2 s, Parseval); ``rms_mps2`` of D on the bridge; ``duration_s``;
-    ``mean_speed_mps``; and, if ``config.include_spectrum``, ``spectrum`` = {f0_hz, df_hz,
+    ``mean_speed_mps``; ``raw_band_energy`` (before the off-bridge part is subtracted) and
+    ``off_bridge_segments``; and, if ``config.include_spectrum``, ``spectrum`` = {f0_hz, df_hz,
     density} the band energy spectrum normalised to unit integral (for :func:`combine_spectra`).
     A pass too short or too gappy gives ``ok=False`` and a ``reason``, never a number.
     """
@@ -157,17 +208,26 @@ def bridge_indicators(window: DistanceWindow, entry_m: float, exit_m: float,
     if len(t) < 8 or (t[-1] - t[0]) < config.min_duration_s:
         dur = float(t[-1] - t[0]) if len(t) else 0.0
         return _failed(f"on-bridge stretch too short ({dur:.3f} s < {config.min_duration_s} s)", **base)
-    f, energy, dt = spectrum_of_series(t, d, config)
+    f, raw_energy, dt = spectrum_of_series(t, d, config)
     if 0.5 / dt < config.f_max_hz:
         return _failed(f"sampling {1 / dt:.1f} Hz too low for f_max_hz={config.f_max_hz}", **base)
+    duration = float(t[-1] - t[0])
     mask = _band_mask(f, config)
     df = f[1] - f[0]
+    raw_band_energy = float(2.0 * raw_energy[mask].sum() * df)
+    n_off = 0
+    energy = raw_energy
+    if config.off_bridge:
+        p_off, n_off = off_bridge_power(window, entry_m, exit_m, f, config)
+        if n_off:
+            energy = np.maximum(raw_energy - p_off * duration, 0.0)
     band = energy[mask]
     band_energy = float(2.0 * band.sum() * df)  # one-sided: both signs of f
-    f_peak, k = refine_peak(f, energy, mask)
-    duration = float(t[-1] - t[0])
+    f_peak, k = refine_peak(f, energy, mask, config.first_peak_rel)
     out = dict(base)
     out.update({
+        "raw_band_energy": raw_band_energy,
+        "off_bridge_segments": int(n_off),
         "ok": bool(np.isfinite(f_peak) and band_energy > 0.0),
         "peak_frequency_hz": f_peak,
         "peak_to_mean": float(energy[k] / band.mean()) if k >= 0 and band.mean() > 0 else 0.0,
@@ -191,6 +251,34 @@ def bridge_indicators(window: DistanceWindow, entry_m: float, exit_m: float,
             "density": [float(f"{x:.{config.spectrum_digits}g}") for x in dens],
         }
     return out
+
+
+def off_bridge_power(window: DistanceWindow, entry_m: float, exit_m: float, f_hz: np.ndarray,
+                     config: IndicatorConfig) -> tuple[np.ndarray, int]:
+    """Mean power spectrum (energy per second, on ``f_hz``) of D over road stretches of the
+    span's length beside the bridge; returns (power, number of stretches used)."""
+    span = exit_m - entry_m
+    starts: list[float] = []
+    lo = max(window.x0_m, entry_m - config.off_bridge_margin_m - config.off_bridge_max_m)
+    a = entry_m - config.off_bridge_margin_m - span
+    while a >= lo - 1e-9:
+        starts.append(a)
+        a -= span
+    hi = min(window.x_end_m, exit_m + config.off_bridge_margin_m + config.off_bridge_max_m)
+    a = exit_m + config.off_bridge_margin_m
+    while a + span <= hi + 1e-9:
+        starts.append(a)
+        a += span
+    acc = np.zeros_like(f_hz)
+    n = 0
+    for a in starts:
+        t, d, _, valid = on_bridge_series(window, a, a + span)
+        if valid < config.min_valid_fraction or len(t) < 8 or (t[-1] - t[0]) < config.min_duration_s:
+            continue
+        fo, eo, _ = spectrum_of_series(t, d, config)
+        acc += np.interp(f_hz, fo, eo) / (t[-1] - t[0])
+        n += 1
+    return (acc / n if n else acc), n
 
 
 def spectrum_grid(config: IndicatorConfig) -> np.ndarray:
@@ -243,6 +331,6 @@ def combine_spectra(indicators: Iterable[Mapping], config: IndicatorConfig = Ind
     if n == 0 or total_w <= 0:
         return CombinedSpectrum(ok=False, reason="no pass with a spectrum")
     dens = acc / total_w
-    f_peak, _ = refine_peak(grid, dens, _band_mask(grid, config))
+    f_peak, _ = refine_peak(grid, dens, _band_mask(grid, config), config.first_peak_rel)
     return CombinedSpectrum(ok=bool(np.isfinite(f_peak)), frequency_hz=f_peak, n_passes=n,
                             f_hz=grid, density=dens)

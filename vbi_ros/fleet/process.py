@@ -1,0 +1,117 @@
+"""The default per-bag fleet task: run the detector over one bag, attach the bridge indicator.
+
+``process_bag(bag_path, options) -> dict`` (runs on a Dask worker; plain JSON-able result):
+
+* ``options["references"]``: reference files/directories (``vbi_ros.detector.reference.load_library``)
+* ``options["detector"]``: flat DetectorConfig overrides (``DetectorConfig.from_dict``)
+* ``options["vehicle_id"]``: vehicle id for the detector's event ids (set per bag by the runner)
+* ``options["indicator"]``: IndicatorConfig overrides
+* ``options["with_truth"]`` (default True): if the bag carries ``/ground_truth/odom`` (simulated
+  drives), add ``truth_chainage_m`` (true front-axle chainage at the event's stamp) to each
+  event and the bag's true bridge ends to ``info`` -- for evaluation only; the detector never
+  sees it.
+
+The indicator is computed on the very DistanceWindow the detector aligned (captured around the
+detector's alignment call), over the aligned on-bridge stretch, and attached to the exit
+event as ``indicator`` (:func:`vbi_ros.dsp.indicators.bridge_indicators`); if an event already
+carries one (a detector that computes it itself), that is kept.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any
+
+import numpy as np
+
+from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators, vehicle_exclusion_bands
+
+TRUTH_TOPIC = "/ground_truth/odom"
+
+
+@functools.lru_cache(maxsize=8)
+def _library(paths: tuple[str, ...]):
+    from vbi_ros.detector.reference import load_library
+    return load_library(list(paths))
+
+
+def indicator_config(options: dict, vehicle=None) -> IndicatorConfig:
+    """IndicatorConfig from ``options["indicator"]``; unless ``exclude_hz`` is given, the bands
+    of the vehicle's own modes (body, axle hop; :func:`vehicle_exclusion_bands`) are excluded."""
+    d = dict(options.get("indicator") or {})
+    if "exclude_hz" in d:
+        d["exclude_hz"] = tuple(tuple(map(float, b)) for b in d["exclude_hz"])
+    elif vehicle is not None:
+        from vbi_ros.physics.vehicle import vehicle_frequencies_hz
+        d["exclude_hz"] = vehicle_exclusion_bands(vehicle_frequencies_hz(vehicle))
+    return IndicatorConfig(**d)
+
+
+def process_bag(bag_path: str, options: dict) -> dict:
+    from vbi_ros.bag.reader import bag_info
+    from vbi_ros.detector.config import DetectorConfig
+    from vbi_ros.detector.core import Detector
+    from vbi_ros.detector.offline import detect_bag
+
+    refs = _library(tuple(str(p) for p in options["references"]))
+    det_opts = dict(options.get("detector") or {})
+    if options.get("vehicle_id"):
+        det_opts.setdefault("vehicle_id", str(options["vehicle_id"]))
+    config = DetectorConfig.from_dict(det_opts)
+    det = Detector(refs, config)
+
+    captured: list[tuple[str, Any, Any]] = []
+    align = getattr(det, "_align", None)
+    if callable(align):
+        def _capture(ref, window, acfg):
+            al = align(ref, window, acfg)
+            captured.append((ref.bridge_id, window, al))
+            return al
+        det._align = _capture
+
+    events = [e.to_dict() for e in detect_bag(bag_path, refs, config, detector=det)]
+    icfg = indicator_config(options, config.vehicle)
+    for ev in events:
+        if ev.get("event") != "exit" or isinstance(ev.get("indicator"), dict):
+            continue
+        for bridge_id, window, al in reversed(captured):
+            if bridge_id == ev["bridge_id"] and al.ok and math.isclose(al.exit_m, ev["odom_m"], abs_tol=1e-6):
+                ev["indicator"] = bridge_indicators(window, float(al.entry_m), float(al.exit_m), icfg)
+                break
+
+    info = bag_info(bag_path)
+    n_imu = sum(t.count for name, t in info.topics.items() if t.kind == "imu")
+    out_info: dict = {"diagnostics": _plain(det.diagnostics()), "duration_s": info.duration_s}
+    if options.get("with_truth", True) and TRUTH_TOPIC in info.topics:
+        _attach_truth(bag_path, events)
+        if info.vbi_ros and isinstance(info.vbi_ros.get("bridges"), list):
+            out_info["truth_bridges"] = info.vbi_ros["bridges"]
+    return {"events": events, "n_imu_msgs": int(n_imu), "info": out_info}
+
+
+def _attach_truth(bag_path: str, events: list[dict]) -> None:
+    from vbi_ros.bag.reader import read_bag
+
+    truth = read_bag(bag_path, topics=[TRUTH_TOPIC])[TRUTH_TOPIC]
+    t = np.asarray(truth.stamp_ns, dtype=np.int64)
+    x = np.asarray(truth.values["distance_m"], dtype=float)
+    if t.size < 2:
+        return
+    for ev in events:
+        s = ev.get("stamp_ns")
+        if s is not None and t[0] <= s <= t[-1]:
+            ev["truth_chainage_m"] = float(np.interp(float(s - t[0]), (t - t[0]).astype(float), x))
+
+
+def _plain(d: dict) -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, (np.integer,)):
+            v = int(v)
+        elif isinstance(v, (np.floating,)):
+            v = float(v)
+        if isinstance(v, float) and not math.isfinite(v):
+            v = None
+        if isinstance(v, (int, float, str, bool)) or v is None:
+            out[k] = v
+    return out
