@@ -185,3 +185,18 @@ def test_write_trace_csv_columns(tmp_path):
     assert data.dtype.names == TRACE_CSV_COLUMNS and data.size == d.trace.t_s.size
     assert np.all(np.isnan(data["bridge_midspan_disp_m"])) and np.all(np.isnan(data["contact_force_front_N"]))
     np.testing.assert_allclose(data["x_front_m"], d.trace.x_front_m)
+
+
+@pytest.mark.parametrize("name", ["smooth_ref_v10_X1", "smooth_v13_X2.5_gps+8"])
+def test_reproduces_the_independent_simulators_noise_rule(reference_data, name):
+    import json
+    truth = json.loads((reference_data / "drives" / f"{name}.truth.json").read_text())
+    spec = truth["spec"]
+    s = scenario_from_dict({
+        "bridges": [{"bridge_id": spec["bridge_id"], "start_chainage_m": spec["bridge_chainage_m"]}],
+        "start_m": truth["x_start_m"], "end_m": spec["bridge_chainage_m"] + spec["span_m"] + spec["after_m"],
+        "speed": spec["v"], "sensors": {"imu": {"noise_pct": spec["X"]}, "gps": {"offset_m": spec["gps_offset_m"]}},
+    })
+    d = simulate(s)
+    np.testing.assert_allclose(d.metadata["noise_free_max_abs_acc_mps2"], truth["noise_free_max_abs_acc"], rtol=1e-8)
+    np.testing.assert_allclose([d.imu.sigma_front_mps2, d.imu.sigma_rear_mps2], truth["imu_sigma"], rtol=1e-8)

@@ -32,7 +32,7 @@ TRACE_CSV_COLUMNS = (
 )
 
 
-@functools.lru_cache(maxsize=2)
+@functools.lru_cache(maxsize=6)
 def _iso_surface(gd: float, waviness: float, n_min: float, n_max: float, seed: int,
                  period_m: float) -> road_mod.IsoSurface:
     """Surfaces are reused across drives (a sweep drives the same road many times)."""

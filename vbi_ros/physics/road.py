@@ -283,8 +283,10 @@ class FadedLine:
 def cosine_dip_m(x_m, at_m: float, length_m: float, depth_m: float) -> np.ndarray:
     """A pothole or joint: -depth * (1 - cos(2 pi (x - at) / length)) / 2 on [at, at + length]."""
     u = (np.asarray(x_m, dtype=float) - at_m) / length_m
+    out = np.zeros(u.shape)
     inside = (u >= 0) & (u <= 1)
-    return np.where(inside, -depth_m * 0.5 * (1 - np.cos(2 * np.pi * np.clip(u, 0, 1))), 0.0)
+    out[inside] = -depth_m * 0.5 * (1 - np.cos(2 * np.pi * u[inside]))
+    return out
 
 
 def taper_window(x_m, from_m: float, to_m: float, taper_m: float = 1.0) -> np.ndarray:
