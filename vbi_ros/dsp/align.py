@@ -1,0 +1,412 @@
+"""Align a live distance window with a bridge's reference signature (pipeline step 5).
+
+``align_window(reference, window, config) -> Alignment`` (contract: :mod:`vbi_ros.dsp.window`).
+
+Method ("auto", the hybrid of issue 3):
+
+1. **Wheel inputs.** Both axle accelerations are inverted through the half-car's 2x2 transfer
+   matrix (Eqs. 1-4; :func:`vbi_ros.dsp.fingerprint.wheel_inputs_from_window`) to the wheel
+   inputs u_1, u_2 (Eqs. 8-9), for the live window and for the reference window.
+2. **Road fingerprint.** The mean profile (u_1 + u_2)/2 band-passed to 0.1-1 cycles/m (long
+   wavelengths survive lateral wander of the wheel path) is cross-correlated with the
+   reference's (normalised per lag, bridge span and window edges masked). A peak that is high
+   (rho >= ``fp_min_peak``) and clearly beats the best rival more than 1.5 m away
+   (rho/rival >= ``fp_min_clarity``) gives the shift.
+3. **Bridge signal.** du = u_1 - u_2 is zero off the bridge (the road cancels exactly) and
+   carries the bridge deflection difference. Correlating it with the reference's du gives a
+   coarse shift where the road does not help (smooth or resurfaced road).
+4. **Transient onset fit** (:func:`vbi_ros.dsp.transient.onset_fit`) at both predicted ends
+   refines each end to the kink of du where the wheel meets the support. It is accepted when
+   the kink is resolved, has the sign and size of the reference's kink at the same end, and the
+   fitted span matches the reference's.
+5. **Decision.** Transient ends when accepted (and consistent with an accepted fingerprint);
+   otherwise the fingerprint shift applied to the reference ends; otherwise ``ok=False``
+   with the reason. ``method`` says which decided, ``score`` how sure (0-1), ``details`` holds
+   every intermediate figure.
+
+Needs from the reference (``ReferenceLike``): ``window`` — the reference pass's S1/S2 on the
+same grid step with stamps, covering at least 20 m of road beyond each end (the fingerprint
+context; the detector stores entry - search - context .. exit + search + context) — and its
+``entry_m``/``exit_m`` on that grid. Derived signals of the reference (its wheel inputs and its
+own kink fits) are computed once and cached per reference object.
+
+Assumptions: the vehicle's Table I parameters (``config.vehicle``) describe the real axles;
+the odometer scale is the same in both passes to ~0.3 % (span check tolerance).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from vbi_ros.dsp.fingerprint import bandpass, fingerprint_shift, wheel_inputs_from_window
+from vbi_ros.dsp.transient import OnsetFit, onset_fit
+from vbi_ros.dsp.window import AlignConfig, Alignment, DistanceWindow
+from vbi_ros.params import VehicleParams
+
+METHODS = ("auto", "transient", "fingerprint", "paper")
+
+
+@dataclass(frozen=True)
+class AlignParams:
+    """Tuning of the hybrid (override any field through ``AlignConfig.extra``)."""
+
+    fp_highpass_hz: float = 0.3          # wheel-input high-pass for the road fingerprint
+    fp_lo_cpm: float = 0.1               # fingerprint band (cycles/m)
+    fp_hi_cpm: float = 1.0
+    fp_min_peak: float = 0.5             # accepted fingerprint: normalised peak ...
+    fp_min_clarity: float = 1.3          # ... and peak / best rival beyond 1.5 m
+    fp_edge_m: float = 12.0              # window edges down-weighted (deconvolution start-up)
+    fp_span_margin_m: float = 12.0       # bridge span +- this masked out of the road fingerprint
+    fp_min_road_rms_m: float = 5e-5      # road texture in the band needed (smooth road: ~0)
+    tr_highpass_hz: float = 6.0          # du high-pass for the kink fit (suppresses the body band)
+    tr_before_m: float = 1.5             # kink-fit interval beyond the search range, off-bridge side
+    tr_after_m: float = 0.8              # ... on-bridge side
+    tr_degree: int = 4                   # smooth nuisance polynomial degree
+    tr_order: int = 4                    # one-sided (filtered) powers s^1..s^order
+    tr_search_fp_m: float = 0.4          # kink search half-width around a fingerprint guess
+    tr_search_coarse_m: float = 0.8      # ... around a bridge-signal (du correlation) guess
+    tr_min_sharpness: float = 0.02       # residual rise 5 cm off the optimum
+    tr_slope_ratio: tuple[float, float] = (0.33, 3.0)   # |c1 / c1_ref| admissible
+    span_tol_m: float = 0.15             # |fitted span - reference span| (plus 0.3 % of span)
+    fp_transient_tol_m: float = 0.3      # transient must agree with an accepted fingerprint
+    env_lo_cpm: float = 1.0              # coarse alignment: log-energy envelope of du in this band
+    env_hi_cpm: float = 8.0
+    env_smooth_m: float = 1.0
+    env_margin_m: float = 8.0            # reference envelope used over the span +- this
+    env_min_peak: float = 0.5
+
+
+def _params(config: AlignConfig) -> AlignParams:
+    extra = dict(getattr(config, "extra", {}) or {})
+    known = {f.name for f in dataclasses.fields(AlignParams)}
+    kw = {k: v for k, v in extra.items() if k in known}
+    return dataclasses.replace(AlignParams(), **kw) if kw else AlignParams()
+
+
+@dataclass
+class _Signals:
+    """Derived signals of one window on the subtraction grid."""
+
+    x0_m: float
+    step_m: float
+    profile: np.ndarray     # (u1 + u2) / 2, fingerprint high-pass
+    du_tr: np.ndarray       # u1 - u2, transient high-pass
+    speed_mps: float
+    tr_highpass_cpm: float
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.x0_m + self.step_m * np.arange(len(self.profile))
+
+
+def _clean(window: DistanceWindow) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Finite copies of S1, S2 and stamps (s); short NaN runs filled linearly."""
+    f = np.array(window.front_mps2, float)
+    r = np.array(window.rear_mps2, float)
+    bad = ~(np.isfinite(f) & np.isfinite(r))
+    nbad = int(np.count_nonzero(bad))
+    if nbad:
+        good = np.flatnonzero(~bad)
+        if good.size < 2:
+            raise ValueError("window has no finite samples")
+        idx = np.arange(f.size)
+        f[bad] = np.interp(idx[bad], good, f[good])
+        r[bad] = np.interp(idx[bad], good, r[good])
+    ts = (np.asarray(window.stamp_ns, np.int64) - int(window.stamp_ns[0])).astype(float) * 1e-9
+    return f, r, ts, nbad
+
+
+def _signals(window: DistanceWindow, wheelbase_m: float, vehicle: VehicleParams,
+             p: AlignParams) -> _Signals:
+    f, r, ts, _ = _clean(window)
+    # stamps must increase strictly: a standing vehicle repeats a grid point's time at most
+    dts = np.diff(ts)
+    if not np.all(dts > 0):
+        ts = ts.copy()
+        for i in np.flatnonzero(dts <= 0):
+            ts[i + 1] = ts[i] + 1e-6
+    x0, u1, u2 = wheel_inputs_from_window(window.x0_m, window.step_m, f, r, ts, wheelbase_m,
+                                          vehicle, p.fp_highpass_hz)
+    _, t1, t2 = wheel_inputs_from_window(window.x0_m, window.step_m, f, r, ts, wheelbase_m,
+                                         vehicle, p.tr_highpass_hz)
+    sp = np.asarray(window.speed_mps, float)
+    sp = sp[np.isfinite(sp)]
+    v = float(np.median(sp)) if sp.size else float(window.step_m * (len(window) - 1) / max(ts[-1], 1e-9))
+    return _Signals(x0, window.step_m, 0.5 * (u1 + u2), t1 - t2, v,
+                    p.tr_highpass_hz / max(v, 0.1))
+
+
+_CACHE: "OrderedDict[tuple, tuple[object, _Signals, dict]]" = OrderedDict()
+_CACHE_LOCK = threading.Lock()
+
+
+def _reference_signals(reference, wheelbase_m: float, vehicle: VehicleParams,
+                       p: AlignParams) -> tuple[_Signals, dict]:
+    """Signals and own kink fits of a reference (cached per reference object)."""
+    key = (id(reference), wheelbase_m, dataclasses.astuple(vehicle), dataclasses.astuple(p))
+    with _CACHE_LOCK:
+        hit = _CACHE.get(key)
+        if hit is not None and hit[0] is reference:
+            _CACHE.move_to_end(key)
+            return hit[1], hit[2]
+    sig = _signals(reference.window, wheelbase_m, vehicle, p)
+    fits = {}
+    for side, x in (("entry", reference.entry_m), ("exit", reference.exit_m)):
+        fits[side] = onset_fit(sig.du_tr, sig.x0_m, sig.step_m, x, side,
+                               highpass_cpm=sig.tr_highpass_cpm, search_m=0.15,
+                               before_m=p.tr_before_m, after_m=p.tr_after_m,
+                               order=p.tr_order, degree=p.tr_degree)
+    with _CACHE_LOCK:
+        _CACHE[key] = (reference, sig, fits)
+        while len(_CACHE) > 64:
+            _CACHE.popitem(last=False)
+    return sig, fits
+
+
+def _edge_weight(n: int, edge: int) -> np.ndarray:
+    w = np.ones(n)
+    e = min(edge, n // 3)
+    if e > 0:
+        ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(e) / e)
+        w[:e] = ramp
+        w[n - e:] = ramp[::-1]
+    return w
+
+
+def _span_mask(x: np.ndarray, a: float, b: float, margin: float) -> np.ndarray:
+    return ~((x > a - margin) & (x < b + margin))
+
+
+def _fingerprint(test: _Signals, ref: _Signals, reference, prior: float, search: float,
+                 p: AlignParams):
+    """Two passes: mask the reference span, then also the test span at the first shift."""
+    rx, tx = ref.x, test.x
+    edge = int(round(p.fp_edge_m / test.step_m))
+    mg = p.fp_span_margin_m
+    rmask = _edge_weight(len(rx), edge) * _span_mask(rx, reference.entry_m, reference.exit_m, mg)
+    tmask = _edge_weight(len(tx), edge)
+    res = None
+    for _ in range(2):
+        res = fingerprint_shift(test.profile, test.x0_m, ref.profile, ref.x0_m, test.step_m,
+                                test_mask=tmask, ref_mask=rmask, lo_cpm=p.fp_lo_cpm,
+                                hi_cpm=p.fp_hi_cpm, search=(prior - search, prior + search),
+                                min_overlap_m=30.0)
+        if not math.isfinite(res.shift_m):
+            return res
+        tmask = _edge_weight(len(tx), edge) * _span_mask(
+            tx, reference.entry_m + res.shift_m, reference.exit_m + res.shift_m, mg)
+    return res
+
+
+def _road_rms(sig: _Signals, reference, shift: float, p: AlignParams) -> float:
+    """RMS of the band-passed road profile away from the bridge and the window edges."""
+    x = sig.x
+    edge = p.fp_edge_m
+    m = (_span_mask(x, reference.entry_m + shift, reference.exit_m + shift, p.fp_span_margin_m + 10.0)
+         & (x > x[0] + edge) & (x < x[-1] - edge))
+    if np.count_nonzero(m) < 100:
+        return 0.0
+    b = bandpass(sig.profile, sig.step_m, p.fp_lo_cpm, p.fp_hi_cpm)
+    return float(np.sqrt(np.mean(b[m] ** 2)))
+
+
+def _log_envelope(du: np.ndarray, step_m: float, p: AlignParams) -> np.ndarray:
+    """Smoothed log-energy of band-passed du: high on the bridge, the noise floor elsewhere."""
+    b = bandpass(du, step_m, p.env_lo_cpm, p.env_hi_cpm)
+    k = max(1, int(round(p.env_smooth_m / step_m)))
+    e = np.convolve(b * b, np.ones(k) / k, mode="same")
+    floor = max(float(np.median(e)) * 1e-3, 1e-30)
+    le = np.log(e + floor)
+    return le - np.median(le)
+
+
+def _coarse_envelope(test: _Signals, ref: _Signals, reference, prior: float, search: float,
+                     p: AlignParams):
+    """Coarse shift from the bridge signal alone: correlate du log-energy envelopes."""
+    rx = ref.x
+    rmask = (~_span_mask(rx, reference.entry_m, reference.exit_m, p.env_margin_m)).astype(float)
+    edge = int(round(p.fp_edge_m / test.step_m))
+    tmask = _edge_weight(len(test.x), edge)
+    return fingerprint_shift(_log_envelope(test.du_tr, test.step_m, p), test.x0_m,
+                             _log_envelope(ref.du_tr, ref.step_m, p), ref.x0_m, test.step_m,
+                             test_mask=tmask, ref_mask=rmask, lo_cpm=0.004, hi_cpm=2.0,
+                             search=(prior - search, prior + search),
+                             min_overlap_m=reference.span_m, exclusion_m=10.0)
+
+
+def _check_fit(fit: OnsetFit | None, ref_fit: OnsetFit | None, p: AlignParams) -> str:
+    """'' when the kink fit is acceptable, else why not."""
+    if fit is None:
+        return "kink-fit interval leaves the window"
+    if not (fit.sharpness >= p.tr_min_sharpness):
+        return f"kink not resolved (sharpness {fit.sharpness:.3f})"
+    if ref_fit is not None and ref_fit.slope_jump != 0.0:
+        ratio = fit.slope_jump / ref_fit.slope_jump
+        if not (p.tr_slope_ratio[0] <= ratio <= p.tr_slope_ratio[1]):
+            return f"kink slope {fit.slope_jump:.2e} unlike the reference's {ref_fit.slope_jump:.2e}"
+    return ""
+
+
+def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignConfig()) -> Alignment:
+    """Find the bridge ends of ``reference`` in the live ``window`` (see module docstring)."""
+    method = getattr(config, "method", "auto") or "auto"
+    if method not in METHODS:
+        return Alignment(False, method=method, reason=f"unknown alignment method {method!r} "
+                                                      f"(known: {', '.join(METHODS)})")
+    if method == "paper":
+        return paper_xcorr_align(reference, window, config)
+    p = _params(config)
+    vehicle = config.vehicle if isinstance(config.vehicle, VehicleParams) else VehicleParams()
+    L = float(config.wheelbase_m)
+    if abs(window.step_m - reference.window.step_m) > 1e-12:
+        return Alignment(False, method=method, reason=f"grid step {window.step_m} m differs from the "
+                                                      f"reference's {reference.window.step_m} m")
+    nbad = int(np.count_nonzero(~window.valid))
+    if nbad > 0.02 * len(window):
+        return Alignment(False, method=method, reason=f"{nbad} of {len(window)} samples missing")
+    try:
+        test = _signals(window, L, vehicle, p)
+        ref, ref_fits = _reference_signals(reference, L, vehicle, p)
+    except ValueError as exc:
+        return Alignment(False, method=method, reason=str(exc))
+    prior = float(config.prior_shift_m)
+    search = float(config.search_m)
+    span = float(reference.span_m)
+    details: dict = {"prior_shift_m": prior, "speed_mps": test.speed_mps, "missing_samples": nbad}
+
+    fp = _fingerprint(test, ref, reference, prior, search, p) if method in ("auto", "fingerprint") else None
+    road_rms = min(_road_rms(test, reference, prior, p), _road_rms(ref, reference, 0.0, p))
+    details["road_rms_m"] = road_rms
+    fp_ok = bool(fp is not None and math.isfinite(fp.shift_m) and fp.peak >= p.fp_min_peak
+                 and fp.clarity >= p.fp_min_clarity and road_rms >= p.fp_min_road_rms_m)
+    if fp is not None:
+        details.update(fp_shift_m=fp.shift_m, fp_peak=fp.peak, fp_rival=fp.rival, fp_ok=fp_ok)
+    if method == "fingerprint":
+        if not fp_ok:
+            return Alignment(False, method="fingerprint", details=details,
+                             reason=_fp_reason(fp, p, road_rms))
+        return _result(reference, fp.shift_m, reference.entry_m + fp.shift_m,
+                       reference.exit_m + fp.shift_m, _fp_score(fp, p), "fingerprint", details)
+
+    co = _coarse_envelope(test, ref, reference, prior, search, p)
+    co_ok = bool(math.isfinite(co.shift_m) and co.peak >= p.env_min_peak)
+    details.update(env_shift_m=co.shift_m, env_peak=co.peak, env_rival=co.rival, env_ok=co_ok)
+    if fp_ok:
+        guess, srch = fp.shift_m, p.tr_search_fp_m
+    elif co_ok:
+        guess, srch = co.shift_m, p.tr_search_coarse_m
+    else:
+        why = "no convincing alignment: " + _fp_reason(fp, p, road_rms) + "; bridge signal " + (
+            f"envelope peak {co.peak:.2f} < {p.env_min_peak}")
+        return Alignment(False, method=method, details=details, reason=why)
+
+    fits = {}
+    errs = {}
+    for side, xr in (("entry", reference.entry_m), ("exit", reference.exit_m)):
+        f = onset_fit(test.du_tr, test.x0_m, test.step_m, xr + guess, side,
+                      highpass_cpm=test.tr_highpass_cpm, search_m=srch,
+                      before_m=p.tr_before_m, after_m=p.tr_after_m,
+                      order=p.tr_order, degree=p.tr_degree)
+        fits[side] = f
+        errs[side] = _check_fit(f, ref_fits.get(side), p)
+        if f is not None:
+            details.update({f"tr_{side}_m": f.position_m, f"tr_{side}_slope": f.slope_jump,
+                            f"tr_{side}_sharpness": f.sharpness, f"tr_{side}_sigma_m": f.sigma_m})
+    tr_ok = not errs["entry"] and not errs["exit"]
+    reason = ""
+    if tr_ok:
+        fspan = fits["exit"].position_m - fits["entry"].position_m
+        details["tr_span_m"] = fspan
+        tol = p.span_tol_m + 0.003 * span
+        if abs(fspan - span) > tol:
+            tr_ok = False
+            reason = f"fitted span {fspan:.3f} m vs reference {span:.3f} m"
+        elif fp_ok:
+            dev = max(abs(fits["entry"].position_m - (reference.entry_m + fp.shift_m)),
+                      abs(fits["exit"].position_m - (reference.exit_m + fp.shift_m)))
+            details["tr_fp_dev_m"] = dev
+            if dev > p.fp_transient_tol_m:
+                tr_ok = False
+                reason = f"kink fit {dev:.2f} m from the fingerprint"
+    else:
+        reason = "; ".join(f"{k}: {v}" for k, v in errs.items() if v)
+    details["tr_ok"] = tr_ok
+    if tr_ok:
+        e, x = fits["entry"].position_m, fits["exit"].position_m
+        shift = 0.5 * ((e - reference.entry_m) + (x - reference.exit_m))
+        score = _tr_score(fits, ref_fits, span, p)
+        name = "transient"
+        if fp_ok:
+            score = max(score, _fp_score(fp, p))
+            name = "fingerprint+transient"
+        elif co_ok:
+            name = "transient"
+        return _result(reference, shift, e, x, score, name, details)
+    if fp_ok and method == "auto":
+        details["transient_rejected"] = reason
+        return _result(reference, fp.shift_m, reference.entry_m + fp.shift_m,
+                       reference.exit_m + fp.shift_m, _fp_score(fp, p), "fingerprint", details)
+    return Alignment(False, method="transient", details=details,
+                     reason=f"bridge transient not convincing ({reason}) and " + _fp_reason(fp, p, road_rms))
+
+
+def _fp_reason(fp, p: AlignParams, road_rms: float | None = None) -> str:
+    if road_rms is not None and road_rms < p.fp_min_road_rms_m:
+        return f"no road texture for a fingerprint (rms {road_rms * 1e3:.3f} mm)"
+    if fp is None:
+        return "fingerprint not tried"
+    if not math.isfinite(fp.shift_m):
+        return "fingerprint: no overlap"
+    return f"fingerprint peak {fp.peak:.2f} / rival {fp.rival:.2f} (needs >= {p.fp_min_peak} and x{p.fp_min_clarity})"
+
+
+def _fp_score(fp, p: AlignParams) -> float:
+    """0.5 at the acceptance thresholds, towards 1 for a high, unrivalled peak."""
+    a = np.clip((fp.peak - p.fp_min_peak) / max(1.0 - p.fp_min_peak, 1e-9), 0, 1)
+    b = np.clip((fp.clarity - p.fp_min_clarity) / (2.0 * p.fp_min_clarity), 0, 1)
+    return float(0.5 + 0.25 * a + 0.25 * b)
+
+
+def _tr_score(fits: dict, ref_fits: dict, span: float, p: AlignParams) -> float:
+    """0.5 .. 1 from the kinks' sharpness and the span agreement."""
+    sh = min(fits["entry"].sharpness, fits["exit"].sharpness)
+    a = float(np.clip(sh / (10 * p.tr_min_sharpness), 0, 1))
+    fspan = fits["exit"].position_m - fits["entry"].position_m
+    b = float(np.clip(1.0 - abs(fspan - span) / (p.span_tol_m + 0.003 * span), 0, 1))
+    return 0.5 + 0.25 * a + 0.25 * b
+
+
+def _result(reference, shift: float, entry: float, exit_: float, score: float, method: str,
+            details: dict) -> Alignment:
+    return Alignment(True, float(entry), float(exit_), float(shift), float(score), method, "", details)
+
+
+def paper_xcorr_align(reference, window: DistanceWindow, config: AlignConfig = AlignConfig()) -> Alignment:
+    """The paper's baseline: shift = argmax of the cross-correlation of D with the reference's D
+    (Section III-C, Fig. 11); ends = reference ends + shift. No acceptance test beyond a
+    positive peak; kept for comparison (``method="paper"``)."""
+    from scipy.signal import fftconvolve
+
+    t = np.nan_to_num(np.asarray(window.subtraction, float))
+    rw = reference.window
+    rx = rw.x_m
+    core = (rx >= reference.entry_m - 5.0) & (rx <= reference.exit_m + 5.0)
+    r = np.nan_to_num(np.asarray(rw.subtraction, float))[core]
+    rx0 = rx[core][0]
+    cc = fftconvolve(t, r[::-1])
+    lags = np.arange(-(len(r) - 1), len(t))
+    shifts = window.x0_m - rx0 + lags * window.step_m
+    prior, search = float(config.prior_shift_m), float(config.search_m)
+    ok = (shifts >= prior - search) & (shifts <= prior + search)
+    if not ok.any():
+        return Alignment(False, method="paper", reason="no lag within the search range")
+    k = int(np.argmax(np.where(ok, cc, -np.inf)))
+    shift = float(shifts[k])
+    denom = float(np.sqrt(np.sum(t * t) * np.sum(r * r))) or 1.0
+    return Alignment(True, reference.entry_m + shift, reference.exit_m + shift, shift,
+                     float(np.clip(cc[k] / denom, 0, 1)), "paper", "")

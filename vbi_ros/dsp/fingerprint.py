@@ -1,0 +1,304 @@
+"""Wheel-input deconvolution and road-fingerprint correlation.
+
+The unsprung accelerations are the output of the linear half-car (Eqs. 1-4) driven by the two
+wheel inputs u_1, u_2 (Eqs. 8-9: road + bridge deflection under each wheel). At a speed v a
+spatial frequency n (cycles/m) is the temporal frequency f = v n, so on the distance grid
+
+    [A_1(n), A_2(n)]^T = H(2 pi v n) [U_1(n), U_2(n)]^T,
+    H(w) = -w^2 [(K + i w C - w^2 M)^-1 B]_{axle rows}                         (Eqs. 1-4)
+
+with B the tyre coupling (k_ui + i w c_ti on the unsprung DOFs). Inverting this 2x2 transfer
+matrix frequency by frequency recovers both wheel inputs; because both axles of one vehicle
+ride the same wheel path, the road cancels exactly in u_1(x) - u_2(x) (each at its own axle's
+position), leaving only the bridge deflection difference y(x, t_1(x)) - y(x, t_2(x)), which is
+identically zero off the bridge (supports do not move). That is the bridge signal used by
+:mod:`vbi_ros.dsp.transient`. The road itself, band-limited to wavelengths that survive lateral
+wander (0.1-1 cycles/m by default), is a fingerprint of the place: cross-correlating it with the
+reference pass's gives the shift (:func:`fingerprint_shift`).
+
+Everything here works on plain numpy arrays on a uniform distance grid.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vbi_ros.params import VehicleParams
+
+
+def half_car_matrices(v: VehicleParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(M, C, K, B_k, B_c) of the half-car, DOFs [z_s, theta, z_u1, z_u2] (Eqs. 1-4).
+
+    ``theta`` is positive nose-up; the front suspension attaches at z_s + d1 theta, the rear at
+    z_s - d2 theta. K and C include the tyres; B_k, B_c (4x2) map the wheel inputs (u_1, u_2)
+    to forces (k_ui u_i + c_ti du_i/dt).
+    """
+    d1, d2 = v.d1_m, v.d2_m
+    ks = (v.suspension_stiffness_front_npm, v.suspension_stiffness_rear_npm)
+    cs = (v.suspension_damping_front_nspm, v.suspension_damping_rear_nspm)
+    ku = (v.tyre_stiffness_front_npm, v.tyre_stiffness_rear_npm)
+    cu = (v.tyre_damping_front_nspm, v.tyre_damping_rear_nspm)
+    M = np.diag([v.body_mass_kg, v.pitch_inertia_kgm2, v.axle_mass_front_kg, v.axle_mass_rear_kg])
+    # attachment vectors: spring i stretches by (z_s + a_i theta) - z_ui
+    att = np.array([[1.0, d1, -1.0, 0.0], [1.0, -d2, 0.0, -1.0]])
+    K = ks[0] * np.outer(att[0], att[0]) + ks[1] * np.outer(att[1], att[1])
+    C = cs[0] * np.outer(att[0], att[0]) + cs[1] * np.outer(att[1], att[1])
+    K[2, 2] += ku[0]
+    K[3, 3] += ku[1]
+    C[2, 2] += cu[0]
+    C[3, 3] += cu[1]
+    Bk = np.zeros((4, 2))
+    Bc = np.zeros((4, 2))
+    Bk[2, 0], Bk[3, 1] = ku
+    Bc[2, 0], Bc[3, 1] = cu
+    return M, C, K, Bk, Bc
+
+
+def axle_transfer(v: VehicleParams, omega_rps: np.ndarray) -> np.ndarray:
+    """H(w), shape (len(w), 2, 2): wheel inputs (m) -> unsprung absolute accelerations (m/s^2)."""
+    M, C, K, Bk, Bc = half_car_matrices(v)
+    w = np.asarray(omega_rps, dtype=float)
+    Z = K[None] + 1j * w[:, None, None] * C[None] - (w ** 2)[:, None, None] * M[None]
+    B = Bk[None] + 1j * w[:, None, None] * Bc[None]
+    X = np.linalg.solve(Z, B)            # (nw, 4, 2) displacement per unit input
+    return -(w ** 2)[:, None, None] * X[:, 2:4, :]
+
+
+def highpass_gain(ncyc: np.ndarray, cutoff_cpm: float) -> np.ndarray:
+    """Zero-phase 4th-order high-pass gain ``r / (1 + r)``, ``r = (n / n_c)^4``."""
+    r = (np.asarray(ncyc, float) / cutoff_cpm) ** 4
+    return r / (1.0 + r)
+
+
+def _next_fast_len(n: int) -> int:
+    from scipy.fft import next_fast_len
+    return next_fast_len(n)
+
+
+def deconvolve_wheel_inputs(front_mps2: np.ndarray, rear_mps2: np.ndarray, step_m: float,
+                            speed_mps: float, vehicle: VehicleParams = VehicleParams(),
+                            highpass_cpm: float = 0.03) -> tuple[np.ndarray, np.ndarray]:
+    """Wheel inputs (u_1, u_2) in metres from the two axle accelerations sampled at the same
+    instants, on the grid of the FRONT axle's position (uniform step ``step_m``).
+
+    ``rear_mps2`` here is the rear acceleration at the same time as the front sample (not
+    shifted by the wheelbase). Inverts H(2 pi v n) per spatial frequency; below ``highpass_cpm``
+    (where H ~ -w^2 and noise is amplified as 1/w^2) a zero-phase 4th-order high-pass
+    ``(n/nc)^4 / (1 + (n/nc)^4)`` keeps the result finite. Ends are tapered (10 %% cosine
+    padded by reflection) so the circular FFT does not wrap.
+    """
+    a = np.vstack([np.asarray(front_mps2, float), np.asarray(rear_mps2, float)])
+    n = a.shape[1]
+    if n < 8:
+        raise ValueError("deconvolve_wheel_inputs: need at least 8 samples")
+    if not (speed_mps > 0.0):
+        raise ValueError(f"deconvolve_wheel_inputs: speed_mps must be > 0, got {speed_mps!r}")
+    pad = n // 2
+    ext = np.concatenate([a[:, pad:0:-1], a, a[:, -2:-pad - 2:-1]], axis=1)
+    ext = ext - ext.mean(axis=1, keepdims=True)
+    m = ext.shape[1]
+    nfft = _next_fast_len(m)
+    spec = np.fft.rfft(ext, nfft, axis=1)
+    ncyc = np.fft.rfftfreq(nfft, d=step_m)
+    H = axle_transfer(vehicle, 2.0 * np.pi * speed_mps * ncyc)
+    U = np.zeros_like(spec)
+    good = ncyc > 0
+    Hinv = np.linalg.inv(H[good])
+    U[:, good] = np.einsum("kij,jk->ik", Hinv, spec[:, good])
+    U *= highpass_gain(ncyc, highpass_cpm)
+    u = np.fft.irfft(U, nfft, axis=1)[:, pad:pad + n]
+    return u[0], u[1]
+
+
+def bandpass(signal: np.ndarray, step_m: float, lo_cpm: float, hi_cpm: float) -> np.ndarray:
+    """Zero-phase band-pass by FFT with raised-cosine edges (half an octave wide each side)."""
+    s = np.asarray(signal, float)
+    n = len(s)
+    nfft = _next_fast_len(2 * n)
+    spec = np.fft.rfft(s - s.mean(), nfft)
+    f = np.fft.rfftfreq(nfft, d=step_m)
+    g = np.zeros_like(f)
+    with np.errstate(divide="ignore"):
+        lf = np.log2(np.maximum(f, 1e-12))
+    lo, hi = np.log2(lo_cpm), np.log2(hi_cpm)
+    w = 0.5
+    g = np.clip((lf - (lo - w / 2)) / w, 0, 1) * np.clip(((hi + w / 2) - lf) / w, 0, 1)
+    g = 0.5 - 0.5 * np.cos(np.pi * g)
+    return np.fft.irfft(spec * g, nfft)[:n]
+
+
+@dataclass(frozen=True)
+class FingerprintResult:
+    """Outcome of a road-profile correlation.
+
+    ``shift_m``: test position = reference position + shift. ``peak`` is the normalised
+    correlation coefficient at the best lag, ``rival`` the best one farther than
+    ``exclusion_m`` from it; ``n_overlap_m`` the overlap length used.
+    """
+
+    shift_m: float
+    peak: float
+    rival: float
+    n_overlap_m: float
+
+    @property
+    def clarity(self) -> float:
+        return self.peak / max(self.rival, 1e-9)
+
+
+def normalised_xcorr(test: np.ndarray, ref: np.ndarray, test_w: np.ndarray, ref_w: np.ndarray,
+                     min_overlap: int, local: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted normalised cross-correlation rho[k] of ``test[i + k]`` with ``ref[i]``.
+
+    Lags k from -(len(ref)-1) to len(test)-1. Weights (0..1) mask samples out (bridge span,
+    tapered edges); the normalisation uses only the overlapping weighted parts, so rho is a
+    true correlation coefficient in [-1, 1] at every lag (``local=False``: normalised by the
+    whole weighted energies instead, so a lag that overlaps little scores little — right for a
+    transient signature). Lags with less than ``min_overlap``
+    weighted samples get rho = 0.
+    """
+    from scipy.signal import fftconvolve
+
+    t = test * test_w
+    r = ref * ref_w
+    rr = r[::-1]
+    num = fftconvolve(t, rr)                      # sum_i t[i+k] r[i]
+    et = fftconvolve(t * t, (ref_w ** 2)[::-1])   # sum_i t^2[i+k] w_r[i]^2
+    er = fftconvolve(test_w ** 2, (r * r)[::-1])
+    cnt = fftconvolve(test_w, ref_w[::-1])
+    lags = np.arange(-(len(ref) - 1), len(test))
+    if not local:
+        et = np.full_like(num, np.sum(t * t))
+        er = np.full_like(num, np.sum(r * r))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = num / np.sqrt(np.maximum(et, 1e-300) * np.maximum(er, 1e-300))
+    rho[(cnt < min_overlap) | ~np.isfinite(rho)] = 0.0
+    return lags, rho
+
+
+def fingerprint_shift(test_profile: np.ndarray, test_x0_m: float, ref_profile: np.ndarray,
+                      ref_x0_m: float, step_m: float, *, test_mask: np.ndarray | None = None,
+                      ref_mask: np.ndarray | None = None, lo_cpm: float = 0.1,
+                      hi_cpm: float = 1.0, search: tuple[float, float] | None = None,
+                      min_overlap_m: float = 40.0, exclusion_m: float = 1.5,
+                      local: bool = True) -> FingerprintResult:
+    """Align two band-passed road profiles on the same grid step; returns the shift
+    (test x = ref x + shift) of the best normalised-correlation peak with a parabolic sub-sample
+    refinement, and the best rival peak outside ``exclusion_m``. ``search`` limits the shift.
+    """
+    tp = bandpass(test_profile, step_m, lo_cpm, hi_cpm)
+    rp = bandpass(ref_profile, step_m, lo_cpm, hi_cpm)
+    tw = np.ones_like(tp) if test_mask is None else np.asarray(test_mask, float)
+    rw = np.ones_like(rp) if ref_mask is None else np.asarray(ref_mask, float)
+    lags, rho = normalised_xcorr(tp, rp, tw, rw, int(min_overlap_m / step_m), local)
+    shifts = test_x0_m - ref_x0_m + lags * step_m
+    ok = np.ones_like(rho, bool)
+    if search is not None:
+        ok &= (shifts >= search[0]) & (shifts <= search[1])
+    if not ok.any() or not np.any(rho[ok] > 0):
+        return FingerprintResult(float("nan"), 0.0, 0.0, 0.0)
+    rr = np.where(ok, rho, -np.inf)
+    k = int(np.argmax(rr))
+    frac = 0.0
+    if 0 < k < len(rho) - 1 and np.isfinite(rr[k - 1]) and np.isfinite(rr[k + 1]):
+        den = rr[k - 1] - 2 * rr[k] + rr[k + 1]
+        if den < 0:
+            frac = 0.5 * (rr[k - 1] - rr[k + 1]) / den
+    far = np.abs(shifts - shifts[k]) > exclusion_m
+    rival = float(np.max(rr[far & ok])) if np.any(far & ok) else 0.0
+    overlap = float(np.sum(tw) * step_m)
+    return FingerprintResult(float(shifts[k] + frac * step_m), float(rr[k]), max(rival, 0.0), overlap)
+
+
+def wheel_inputs_on_grid(front_mps2: np.ndarray, rear_shifted_mps2: np.ndarray, x0_m: float,
+                         step_m: float, wheelbase_m: float, speed_mps: float,
+                         vehicle: VehicleParams = VehicleParams(),
+                         highpass_cpm: float = 0.03) -> tuple[float, np.ndarray, np.ndarray]:
+    """Both wheel inputs on the subtraction's grid: (x0', u_1(x), u_2(x)), each at its own
+    axle's position x (so the road cancels in u_1 - u_2).
+
+    Inputs are the window's S1(x) and S2(x) (rear already shifted by the wheelbase, Eq. 12
+    convention). The MIMO inversion needs both accelerations at the same instants, so the rear
+    is un-shifted (S2(x - L) is the rear at the instant the front is at x), deconvolved, and
+    shifted back; the result loses one wheelbase at each end.
+    """
+    s1 = np.asarray(front_mps2, float)
+    s2 = np.asarray(rear_shifted_mps2, float)
+    nl = wheelbase_m / step_m
+    k = int(round(nl))
+    if abs(nl - k) > 1e-6:
+        # fractional wheelbase in grid steps: linear interpolation of the shifted rear
+        idx = np.arange(len(s2)) - (nl - k)
+        s2 = np.interp(idx, np.arange(len(s2)), s2)
+    if len(s1) <= 2 * k + 8:
+        raise ValueError("wheel_inputs_on_grid: window shorter than two wheelbases")
+    a1 = s1[k:]
+    a2 = s2[:len(s2) - k]
+    u1, u2f = deconvolve_wheel_inputs(a1, a2, step_m, speed_mps, vehicle, highpass_cpm)
+    # u1 on front grid x0+L+i*step; u2 (own position) at x = front - L -> u2_own[i] = u2f[i + k]
+    u1c = u1[:len(u1) - k]
+    u2c = u2f[k:]
+    return x0_m + k * step_m, u1c, u2c
+
+
+def _deconvolve_time(a1: np.ndarray, a2: np.ndarray, dt_s: float, vehicle: VehicleParams,
+                     highpass_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """MIMO inversion of H(w) on a uniform time grid (reflection-padded, high-passed)."""
+    a = np.vstack([a1, a2])
+    n = a.shape[1]
+    pad = min(n - 1, max(n // 2, 1))
+    ext = np.concatenate([a[:, pad:0:-1], a, a[:, -2:-pad - 2:-1]], axis=1)
+    ext = ext - ext.mean(axis=1, keepdims=True)
+    nfft = _next_fast_len(ext.shape[1])
+    spec = np.fft.rfft(ext, nfft, axis=1)
+    f_hz = np.fft.rfftfreq(nfft, d=dt_s)
+    U = np.zeros_like(spec)
+    good = f_hz > 0
+    H = axle_transfer(vehicle, 2.0 * np.pi * f_hz[good])
+    U[:, good] = np.einsum("kij,jk->ik", np.linalg.inv(H), spec[:, good])
+    U *= highpass_gain(f_hz, highpass_hz)
+    u = np.fft.irfft(U, nfft, axis=1)[:, pad:pad + n]
+    return u[0], u[1]
+
+
+def wheel_inputs_from_window(x0_m: float, step_m: float, front_mps2: np.ndarray,
+                             rear_shifted_mps2: np.ndarray, stamp_s: np.ndarray, wheelbase_m: float,
+                             vehicle: VehicleParams = VehicleParams(), highpass_hz: float = 0.5,
+                             ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Wheel inputs (x0', u_1(x), u_2(x)) on the subtraction grid, each at its own axle's
+    position, for ANY speed profile: the half-car is time-invariant, not distance-invariant, so
+    both accelerations are put on a uniform time grid (front at the time it was at x, rear at
+    the time the FRONT was at x + wheelbase... i.e. ``a_2(t) = S2(x_f(t) - L)``), inverted
+    through H(w) (Eqs. 1-4) with a zero-phase 4th-order high-pass at ``highpass_hz``, and
+    mapped back to distance. ``stamp_s[i]`` is the time the front axle was at grid point i
+    (strictly increasing). The result covers [x0 + L, x_end - L] (one wheelbase lost each side).
+    """
+    s1 = np.asarray(front_mps2, float)
+    s2 = np.asarray(rear_shifted_mps2, float)
+    ts = np.asarray(stamp_s, float)
+    n = len(s1)
+    x = x0_m + step_m * np.arange(n)
+    k = int(np.ceil(wheelbase_m / step_m - 1e-9))
+    if n <= 2 * k + 16:
+        raise ValueError("wheel_inputs_from_window: window shorter than two wheelbases + 16 samples")
+    if not np.all(np.diff(ts) > 0):
+        raise ValueError("wheel_inputs_from_window: stamps must increase strictly along the window")
+    # time span where both axles are inside the window: front in [x0 + L, x_end]
+    t_lo = float(np.interp(x0_m + wheelbase_m, x, ts))
+    t_hi = ts[-1]
+    v_max = float(np.max(step_m / np.diff(ts)))
+    dt = min(step_m / max(v_max, 1e-6), 0.002)
+    nt = int(np.floor((t_hi - t_lo) / dt)) + 1
+    if nt > 4_000_000:
+        raise ValueError("wheel_inputs_from_window: window too long in time (vehicle nearly stopped)")
+    t = t_lo + dt * np.arange(nt)
+    xf = np.interp(t, ts, x)                       # front position at each instant
+    from scipy.interpolate import CubicSpline
+    a1 = CubicSpline(x, s1)(xf)
+    a2 = CubicSpline(x, s2)(xf - wheelbase_m)      # rear was at xf - L at time t
+    u1t, u2t = _deconvolve_time(a1, a2, dt, vehicle, highpass_hz)
+    xo = x[k:n - k]                                 # common own-position grid
+    u1 = np.interp(xo, xf, u1t)
+    u2 = np.interp(xo, xf - wheelbase_m, u2t)
+    return float(xo[0]), u1, u2
