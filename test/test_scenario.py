@@ -87,6 +87,12 @@ BAD = [
     ({"speed": {"initial_mps": 10, "segments": [{"until_m": -50}]}}, r"speed\.segments\[0\]\.until_m = -50 is behind"),
     ({"road": {"features": [{"type": "pothole", "at_m": 3}]}}, r"road\.features\[0\]\.length_m is required"),
     ({"road": {"type": "iso", "class": "A", "period_m": 64}, "end_m": 100}, r"road\.period_m"),
+    ({"seed": -1}, r"seed must be a non-negative integer"),
+    ({"road": {"type": "iso", "class": "A", "seed": 1.5}}, r"road\.seed must be an integer"),
+    ({"bridges": 5}, r"bridges must be a list"),
+    ({"vehicle": 3}, r"vehicle must be a mapping"),
+    ({"start_m": float("nan")}, r"start_m must be finite"),
+    ({"end_m": 1e9}, r"end_m gives a drive of"),
 ]
 
 

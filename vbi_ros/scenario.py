@@ -103,7 +103,7 @@ from vbi_ros.errors import ScenarioError
 from vbi_ros.params import BridgeParams, VehicleParams
 from vbi_ros.physics.road import ISO_CLASSES_M3, read_profile_csv
 
-MAX_SAMPLES = 20_000_000
+MAX_SAMPLES = 5_000_000  # ~1.4 h at 1 kHz; the coupled result holds ~25 floats per step
 DEFAULT_T0_NS = 1767225600000000000  # 2026-01-01T00:00:00Z
 
 
@@ -566,6 +566,10 @@ def validate_scenario(s: Scenario) -> None:
             _fail(f"bridges[{b}].start_chainage_m",
                   f"= {bb.start_chainage_m:g}: bridge {bb.bridge_id!r} overlaps bridge {ba.bridge_id!r} "
                   f"(bridges[{a}], {ba.start_chainage_m:g}..{ba.end_chainage_m:g} m)")
+    for where, seed in [("seed", s.seed), ("road.seed", s.road.seed)] + [
+            (f"road.features[{i}].seed", f.seed) for i, f in enumerate(s.road.features)]:
+        if seed is not None and not 0 <= seed < 2**63:
+            _fail(where, f"must be a non-negative integer, got {seed!r}")
     if not s.end_m > s.start_m:
         _fail("end_m", f"= {s.end_m:g} must be > start_m = {s.start_m:g}")
     if not 0 <= s.t0_ns < 2**31 * 10**9:
