@@ -20,8 +20,10 @@ and the inverse (Abel) transform gives the 2-D spectrum that reproduces a band-l
          = 1/(2 pi) [ (w/k) Gd(k) * 1/2 B(1 - k^2/n_max^2; 1/2, (w+1)/2) + Gd(n_max) / sqrt(n_max^2 - k^2) ]
 
 for n_min <= k <= n_max (B the incomplete beta function; the second term comes from the cut-off
-at n_max). Gd(n) on [n_min, n_max] depends only on s(k >= n), so this s reproduces the ISO PSD
-exactly along every line in the band, and nothing above n_max.
+at n_max). Gd(n) on [n_min, n_max] depends only on s(k >= n), so this s (zero above n_max)
+reproduces the ISO PSD exactly along every line in the band, and nothing above n_max. Along-road
+wavenumbers below n_min are left out (a strictly isotropic field with this s would put a little
+power there, at wavelengths > 1/n_min).
 
 Construction (spectral representation, periodic along the road with ``period_m``): along-road
 wavenumbers on the FFT grid n_i = i / P inside the band; for each, ``lateral_waves`` components
@@ -85,7 +87,10 @@ def isotropic_spectrum_2d(k_cpm, gd_n0_m3: float, waviness: float = 2.0,
                           n_max_cpm: float = 10.0) -> np.ndarray:
     """Two-sided 2-D PSD s(k) (m^4) whose line profiles have the band-limited ISO PSD (Abel inverse)."""
     k = np.asarray(k_cpm, dtype=float)
-    return _s_regular(k, gd_n0_m3, waviness, n_max_cpm) + _s_edge(k, gd_n0_m3, waviness, n_max_cpm)
+    inside = (k > 0) & (k < n_max_cpm)
+    kk = np.where(inside, k, 0.5 * n_max_cpm)
+    s = _s_regular(kk, gd_n0_m3, waviness, n_max_cpm) + _s_edge(kk, gd_n0_m3, waviness, n_max_cpm)
+    return np.where(inside, s, 0.0)
 
 
 def _s_regular(k, gd, w, n2):
