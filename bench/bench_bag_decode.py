@@ -1,7 +1,8 @@
 """Bag write and decode throughput (issue 3 benchmark): IMU messages per second.
 
-Writes (or reuses) the bag of a synthetic 10-minute drive (600 s x 1 kHz x 2 IMU topics plus
-odometry, truth and GPS), then times, in the same run:
+Times writing (rosbags' per-message ``Writer.write`` loop vs the bulk chunk writer, same
+bytes), writes (or reuses) the bag of a synthetic 10-minute drive (600 s x 1 kHz x 2 IMU topics
+plus odometry, truth and GPS), then times decoding, in the same run:
 
   (a) baseline: rosbags' AnyReader + ``deserialize_cdr`` per message (timed on the first
       ``--baseline-messages`` IMU messages and extrapolated, since the full loop takes minutes);
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -23,7 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from vbi_ros.bag.reader import bag_info, iter_batches  # noqa: E402
 from vbi_ros.bag.typestore import get_typestore  # noqa: E402
-from vbi_ros.bag.writer import FRONT_IMU_TOPIC, REAR_IMU_TOPIC, write_drive_bag  # noqa: E402
+from vbi_ros.bag.writer import (CONTRACT_TOPICS, FRONT_IMU_TOPIC, REAR_IMU_TOPIC,  # noqa: E402
+                                encode_drive, write_drive_bag, write_encoded_bag)
 from vbi_ros.drive import (BridgeSite, Drive, GpsSeries, ImuSeries, OdomSeries,  # noqa: E402
                            SimulationTrace, TruthSeries)
 from vbi_ros.geo import chainage_to_latlon  # noqa: E402
@@ -92,9 +95,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rewrite", action="store_true", help="rewrite the bag even if it exists")
     ap.add_argument("--baseline-messages", type=int, default=100_000)
     ap.add_argument("--max-batch", type=int, default=50_000)
+    ap.add_argument("--write-baseline-s", type=float, default=60.0,
+                    help="drive length for the per-message vs bulk write comparison")
     args = ap.parse_args(argv)
     comp = None if args.compression == "none" else args.compression
     path = args.out or Path(f"/tmp/vbi_ros_bench_bag_{int(args.duration_s)}s_{args.compression}")
+
+    # write baseline: rosbags' per-message Writer.write loop (same bytes), on a shorter drive
+    short = synthetic_drive(args.write_baseline_s)
+    encoded = {t: (CONTRACT_TOPICS[t], st, rows) for t, (st, rows) in encode_drive(short).items()}
+    n_short = sum(len(st) for _, st, _ in encoded.values())
+    rates = {}
+    for bulk in (False, True):
+        tmp = Path(tempfile.mkdtemp(prefix="vbi_bench_w")) / "bag"
+        t0 = time.perf_counter()
+        write_encoded_bag(tmp, encoded, compression=comp, bulk=bulk)
+        rates[bulk] = n_short / (time.perf_counter() - t0)
+        shutil.rmtree(tmp.parent)
+    print(f"write  : {args.write_baseline_s:.0f} s drive, {n_short} msgs: rosbags Writer.write loop "
+          f"{rates[False]:,.0f} msg/s, vbi_ros bulk {rates[True]:,.0f} msg/s "
+          f"({rates[True] / rates[False]:.1f}x; both incl. numpy encode)")
 
     if args.rewrite and path.exists():
         shutil.rmtree(path)
@@ -105,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         dt = time.perf_counter() - t0
         n_msgs = sum(t.count for t in bag_info(path).topics.values())
         n_imu = 2 * drive.imu.t_s.size
-        print(f"write  : {n_msgs} msgs ({n_imu} IMU) in {dt:.2f} s = {n_msgs / dt:,.0f} msg/s "
+        print(f"write  : {args.duration_s:.0f} s bag {n_msgs} msgs ({n_imu} IMU) in {dt:.2f} s = {n_msgs / dt:,.0f} msg/s "
               f"(incl. numpy encode; compression={args.compression})")
     else:
         print(f"write  : reusing {path} (pass --rewrite to time writing)")

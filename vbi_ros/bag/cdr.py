@@ -264,6 +264,9 @@ def _strings(buf: np.ndarray, base: np.ndarray, rel: int, nbytes: int
     if nbytes == 0:
         return np.array([""], dtype=object), np.zeros(len(base), dtype=np.intp)
     raw = np.ascontiguousarray(byte_rows(buf, base + rel, nbytes))
+    if np.array_equal(raw, np.broadcast_to(raw[0], raw.shape)):  # all the same: skip the sort
+        return (np.array([bytes(raw[0]).decode("utf-8", "replace")], dtype=object),
+                np.zeros(len(base), dtype=np.intp))
     uniq, inverse = np.unique(raw.view(f"S{nbytes}").reshape(-1), return_inverse=True)
     names = np.array([u.decode("utf-8", "replace") for u in uniq], dtype=object)
     return names, inverse.reshape(-1)
@@ -290,6 +293,10 @@ def decode_fixed(msgtype: str, buf: np.ndarray, data_off: np.ndarray, data_len: 
     ``lat/lon/alt/status/frame_id``.
     """
     n = len(data_off)
+    if n:
+        uniform = _decode_uniform(msgtype, buf, data_off, data_len)
+        if uniform is not None:
+            return uniform
     stamp = np.zeros(n, dtype=np.int64)
     values = _empty(msgtype, n)
     ok = np.zeros(n, dtype=bool)
@@ -298,23 +305,21 @@ def decode_fixed(msgtype: str, buf: np.ndarray, data_off: np.ndarray, data_len: 
     data_off = data_off.astype(np.int64)
     data_len = data_len.astype(np.int64)
     cand = data_len >= 16
-    if cand.any():
-        hdr = np.zeros(n, dtype=np.uint16)
-        hdr[cand] = gather(buf, data_off[cand], 0, ">u2")
-        cand &= hdr == 0x0001
-    flen = np.full(n, -1, dtype=np.int64)
-    flen[cand] = gather(buf, data_off[cand], 12, "<u4").astype(np.int64) - 1
+    head = np.zeros(n, dtype=_CDR_HEAD)
+    head[cand] = byte_rows(buf, data_off[cand], 16).view(_CDR_HEAD).reshape(-1)
+    cand &= head["encapsulation"] == 0x0001
+    flen = head["frame_len"].astype(np.int64) - 1
     cand &= (flen >= 0) & (flen + 17 <= data_len)
+    all_stamps = head["sec"].astype(np.int64) * NS_PER_S + head["nanosec"]
     frames: set[str] = set()
-    for fl in np.unique(flen[cand]):
+    for fl in np.unique(flen[cand]).tolist():
         sel = np.flatnonzero(cand & (flen == fl))
-        fl = int(fl)
         if msgtype == ODOMETRY:
             coff = odometry_child_offset(fl)
-            ok_c = data_len[sel] >= coff + 4
-            sel = sel[ok_c]
+            sel = sel[data_len[sel] >= coff + 4]
             clen = gather(buf, data_off[sel], coff, "<u4").astype(np.int64) - 1
-            groups = [(sel[clen == c], odometry_layout(fl, int(c))) for c in np.unique(clen) if c >= 0]
+            groups = [(sel[clen == c], odometry_layout(fl, c)) for c in np.unique(clen).tolist()
+                      if c >= 0]
         elif msgtype == IMU:
             groups = [(sel, imu_layout(fl))]
         else:
@@ -323,23 +328,89 @@ def decode_fixed(msgtype: str, buf: np.ndarray, data_off: np.ndarray, data_len: 
             idx = idx[data_len[idx] == layout.size]
             if idx.size == 0:
                 continue
-            base = data_off[idx]
+            whole = idx.size == n  # the usual case: assign arrays, no scatter
+            at = slice(None) if whole else idx
+            base = data_off if whole else data_off[idx]
             f = layout.fields
-            sec = gather(buf, base, f["sec"][0], "<i4").astype(np.int64)
-            nsec = gather(buf, base, f["nanosec"][0], "<u4").astype(np.int64)
-            stamp[idx] = sec * NS_PER_S + nsec
-            for name in values:
-                if name == "frame_id":
-                    names, inverse = _strings(buf, base, 16, fl)
-                    values[name][idx] = names[inverse]
-                    frames.update(names.tolist())
-                else:
-                    off, dt = f[name]
-                    values[name][idx] = gather(buf, base, off, dt)
-            ok[idx] = True
+            cols: dict[str, np.ndarray] = {}
+            if msgtype == IMU:  # acc x, y, z are contiguous: one gather
+                acc = gather(buf, base, f["acc_x"][0], "<f8", 3)
+                cols = {"acc_x": acc[:, 0], "acc_y": acc[:, 1], "acc_z": acc[:, 2]}
+            elif msgtype == NAVSATFIX:
+                pos = gather(buf, base, f["lat"][0], "<f8", 3)
+                cols = {"lat": pos[:, 0], "lon": pos[:, 1], "alt": pos[:, 2],
+                        "status": gather(buf, base, *f["status"])}
+            else:
+                cols = {"pos_x": gather(buf, base, *f["pos_x"]),
+                        "twist_x": gather(buf, base, *f["twist_x"])}
+            names, inverse = _strings(buf, base, 16, fl)
+            frames.update(names.tolist())
+            if whole:
+                stamp = all_stamps
+                values.update(cols)
+                values["frame_id"] = names[inverse] if len(names) > 1 else None
+            else:
+                stamp[idx] = all_stamps[idx]
+                for name, col in cols.items():
+                    values[name][idx] = col
+                values["frame_id"][idx] = names[inverse]
+            ok[at] = True
     if len(frames) == 1 and ok.all():
         values["frame_id"] = frames.pop()  # one frame for all: a plain str
+    elif values["frame_id"] is None:
+        values["frame_id"] = np.full(n, next(iter(frames)), dtype=object)
     return stamp, values, ok
+
+
+_OUT_FIELDS = {IMU: ("acc_x", "acc_y", "acc_z"), ODOMETRY: ("pos_x", "twist_x"),
+               NAVSATFIX: ("lat", "lon", "alt", "status")}
+
+
+def _decode_uniform(msgtype: str, buf: np.ndarray, data_off: np.ndarray, data_len: np.ndarray):
+    """Fast path of :func:`decode_fixed` when every message has the layout (and frame ids) of
+    the first: one gather of each message's leading bytes, fields read as strided views.
+    Returns None when the messages are not uniform (the general path handles them)."""
+    o0 = int(data_off[0])
+    if int(data_len[0]) < 16 or bytes(buf[o0:o0 + 2]) != b"\x00\x01":
+        return None
+    fl = int(buf[o0 + 12:o0 + 16].view("<u4")[0]) - 1
+    if fl < 0 or 17 + fl > int(data_len[0]):
+        return None
+    if msgtype == IMU:
+        layout = imu_layout(fl)
+    elif msgtype == NAVSATFIX:
+        layout = navsatfix_layout(fl)
+    else:
+        coff = odometry_child_offset(fl)
+        if coff + 4 > int(data_len[0]):
+            return None
+        layout = odometry_layout(fl, int(buf[o0 + coff:o0 + coff + 4].view("<u4")[0]) - 1)
+    if int(data_len[0]) != layout.size or np.any(data_len != layout.size):
+        return None
+    names = ["sec", "nanosec", *_OUT_FIELDS[msgtype]]
+    width = max(layout.fields[k][0] + np.dtype(layout.fields[k][1]).itemsize for k in names)
+    rows = byte_rows(buf, data_off, width)
+    first = rows[0]
+    if msgtype == ODOMETRY:  # header, frame_id and child_frame_id length must all match
+        if not np.array_equal(rows[:, 12:coff + 4], np.broadcast_to(first[12:coff + 4],
+                                                                     (len(rows), coff - 8))):
+            return None
+    elif not np.array_equal(rows[:, 12:16 + fl], np.broadcast_to(first[12:16 + fl],
+                                                                  (len(rows), 4 + fl))):
+        return None
+    if np.any(rows[:, 0] != 0) or np.any(rows[:, 1] != 1):
+        return None
+    dt = np.dtype({"names": names, "formats": [layout.fields[k][1] for k in names],
+                   "offsets": [layout.fields[k][0] for k in names], "itemsize": width})
+    view = rows.view(dt).reshape(-1)
+    stamp = view["sec"].astype(np.int64) * NS_PER_S + view["nanosec"]
+    values: dict[str, object] = {k: np.ascontiguousarray(view[k]) for k in _OUT_FIELDS[msgtype]}
+    values["frame_id"] = bytes(first[16:16 + fl]).decode("utf-8", "replace")
+    return stamp, values, np.ones(len(rows), dtype=bool)
+
+
+_CDR_HEAD = np.dtype([("encapsulation", ">u2"), ("options", "<u2"), ("sec", "<i4"),
+                      ("nanosec", "<u4"), ("frame_len", "<u4")])  # first 16 bytes of a message
 
 
 def decode_with_rosbags(msgtype: str, raw: bytes) -> tuple[int, dict[str, object]]:
