@@ -173,6 +173,8 @@ def test_cli_bad_input_exits_2_and_leaves_nothing(tmp_path, capsys):
         assert rc == 2, text
         assert message in err and len(err.strip().splitlines()) == 1, err
         assert sorted(p.name for p in d.iterdir()) == ["s.yaml"], text
+    assert main(["simulate", "-o", str(tmp_path / "b"), "--csv", str(tmp_path / "nodir" / "t.csv")]) == 2
+    assert "does not exist" in capsys.readouterr().err and not (tmp_path / "b").exists()
     (tmp_path / "exists").mkdir()
     assert main(["simulate", "-o", str(tmp_path / "exists")]) == 2
     assert "exists already" in capsys.readouterr().err

@@ -91,6 +91,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("nothing to write: give -o BAG and/or --csv FILE / --plot PNG")
     if args.output and Path(args.output).exists() and not args.force:
         raise UserError(f"-o {args.output}: exists already (use --force to replace it)")
+    for flag, target in (("--csv", args.csv), ("--plot", args.plot)):  # -o: the writer makes parents
+        if target and not Path(target).resolve().parent.is_dir():
+            raise UserError(f"{flag} {target}: directory {Path(target).resolve().parent} does not exist")
     path = args.scenario
     if path is None and default_scenario_path().is_file():
         path = default_scenario_path()
@@ -139,14 +142,18 @@ def plot_drive(drive, path: str | Path) -> Path:
     grid = np.arange(lo, hi, 0.01) if hi > lo else np.array([lo])
     s1 = _resample_at(grid, x_f, imu.acc_front_mps2)
     s2 = _resample_at(grid, x_r, imu.acc_rear_mps2)
+    # long drives: draw at most ~200k points per line (decimated display only)
+    k = max(1, x_f.size // 200_000)
+    kg = max(1, grid.size // 200_000)
+    kt = max(1, tr.t_s.size // 200_000)
     fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
-    axes[0].plot(x_f, imu.acc_front_mps2, lw=0.6, label="front axle S1")
-    axes[0].plot(x_r, imu.acc_rear_mps2, lw=0.6, alpha=0.7, label="rear axle S2")
+    axes[0].plot(x_f[::k], imu.acc_front_mps2[::k], lw=0.6, label="front axle S1")
+    axes[0].plot(x_r[::k], imu.acc_rear_mps2[::k], lw=0.6, alpha=0.7, label="rear axle S2")
     axes[0].set_ylabel("acceleration (m/s²)")
     axes[0].legend(loc="upper right", fontsize=8)
-    axes[1].plot(grid, s1 - s2, lw=0.6, color="k")
+    axes[1].plot(grid[::kg], (s1 - s2)[::kg], lw=0.6, color="k")
     axes[1].set_ylabel("S1 − S2 (m/s²)")
-    axes[2].plot(tr.x_front_m, tr.midspan_disp_m * 1e3, lw=0.8, color="C2")
+    axes[2].plot(tr.x_front_m[::kt], tr.midspan_disp_m[::kt] * 1e3, lw=0.8, color="C2")
     axes[2].set_ylabel("midspan deflection (mm)")
     axes[2].set_xlabel("front-axle chainage (m); S1, S2 at their own axle chainage")
     for ax in axes:
