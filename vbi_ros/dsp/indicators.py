@@ -195,7 +195,8 @@ def bridge_indicators(window: DistanceWindow, entry_m: float, exit_m: float,
     in the band, (m/s^2)^2 s, Parseval); ``rms_mps2`` of D on the bridge; ``duration_s``;
     ``mean_speed_mps``; ``raw_band_energy`` (before the off-bridge part is subtracted) and
     ``off_bridge_segments``; and, if ``config.include_spectrum``, ``spectrum`` = {f0_hz, df_hz,
-    density} the band energy spectrum normalised to unit integral (for :func:`combine_spectra`).
+    density} the band energy spectrum (zero in ``exclude_hz``) normalised to unit integral (for
+    :func:`combine_spectra`), and ``exclude_hz``.
     A pass too short or too gappy gives ``ok=False`` and a ``reason``, never a number.
     """
     config.validate()
@@ -232,6 +233,7 @@ def bridge_indicators(window: DistanceWindow, entry_m: float, exit_m: float,
         "peak_frequency_hz": f_peak,
         "peak_to_mean": float(energy[k] / band.mean()) if k >= 0 and band.mean() > 0 else 0.0,
         "band_hz": [config.f_min_hz, config.f_max_hz],
+        "exclude_hz": [list(b) for b in config.exclude_hz],
         "band_energy": band_energy,
         "rms_mps2": float(np.sqrt(np.mean(d ** 2))),
         "duration_s": duration,
@@ -244,6 +246,7 @@ def bridge_indicators(window: DistanceWindow, entry_m: float, exit_m: float,
         grid = spectrum_grid(config)
         inband = (f >= config.f_min_hz) & (f <= config.f_max_hz)
         dens = np.interp(grid, f[inband], energy[inband])
+        dens = np.where(_band_mask(grid, config), dens, 0.0)  # excluded bands carry nothing
         total = dens.sum() * config.spectrum_df_hz
         dens = dens / total if total > 0 else dens
         out["spectrum"] = {

@@ -1,11 +1,17 @@
 """Per-bridge aggregation across passes: consensus ends (median, MAD), pass count, indicator trend.
 
-A *pass* is an entry event followed by an exit event of the same bridge in the same bag. The
-position of each end on each pass is taken along the road: the event's (lat, lon) projected on
-the bridge axis (from the consensus entry towards the consensus exit), in metres from the
-consensus entry point (``along_m``); with simulated bags it is also the true front-axle
-chainage at the event's stamp (``truth_chainage_m``, evaluation only). The consensus is the
-median over passes and the spread the MAD (also given as a normal-equivalent sigma, 1.4826 MAD).
+A *pass* is an entry event followed by an exit event of the same bridge in the same bag.
+Per-pass positions of each end, all robustly combined (median, MAD, and 1.4826 MAD as a
+normal-equivalent sigma):
+
+* ``along_m`` -- where that pass's own GPS put the end, along the road: the event's (lat, lon)
+  (the reference's coordinates of the end, vbi_ros/bridge_event/1) minus the GPS offset the
+  alignment found, projected on the bridge axis (consensus entry towards consensus exit), in
+  metres from the median entry. Independent of the reference pass's GPS error, so its median
+  over many passes (and vehicles) re-surveys the end; its spread is the fleet's GNSS error.
+* ``truth_chainage_m`` -- with simulated bags, the true front-axle chainage at the event's
+  stamp: the per-pass end estimate the detector's timing implies (evaluation only).
+* ``span_odom_m`` -- exit minus entry odometer reading of each complete pass.
 
 The bridge indicator: each pass's on-bridge spectrum of D (the exit event's ``indicator``,
 :func:`vbi_ros.dsp.indicators.bridge_indicators`) is combined across passes
@@ -141,7 +147,9 @@ def aggregate_bridge(bridge_id: str, passes: list[Pass], config: AggregateConfig
 
         def along(e: dict) -> float:
             east, north = latlon_to_local_m(e["latitude"], e["longitude"], lat0, lon0)
-            return float(east) * u[0] + float(north) * u[1]
+            s = float(east) * u[0] + float(north) * u[1]
+            off = e.get("gps_offset_m")
+            return s - float(off) if _finite(off) else s
 
         for name, evs in (("entry", entries), ("exit", exits)):
             s = [along(e) for e in evs]
@@ -155,6 +163,8 @@ def aggregate_bridge(bridge_id: str, passes: list[Pass], config: AggregateConfig
                 lat = lat0 + math.degrees(north / 6378137.0)
                 lon = lon0 + math.degrees(east / (6378137.0 * math.cos(math.radians(lat0))))
                 end.update(latitude=lat, longitude=lon)
+            end["reference_latitude"] = float(np.median([e["latitude"] for e in evs])) if evs else None
+            end["reference_longitude"] = float(np.median([e["longitude"] for e in evs])) if evs else None
             end["truth_chainage_m"] = robust(e.get("truth_chainage_m") for e in evs)
             end["odom_m"] = robust(e.get("odom_m") for e in evs)
             end["score"] = robust(e.get("score") for e in evs)
@@ -162,6 +172,9 @@ def aggregate_bridge(bridge_id: str, passes: list[Pass], config: AggregateConfig
             out[name] = end
         if out["entry"]["along_m"]["median"] is not None and out["exit"]["along_m"]["median"] is not None:
             out["span_m"] = out["exit"]["along_m"]["median"] - out["entry"]["along_m"]["median"]
+        out["span_odom_m"] = robust(p.exit["odom_m"] - p.entry["odom_m"] for p in passes
+                                    if p.entry and p.exit and _finite(p.entry.get("odom_m"))
+                                    and _finite(p.exit.get("odom_m")))
 
     # indicator: combined spectrum, per-pass peaks and their trend
     inds = [(p.stamp_ns, p.indicator) for p in passes if p.indicator and p.indicator.get("ok")]
@@ -170,6 +183,9 @@ def aggregate_bridge(bridge_id: str, passes: list[Pass], config: AggregateConfig
                  "band_energy": i.get("band_energy"), "rms_mps2": i.get("rms_mps2"),
                  "mean_speed_mps": i.get("mean_speed_mps")} for s, i in sorted(inds, key=lambda t: t[0])]
     indicator: dict = {"frequency_hz": comb.frequency_hz if comb.ok else None, "n_passes": comb.n_passes,
+                       "spectrum": ({"f0_hz": float(comb.f_hz[0]), "df_hz": float(comb.f_hz[1] - comb.f_hz[0]),
+                                     "density": [float(f"{x:.4g}") for x in comb.density]}
+                                    if comb.ok and len(comb.f_hz) > 1 else None),
                        "per_pass_frequency_hz": robust(p["peak_frequency_hz"] for p in per_pass),
                        "band_energy": robust(p["band_energy"] for p in per_pass)}
     if len(per_pass) >= config.min_passes_for_trend:

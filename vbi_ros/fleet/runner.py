@@ -171,7 +171,8 @@ def run_fleet(bags: list[BagRef], out_dir: str, options: dict, *, task: BagTask 
                 client.close()
                 if cluster is not None:
                     cluster.close()
-    prog.draw(final=True)
+    if todo:
+        prog.draw(final=True)
     summary.elapsed_s = time.perf_counter() - t0
     if merge:
         from vbi_ros.fleet.merge import merge_outputs

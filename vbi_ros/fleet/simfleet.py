@@ -32,14 +32,14 @@ class FleetSpec:
     sigma_mps2: float | None = None      # absolute sensor sigma instead (MEMS class, rough roads)
     gps_offset_m: tuple[float, float] = (-10.0, 10.0)
     start_m: float = -45.0
-    end_m: float = 150.0
+    end_m: float = 185.0
     seed: int = 0
     t0_ns: int = 1_767_225_600_000_000_000
     bridges: tuple[dict, ...] = field(default_factory=lambda: (
         {"bridge_id": "B1", "span_m": 30.0, "n_elements": 15, "mass_per_length_kgpm": 3000.0,
          "flexural_rigidity_nm2": 1.56e10, "start_chainage_m": 0.0},
         {"bridge_id": "B2", "span_m": 20.0, "n_elements": 10, "mass_per_length_kgpm": 2500.0,
-         "flexural_rigidity_nm2": 8.0e9, "start_chainage_m": 80.0},
+         "flexural_rigidity_nm2": 8.0e9, "start_chainage_m": 110.0},
     ))
 
 

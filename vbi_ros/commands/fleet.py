@@ -1,0 +1,81 @@
+"""``vbi-ros fleet BAG_DIR_OR_GLOB... --references DIR -o OUT/``: the detector over many bags on Dask.
+
+One task per bag on a dask.distributed LocalCluster (threads by default; ``--processes`` for
+process workers) or on an existing cluster (``--scheduler tcp://host:8786``; the workers must
+see the bag and reference paths). Bags are keyed by the SHA-256 of their MCAP bytes: a rerun
+skips bags already done, so an interrupted run loses and duplicates nothing. A failing bag is
+listed with its reason in OUT/failures.jsonl and does not stop the others. Outputs (rebuilt
+from the per-bag results OUT/bags/<hash>.jsonl at the end of every run): events.parquet,
+events.geojson, bridges.json, bridges.csv, failures.jsonl, summary.json.
+Needs the ``fleet`` extra (dask[distributed], pyarrow).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+
+from vbi_ros.errors import UserError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("bags", nargs="+", metavar="BAG_DIR_OR_GLOB",
+                   help="bags (rosbag2 directories or .mcap), globs, or directories searched recursively")
+    p.add_argument("--references", nargs="+", required=True, metavar="REF",
+                   help="reference signature files or directories")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="output directory")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="existing Dask scheduler to use")
+    p.add_argument("--workers", type=int, default=1, help="local workers (default 1; this is I/O + numpy work)")
+    p.add_argument("--processes", action="store_true", help="local workers as processes (default: threads)")
+    p.add_argument("--vehicle-id-from", choices=("dirname", "metadata"), default="dirname",
+                   help="vehicle id = the directory holding each bag (default) or custom_data.vehicle_id")
+    p.add_argument("--detector-config", default=None, metavar="YAML",
+                   help="flat mapping of DetectorConfig overrides (YAML/JSON)")
+    p.add_argument("--no-truth", action="store_true",
+                   help="ignore /ground_truth/odom even when present (it is only used for evaluation columns)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("-v", "--verbose", action="store_true", help="log every rejected pass")
+
+
+def run(args: argparse.Namespace) -> int:
+    from vbi_ros.fleet.bags import discover_bags
+    from vbi_ros.fleet.runner import run_fleet
+
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="vbi-ros fleet: %(name)s: %(message)s")
+    if not args.verbose:  # rejected passes are counted in the per-bag diagnostics instead
+        logging.getLogger("vbi_ros.detector").setLevel(logging.ERROR)
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+    detector: dict = {}
+    if args.detector_config:
+        import yaml
+        try:
+            with open(args.detector_config, encoding="utf-8") as fh:
+                detector = yaml.safe_load(fh) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise UserError(f"--detector-config {args.detector_config}: {exc}") from exc
+        if not isinstance(detector, dict):
+            raise UserError(f"--detector-config {args.detector_config}: must be a mapping of parameters")
+        try:
+            from vbi_ros.detector.config import DetectorConfig
+            DetectorConfig.from_dict(detector)
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"--detector-config {args.detector_config}: {exc}") from exc
+    # fail early and clearly on a bad reference library (rather than once per bag)
+    from vbi_ros.detector.reference import load_library
+    refs = load_library(args.references)
+    bags = discover_bags(args.bags)
+    options = {"references": [str(p) for p in args.references], "detector": detector,
+               "with_truth": not args.no_truth}
+    summary = run_fleet(bags, args.output, options, scheduler=args.scheduler, workers=args.workers,
+                        processes=args.processes, vehicle_id_from=args.vehicle_id_from,
+                        progress_stream=None if args.quiet else sys.stderr)
+    d = summary.to_dict()
+    print(json.dumps({"bags": d["n_bags"], "processed": d["n_processed"], "skipped_done": d["n_skipped"],
+                      "failed": d["n_failed"], "events": d["n_events"], "references": len(refs),
+                      "bags_per_s": round(d["bags_per_s"], 3), "imu_msgs_per_s": round(d["imu_msgs_per_s"]),
+                      "output": args.output}))
+    for f in summary.failures:
+        print(f"vbi-ros fleet: failed: {f['bag_path']}: {f['reason']}", file=sys.stderr)
+    return 0 if summary.n_failed == 0 else 1
