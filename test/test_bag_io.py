@@ -380,6 +380,31 @@ def test_truncated_bag(bag, tmp_path):
                                   whole.values["acc_z_mps2"][:len(part)])
 
 
+def test_truncated_between_chunk_and_its_indexes(plain_bag, tmp_path):
+    """Cut after the first MessageIndex of a chunk: that chunk is still read completely."""
+    from vbi_ros.bag.reader import _scan_file
+
+    src = _mcap(plain_bag)
+    chunks = _scan_file(src).chunks
+    ch = chunks[2]
+    end = ch.data_offset + ch.data_length
+    raw = src.read_bytes()
+    assert raw[end] == 0x07  # a MessageIndex record follows the chunk
+    first_index_len = 9 + int.from_bytes(raw[end + 1:end + 9], "little")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(raw[:end + first_index_len])
+    whole = read_bag(plain_bag)
+    part = read_bag(cut, allow_truncated=True)
+    assert part.stats.truncated and part.stats.messages_lost is None
+    n_front = len(part[FRONT_IMU_TOPIC])
+    assert n_front > 0 and len(part[REAR_IMU_TOPIC]) == n_front  # both IMUs, whole chunk
+    for topic, batch in part.topics.items():
+        np.testing.assert_array_equal(batch.stamp_ns, whole[topic].stamp_ns[:len(batch)])
+    last = max(int(b.log_time_ns[-1]) for b in part.topics.values() if len(b))
+    assert last == ch.end_ns
+    assert bag_info(cut, allow_truncated=True).topics[FRONT_IMU_TOPIC].count == n_front
+
+
 def test_corrupt_bytes(bag, plain_bag, tmp_path):
     # bad magic
     p = tmp_path / "magic.mcap"

@@ -149,6 +149,7 @@ class _Chunk:
     crc: int
     compression: str
     index: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # cid->(t, off)
+    index_complete: bool = True  # False: the file was cut before all of this chunk's indexes
     loose: bytes | None = None  # messages outside chunks, gathered as if one uncompressed chunk
 
 
@@ -227,13 +228,12 @@ def _scan_file(path: Path) -> _McapFile:
         in_summary = False
         while True:
             head = f.read(9)
-            if len(head) < 9:
-                info.bytes_unread = len(head)
-                return info  # ended without a footer: truncated
+            if len(head) < 9 or pos + 9 + struct.unpack("<BQ", head)[1] > size:
+                info.bytes_unread = size - pos  # cut inside a record, or no footer: truncated
+                if info.chunks and not in_summary:
+                    info.chunks[-1].index_complete = False
+                return info
             op, length = struct.unpack("<BQ", head)
-            if pos + 9 + length > size:
-                info.bytes_unread = size - pos
-                return info  # record cut off: truncated
             where = f"{path}: record 0x{op:02x} at byte {pos}"
             if op == _OP_CHUNK:
                 fixed = f.read(min(length, 40 + 256))
@@ -359,11 +359,15 @@ def _chunk_index(info: _McapFile, ch: _Chunk, data: bytes) -> dict[int, tuple[np
     walk over its records when it has none (or refers to channels not yet known)."""
     where = f"{info.path}: chunk at byte {ch.data_offset}"
     index = ch.index
-    if not index or ch.loose is not None or any(cid not in info.channels for cid in index):
+    if (not index or not ch.index_complete or ch.loose is not None
+            or any(cid not in info.channels for cid in index)):
         index = _walk_chunk(info, data, where)
-    for _, off in index.values():
+    for t, off in index.values():
         if off.size and (off.min() < 0 or off.max() + 31 > len(data)):
             raise BagError(f"{where}: message index points outside the chunk (corrupt MCAP)")
+        if t.size and (t.min() < ch.start_ns or t.max() > ch.end_ns):
+            raise BagError(f"{where}: message log times outside the chunk's time range "
+                           "(corrupt MCAP)")
     return index
 
 
@@ -568,8 +572,14 @@ class _Merger:
         self.max_batch = max_batch
         self.pending: dict[str, list[_Piece]] = {t: [] for t in kinds}
         self.count = {t: 0 for t in kinds}
+        self.unsorted = {t: False for t in kinds}  # pending log times not non-decreasing
+        self.last = {t: -1 for t in kinds}
 
     def add(self, topic: str, piece: _Piece) -> None:
+        if len(piece.log):
+            if piece.log[0] < self.last[topic] or (len(piece.log) > 1 and np.any(np.diff(piece.log) < 0)):
+                self.unsorted[topic] = True
+            self.last[topic] = max(self.last[topic], int(piece.log.max()))
         self.pending[topic].append(piece)
         self.count[topic] += len(piece.log)
 
@@ -583,8 +593,9 @@ class _Merger:
             for t, pieces in self.pending.items():
                 if pieces:
                     p = _concat(pieces)
-                    if p.log.size > 1 and np.any(np.diff(p.log) < 0):
+                    if self.unsorted[t]:  # e.g. overlapping chunks: restore log-time order
                         p = _slice(p, np.argsort(p.log, kind="stable"))
+                        self.unsorted[t] = False
                     merged[t] = p
                     self.pending[t] = [p]
             cut = safe_ns
@@ -678,7 +689,8 @@ def _iter(bag: Path, files: list[_McapFile], meta: dict | None, selected: dict[s
         for k, (_, fi, ci) in enumerate(order):
             info, ch = files[fi], files[fi].chunks[ci]
             wanted = {cid for cid, c in info.channels.items() if c.topic in selected}
-            skip = (ch.index and ch.loose is None and not (set(ch.index) & wanted)
+            skip = (ch.index and ch.index_complete and ch.loose is None
+                    and not (set(ch.index) & wanted)
                     and all(cid in info.channels for cid in ch.index))
             if not skip:  # else nothing we want in this chunk
                 data = _decompress(info, ch, handles[fi])
@@ -763,8 +775,8 @@ def _info(bag: Path, files: list[_McapFile], meta: dict | None) -> BagInfo:
         with info.path.open("rb") as f:
             for ch in info.chunks:
                 index = ch.index
-                if not index or ch.loose is not None:
-                    index = _walk_chunk(info, _decompress(info, ch, f), f"{info.path}: chunk")
+                if not index or not ch.index_complete or ch.loose is not None:
+                    index = _chunk_index(info, ch, _decompress(info, ch, f))
                 for cid, (t, _) in index.items():
                     chan = info.channels.get(cid)
                     if chan is None:
