@@ -115,3 +115,30 @@ def test_refine_peak_is_exact_on_a_gaussian():
     p = np.exp(-((f - 4.037) / 0.4) ** 2)
     est, _ = refine_peak(f, p)
     assert est == pytest.approx(4.037, abs=1e-9)
+
+
+def test_simulated_pass_gives_the_fem_first_frequency(tmp_path):
+    """Physics check: one simulated smooth-road pass (paper's bridge, 13 m/s, noise-free), D
+    from the detector's own distance grid: the on-bridge peak is the beam's first mode."""
+    from vbi_ros.bag.writer import write_drive_bag
+    from vbi_ros.detector.offline import gridded_pass
+    from vbi_ros.dsp.indicators import vehicle_exclusion_bands
+    from vbi_ros.params import BridgeParams, VehicleParams
+    from vbi_ros.physics.beam import assemble_beam, beam_frequencies_hz
+    from vbi_ros.physics.vehicle import vehicle_frequencies_hz
+    from vbi_ros.scenario import scenario_from_dict
+    from vbi_ros.simulate import simulate
+
+    sc = scenario_from_dict({"start_m": -40.0, "end_m": 75.0, "speed": 13.0, "sensors": {"imu": {"noise_pct": 0.0}}})
+    write_drive_bag(simulate(sc), tmp_path / "pass")
+    grid = gridded_pass(tmp_path / "pass").grid
+    entry = 40.0  # odometer = chainage - start_m (exact odometry)
+    cfg = IndicatorConfig(exclude_hz=vehicle_exclusion_bands(vehicle_frequencies_hz(VehicleParams())))
+    ind = bridge_indicators(grid, entry, entry + 30.0, cfg)
+    f1 = beam_frequencies_hz(assemble_beam(BridgeParams()))[0]
+    assert f1 == pytest.approx(3.97997, abs=1e-4)
+    assert ind["ok"] and ind["off_bridge_segments"] >= 1
+    assert ind["peak_frequency_hz"] == pytest.approx(f1, rel=0.05)
+    # and the road either side of the bridge holds (almost) nothing of it
+    off = bridge_indicators(grid, 2.0, 32.0, IndicatorConfig(off_bridge=False))
+    assert off["raw_band_energy"] < 0.01 * ind["raw_band_energy"]

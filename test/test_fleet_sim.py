@@ -1,0 +1,53 @@
+"""End to end on simulated bags: simulator -> bags -> `vbi-ros fleet` -> bridges.json -> report.
+
+Truth comes from the simulation (the true bridge chainages, the FEM first frequency); the
+fleet's per-pass positions are the true chainage at each event's stamp (the ground-truth topic,
+read only for evaluation).
+"""
+from __future__ import annotations
+
+import json
+
+import pyarrow.parquet as pq
+import pytest
+
+from vbi_ros.cli import main as cli_main
+from vbi_ros.fleet.simfleet import FleetSpec, make_fleet, score_fleet
+
+
+@pytest.mark.slow
+def test_fleet_of_20_simulated_bags_smooth_road(tmp_path):
+    spec = FleetSpec(n_bags=20, n_vehicles=4, road="smooth", seed=5)
+    truth = make_fleet(tmp_path, spec)
+    out = tmp_path / "out"
+    rc = cli_main(["fleet", str(tmp_path / "bags"), "--references", str(tmp_path / "references"),
+                   "-o", str(out), "--quiet"])
+    assert rc == 0
+    score = score_fleet(out, truth)
+    for bid in ("B1", "B2"):
+        s = score[bid]
+        assert s["found"] and s["n_passes"] >= 16, s  # at most a few passes without a convincing alignment
+        assert abs(s["entry_consensus_error_m"]) <= 0.10, s
+        assert abs(s["exit_consensus_error_m"]) <= 0.10, s
+        assert abs(s["frequency_error_rel"]) <= 0.05, s
+    rows = pq.read_table(out / "events.parquet").to_pylist()
+    assert {r["vehicle_id"] for r in rows} == {f"bus-{i:02d}" for i in range(4)}
+    assert len({r["event_id"] for r in rows}) == len(rows)
+    # the report renders both bridges with their figures
+    assert cli_main(["report", str(out)]) == 0
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 4 and "B2" in html
+    # a rerun processes nothing and gives identical merged results
+    before = json.loads((out / "bridges.json").read_text())
+    assert cli_main(["fleet", str(tmp_path / "bags"), "--references", str(tmp_path / "references"),
+                     "-o", str(out), "--quiet"]) == 0
+    assert json.loads((out / "bridges.json").read_text()) == before
+
+
+def test_fleet_cli_bad_input_is_a_clear_error(tmp_path, capsys):
+    (tmp_path / "refs").mkdir()
+    assert cli_main(["fleet", str(tmp_path / "nothing"), "--references", str(tmp_path / "refs"),
+                     "-o", str(tmp_path / "o")]) == 2
+    assert "reference" in capsys.readouterr().err
+    assert cli_main(["report", str(tmp_path / "o")]) == 2
+    assert "bridges.json" in capsys.readouterr().err
