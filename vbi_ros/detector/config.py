@@ -30,7 +30,7 @@ class DetectorConfig:
     max_imu_gap_s: float = 0.005
     max_odom_gap_s: float = 0.5
     max_window_gap_m: float = 0.2
-    gps_dropout_timeout_s: float = 2.0
+    gps_dropout_timeout_s: float = 5.0
     max_cross_track_m: float = 50.0
     flush_min_after_m: float = 5.0
     min_speed_mps: float = 0.5

@@ -186,8 +186,10 @@ class Detector:
         if len(joined):
             self._staged.append(joined)
         t, o, la, lo = self.pipe.take_gps()
-        for i in range(t.size):
-            self._fixes.append((int(t[i]), float(o[i]), float(la[i]), float(lo[i])))
+        if t.size:
+            geo = self._fix_geometry(la, lo)
+            for i in range(t.size):
+                self._fixes.append((int(t[i]), float(o[i]), float(la[i]), float(lo[i]), geo[i]))
         if not self._staged and not self._fixes:
             return []
         if final:
@@ -203,13 +205,16 @@ class Detector:
         self._staged = []
         pos = 0
         h = self.pipe.gps_resolved_until_ns
+        fixes = self._fixes
         while True:
-            tf = self._fixes[0][0] if self._fixes else None
+            # fixes outside every bridge region only (re)arm bridges: no need to sync the grid
+            while fixes and fixes[0][0] <= limit and not fixes[0][4][1]:
+                self._apply_fix(*fixes.popleft())
+            tf = fixes[0][0] if fixes else None
             upto = limit if tf is None or tf > limit else tf
             n_ok = int(np.searchsorted(staged.stamp_ns, upto, side="right")) if len(staged) else 0
             if n_ok > pos:
-                block = staged.slice(pos, n_ok)
-                if not final and (h is None or int(block.stamp_ns[-1]) > h):
+                if not final and (h is None or int(staged.stamp_ns[n_ok - 1]) > h):
                     if not self._in_dropout:
                         self.counts["gps_dropouts"] += 1
                         self.log.warning("GPS silent for more than %.1f s: proceeding without it",
@@ -217,17 +222,55 @@ class Detector:
                     self._in_dropout = True
                 else:
                     self._in_dropout = False
-                self._consume(block)
+                events += self._consume_until(staged, pos, n_ok)
                 pos = n_ok
-                events += self._check_decisions()
             if tf is not None and tf <= limit:
-                self._apply_fix(*self._fixes.popleft())
+                self._apply_fix(*fixes.popleft())
                 events += self._check_decisions()
                 continue
             break
         if pos < len(staged):
             self._staged = [staged.slice(pos, len(staged))]
         return events
+
+    def _fix_geometry(self, lat: np.ndarray, lon: np.ndarray) -> list:
+        """Per fix: (per-reference (along_m, cross_m, in_region), any in region)."""
+        c = self.config
+        per_ref = []
+        for ref in self.references:
+            with np.errstate(invalid="ignore"):
+                along, cross = ref.along_cross_m(lat, lon)
+                inr = ((along >= -c.search_m - c.context_m) & (along <= ref.span_m + c.search_m)
+                       & (np.abs(cross) <= c.max_cross_track_m))
+            per_ref.append((np.asarray(along, float), np.asarray(cross, float), np.asarray(inr, bool)))
+        out = []
+        for i in range(np.size(lat)):
+            g = tuple((float(a[i]), float(x[i]), bool(r[i])) for a, x, r in per_ref)
+            out.append((g, any(r for _, _, r in g)))
+        return out
+
+    def _consume_until(self, staged: JoinedChunk, pos: int, stop: int) -> list[BridgeEvent]:
+        """Consume staged[pos:stop], splitting at decision points so the ring never drops a
+        window before its decision (and in pieces of at most a quarter of the ring)."""
+        events: list[BridgeEvent] = []
+        step = self.config.step_m
+        max_piece = max(1, self.ring.capacity // 4)
+        while pos < stop:
+            end = min(stop, pos + max_piece)
+            k_pos = staged.k0 + pos
+            for p in self._passes.values():
+                if p is not None:
+                    k_dec = int(np.ceil(self._decision_m(p) / step - 1e-9))
+                    if k_pos <= k_dec < staged.k0 + end:
+                        end = min(end, k_dec - staged.k0 + 1)
+            self._consume(staged.slice(pos, end))
+            pos = end
+            events += self._check_decisions()
+        return events
+
+    def _decision_m(self, p: _Pass) -> float:
+        c = self.config
+        return p.pred_entry_m + p.ref.span_m + c.search_m + c.context_m
 
     def _consume(self, block: JoinedChunk) -> None:
         self.ring.push(block)
@@ -239,16 +282,12 @@ class Detector:
             self._still_ns += int(dt[slow].sum())
         self._last_consumed = (int(block.stamp_ns[-1]), 0.0)
 
-    def _apply_fix(self, stamp_ns: int, odom_m: float, lat: float, lon: float) -> None:
+    def _apply_fix(self, stamp_ns: int, odom_m: float, lat: float, lon: float, geo=None) -> None:
         if not (math.isfinite(lat) and math.isfinite(lon)):
             self.counts["gps_no_fix"] += 1
             return
         c = self.config
-        for ref in self.references:
-            along, cross = ref.along_cross_m(lat, lon)
-            along, cross = float(along), float(cross)
-            in_region = (-c.search_m - c.context_m <= along <= ref.span_m + c.search_m
-                         and abs(cross) <= c.max_cross_track_m)
+        for ref, (along, cross, in_region) in zip(self.references, geo[0]):
             p = self._passes[ref.bridge_id]
             if p is not None:
                 if in_region:
@@ -279,7 +318,7 @@ class Detector:
         for bid, p in list(self._passes.items()):
             if p is None:
                 continue
-            dec = p.pred_entry_m + p.ref.span_m + c.search_m + c.context_m
+            dec = self._decision_m(p)
             if end_m >= dec:
                 events += self._decide(p, dec)
                 self._passes[bid] = None

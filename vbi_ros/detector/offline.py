@@ -210,12 +210,14 @@ def detect_batches(batches: Iterable, references, config: DetectorConfig | None 
                    detector: Detector | None = None, interleave: bool = True) -> list[BridgeEvent]:
     """Feed batches into a (new) detector; return all events (flush included).
 
-    ``interleave`` re-cuts them into 1 s slices across the detector topics (see
+    ``interleave`` re-cuts them into slices of half the GPS dropout timeout (<= 2.5 s) across
+    the detector topics (see
     :func:`interleave_batches`); pass False for batches already finely interleaved.
     """
     det = detector or Detector(references, config)
     events: list[BridgeEvent] = []
-    it = interleave_batches(batches, DETECTOR_TOPICS) if interleave else batches
+    slice_s = max(0.1, min(2.5, 0.5 * det.config.gps_dropout_timeout_s))
+    it = interleave_batches(batches, DETECTOR_TOPICS, slice_s) if interleave else batches
     for b in it:
         events += _feed(det, b)
     events += det.flush()

@@ -286,8 +286,8 @@ class SpatialPipeline:
         """Resolve what odometry brackets; return newly joined grid samples."""
         chunks: dict[str, GridChunk | None] = {}
         for name, q in self.axles.items():
-            res = self.odometer.resolve(q.t)
-            if res.n:
+            res = self.odometer.resolve(q.t) if q.t.size else None
+            if res is not None and res.n:
                 out = q.resampler.feed(q.t[:res.n], res.distance_m - q.offset_m, q.a[:res.n],
                                        res.speed_mps, res.ok)
                 q.counters.no_odometry_dropped += int(np.count_nonzero(~res.ok))
@@ -301,8 +301,8 @@ class SpatialPipeline:
                 tail = q.resampler.flush()
                 out = tail if out is None else _cat_grid(out, tail)
             chunks[name] = out
-        res = self.odometer.resolve(self._gps_t)
-        if res.n:
+        res = self.odometer.resolve(self._gps_t) if self._gps_t.size else None
+        if res is not None and res.n:
             good = res.ok
             self.gps_counters.no_odometry_dropped += int(np.count_nonzero(~good))
             self.gps_resolved.append((self._gps_t[:res.n], res.distance_m, self._gps_vals[:res.n, 0],
