@@ -136,3 +136,22 @@ def test_fade_in_is_a_raised_cosine_from_the_start():
     z = line(np.array([-40.0, -30.0, -27.5, -25.0, -20.0, 0.0]))
     np.testing.assert_allclose(z, [0, 0, 0.5 - 0.5 * np.cos(np.pi / 4), 0.5, 1.0, 1.0], atol=1e-12)
     assert np.all(road.SmoothRoad().elevation_m(np.arange(5.0)) == 0)
+
+
+def test_structure_functions_along_and_across_the_road():
+    gd = road.ISO_CLASSES_M3["A"]
+    surf = road.IsoSurface(gd, seed=2)
+    z0 = surf.line_grid(0.0).copy()
+    for d in [0.0625, 0.25, 1.0]:
+        along_exp, across_exp = road.structure_functions_m2(d, gd)
+        k = int(round(d / surf.grid_step_m))
+        along = np.mean((np.roll(z0, -k) - z0) ** 2)
+        across = np.mean((surf.line_grid(d) - z0) ** 2)
+        assert along == pytest.approx(along_exp, rel=0.05) and across == pytest.approx(across_exp, rel=0.05)
+        # isotropic except for the omitted along-road wavenumbers < n_min (predicted deficit)
+        deficit = 2 * 0.01 * d * (np.log(1 / (2 * np.pi * 0.01 * d)) + 0.9)
+        assert across_exp / along_exp == pytest.approx(1 - deficit, abs=0.01)
+    # short lags: isotropic to 1 %; analytic small-lag law D = 2 pi^2 Gd(n0) n0^2 d
+    along_exp, across_exp = road.structure_functions_m2(0.0625, gd)
+    assert across_exp == pytest.approx(along_exp, rel=0.012)
+    assert road.structure_functions_m2(0.5, gd)[0] == pytest.approx(2 * np.pi ** 2 * gd * 0.01 * 0.5, rel=0.1)

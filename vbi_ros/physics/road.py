@@ -37,6 +37,8 @@ cut-off singularity, so the weights are bounded; they keep it exact in expectati
 Hence E[cross-spectrum of lines dy apart] = Gd(n) E_p[cos(2 pi m dy)] exactly, and the
 (magnitude-squared) coherence is ``line_coherence(n, dy)``. For the unbounded power law with
 w = 2 it is (z K1(z))^2 with z = 2 pi n dy (0.25 at 1 cycle/m, 4e-4 at 4 cycles/m for dy = 0.2 m).
+The band-limited line spectra make the field isotropic only for along-road wavenumbers >= n_min:
+across the road it varies slightly less than along it (``structure_functions_m2``: -3 % at 0.25 m).
 Each line is one inverse FFT over the period (grid ``grid_step_m``) plus 4-point cubic
 interpolation, so ~10^6 points cost a fraction of a second.
 
@@ -123,18 +125,37 @@ def _lateral_sample(n, psi, w, n2):
     return k, m, weight
 
 
+def _mean_cos(n_cpm, dy_m: float, waviness: float, n_max_cpm: float, n_quad: int = 400) -> np.ndarray:
+    """E_p[cos(2 pi m dy)] over the lateral wavenumber density p(m | n)."""
+    n = np.atleast_1d(np.asarray(n_cpm, dtype=float))[:, None]
+    t, wq = np.polynomial.legendre.leggauss(n_quad)
+    psi = (t + 1) * np.pi / 4
+    _, m, weight = _lateral_sample(n, psi[None, :], waviness, n_max_cpm)
+    return (weight * np.cos(2 * np.pi * m * dy_m)) @ (wq * np.pi / 4) * (2 / np.pi)
+
+
 def line_coherence(n_cpm, dy_m: float, waviness: float = 2.0, n_max_cpm: float = 10.0,
                    n_quad: int = 400) -> np.ndarray:
     """Theoretical magnitude-squared coherence between two longitudinal lines dy apart.
 
     gamma^2(n) = (E_p[cos(2 pi m dy)])^2 = (2/Gd(n) Integral s(sqrt(n^2+m^2)) cos(2 pi m dy) dm)^2.
     """
-    n = np.atleast_1d(np.asarray(n_cpm, dtype=float))[:, None]
+    return _mean_cos(n_cpm, dy_m, waviness, n_max_cpm, n_quad) ** 2
+
+
+def structure_functions_m2(d_m: float, gd_n0_m3: float, waviness: float = 2.0, n_min_cpm: float = 0.01,
+                           n_max_cpm: float = 10.0, n_quad: int = 400) -> tuple[float, float]:
+    """Expected E[(z(x+d, y) - z(x, y))^2] (along the road) and E[(z(x, y+d) - z(x, y))^2] (across)
+    of :class:`IsoSurface`. A strictly isotropic field has both equal; leaving out along-road
+    wavenumbers below n_min removes waves travelling almost sideways, so the lateral one is lower
+    by about 2 n_min d (ln(1/(2 pi n_min d)) + 0.9) (1 % at 0.06 m, 3 % at 0.25 m, 7 % at 1 m)."""
     t, wq = np.polynomial.legendre.leggauss(n_quad)
-    psi = (t + 1) * np.pi / 4
-    _, m, weight = _lateral_sample(n, psi[None, :], waviness, n_max_cpm)
-    mean_cos = (weight * np.cos(2 * np.pi * m * dy_m)) @ (wq * np.pi / 4) * (2 / np.pi)
-    return mean_cos ** 2
+    u0, u1 = np.log(n_min_cpm), np.log(n_max_cpm)
+    n = np.exp(u0 + (t + 1) * (u1 - u0) / 2)
+    w = wq * (u1 - u0) / 2 * n * iso_psd_m3(n, gd_n0_m3, waviness)
+    along = 2 * np.sum(w * (1 - np.cos(2 * np.pi * n * d_m)))
+    across = 2 * np.sum(w * (1 - _mean_cos(n, d_m, waviness, n_max_cpm, n_quad)))
+    return float(along), float(across)
 
 
 class SmoothRoad:
