@@ -1,0 +1,1 @@
+"""Benchmark suites: scenario families simulated over many seeds and scored against truth."""
