@@ -321,6 +321,11 @@ def test_gps_dropout_after_trigger_dead_reckons(syn_ref):
     assert det.diagnostics()["gps_dropouts"] >= 1
     err = errors(d, ev)
     assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05
+    # fed as one chunk per stream, the whole rest of the drive is consumed in one call: the
+    # window must still be cut before the ring buffer overwrites it, with identical events
+    det1 = Detector([syn_ref], align=placeholder_align)
+    ev1 = detect_batches(_one_chunk(out), [syn_ref], detector=det1, interleave=False)
+    assert [e.to_json() for e in ev1] == [e.to_json() for e in ev]
 
 
 def test_no_gps_at_all_gives_no_event_and_counts_dropout(syn_ref):
