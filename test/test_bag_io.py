@@ -235,15 +235,29 @@ def test_bulk_writer_equals_rosbags_per_message_writer(tmp_path, compression):
 
     drive = make_drive(duration_s=7.0, seed=2)  # > 4 MiB: several chunks
     topics = {t: (CONTRACT_TOPICS[t], s, rows) for t, (s, rows) in encode_drive(drive).items()}
+    from mcap.reader import make_reader
+    from vbi_ros.bag.reader import _scan_file
+
     out = {}
-    for bulk in (True, False):
-        path = tmp_path / str(bulk) / "bag"
-        write_encoded_bag(path, topics, compression=compression, bulk=bulk,
-                          custom_data={"k": "v"})
-        out[bulk] = ((path / "bag.mcap").read_bytes(), (path / "metadata.yaml").read_text())
-    assert out[True][0] == out[False][0]
-    assert out[True][1] == out[False][1]
-    assert len(bag_info(tmp_path / "True" / "bag").compression) == 1
+    for name, kwargs in [("rosbags", dict(bulk=False)), ("bulk", dict(crc=False)), ("crc", {})]:
+        path = tmp_path / name / "bag"
+        write_encoded_bag(path, topics, compression=compression, custom_data={"k": "v"}, **kwargs)
+        out[name] = (bytearray((path / "bag.mcap").read_bytes()),
+                     (path / "metadata.yaml").read_text())
+    assert out["bulk"] == out["rosbags"]
+    # with CRCs: the same bytes but for each chunk's uncompressed_crc field, which is right
+    crc_file = tmp_path / "crc" / "bag" / "bag.mcap"
+    chunks = _scan_file(crc_file).chunks
+    assert len(chunks) >= 3
+    raw = out["crc"][0]
+    for ch in chunks:
+        at = ch.record_offset + 9 + 24
+        assert raw[at:at + 4] != bytes(4)
+        raw[at:at + 4] = bytes(4)
+    assert out["crc"] == out["rosbags"]
+    with open(crc_file, "rb") as f:  # the mcap library checks the CRCs as it reads
+        n = sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages())
+    assert n == sum(len(s) for _, s, _ in topics.values())
 
 
 def test_metadata_compression_and_custom_data(bag, plain_bag, drive):
@@ -431,6 +445,24 @@ def test_corrupt_bytes(bag, plain_bag, tmp_path):
     p.write_bytes(raw)
     with pytest.raises(BagError, match="corrupt"):
         read_bag(p)
+
+
+def test_random_byte_flips_in_the_data_section_never_pass_silently(tmp_path):
+    """Every single-byte flip in the chunks or message indexes of our bag is a BagError."""
+    from vbi_ros.bag.reader import _scan_file
+
+    src = write_drive_bag(make_drive(duration_s=0.6), tmp_path / "small") / "small.mcap"
+    chunks = _scan_file(src).chunks
+    lo, hi = chunks[0].record_offset, chunks[-1].data_offset + chunks[-1].data_length
+    raw = src.read_bytes()
+    rng = np.random.default_rng(7)
+    p = tmp_path / "flipped.mcap"
+    for at in rng.integers(lo, hi + 200, 150).tolist():  # + message index records after it
+        bad = bytearray(raw)
+        bad[at] ^= 1 << int(rng.integers(0, 8))
+        p.write_bytes(bad)
+        with pytest.raises(BagError):
+            read_bag(p)
 
 
 def _topic_rows(drive: Drive, topics):

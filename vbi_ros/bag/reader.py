@@ -39,7 +39,7 @@ DECODABLE = (IMU, ODOMETRY, NAVSATFIX)
 DETECTOR_TOPICS = ("/vehicle/front_axle/imu", "/vehicle/rear_axle/imu", "/gps/fix", "/vehicle/odom")
 
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
-_OP_CHUNK, _OP_MSG_INDEX, _OP_METADATA, _OP_DATA_END = 0x06, 0x07, 0x0C, 0x0F
+_OP_CHUNK, _OP_MSG_INDEX, _OP_CHUNK_INDEX, _OP_METADATA, _OP_DATA_END = 0x06, 0x07, 0x08, 0x0C, 0x0F
 _MESSAGE_HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("cid", "<u2"), ("seq", "<u4"),
                           ("log", "<u8")])  # first 23 bytes of a Message record (packed)
 
@@ -151,6 +151,7 @@ class _Chunk:
     index: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # cid->(t, off)
     index_complete: bool = True  # False: the file was cut before all of this chunk's indexes
     loose: bytes | None = None  # messages outside chunks, gathered as if one uncompressed chunk
+    record_offset: int = -1  # file offset of the Chunk record
 
 
 @dataclass
@@ -163,6 +164,7 @@ class _McapFile:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     complete: bool = False
     bytes_unread: int = 0
+    summary_chunk_offsets: list[int] = field(default_factory=list)  # from ChunkIndex records
 
 
 class _Cursor:
@@ -245,7 +247,13 @@ def _scan_file(path: Path) -> _McapFile:
                 if data_offset + rec_len > pos + 9 + length:
                     raise BagError(f"{where}: chunk payload overruns its record (corrupt MCAP)")
                 if not in_summary:
-                    info.chunks.append(_Chunk(data_offset, rec_len, start, end, usize, crc, compression))
+                    info.chunks.append(_Chunk(data_offset, rec_len, start, end, usize, crc,
+                                              compression, record_offset=pos))
+            elif op == _OP_CHUNK_INDEX:
+                body = f.read(min(length, 32))
+                c = _Cursor(body, where)
+                c.u64(), c.u64()
+                info.summary_chunk_offsets.append(c.u64())
             elif op == _OP_MSG_INDEX:
                 body = f.read(length)
                 c = _Cursor(body, where)
@@ -277,6 +285,10 @@ def _scan_file(path: Path) -> _McapFile:
                 info.complete = f.read(8) == MCAP_MAGIC
                 if not info.complete:
                     raise BagError(f"{path}: no closing MCAP magic after the footer (corrupt MCAP)")
+                found = [ch.record_offset for ch in info.chunks if ch.loose is None]
+                if info.summary_chunk_offsets and sorted(info.summary_chunk_offsets) != found:
+                    raise BagError(f"{path}: the data section has {len(found)} chunks, the summary "
+                                   f"indexes {len(info.summary_chunk_offsets)} (corrupt MCAP)")
                 return info
             else:
                 f.seek(length, 1)
@@ -748,9 +760,10 @@ def _custom_data(files: list[_McapFile], meta: dict | None) -> dict[str, str]:
         serialized = info.metadata.get("rosbag2", {}).get("serialized_metadata")
         if serialized:
             try:
-                doc = yaml.safe_load(serialized) or {}
-                doc = doc.get("rosbag2_bagfile_information", doc)
-                if isinstance(doc.get("custom_data"), dict):
+                doc = yaml.safe_load(serialized)
+                if isinstance(doc, dict) and isinstance(doc.get("rosbag2_bagfile_information"), dict):
+                    doc = doc["rosbag2_bagfile_information"]
+                if isinstance(doc, dict) and isinstance(doc.get("custom_data"), dict):
                     return {str(k): str(v) for k, v in doc["custom_data"].items()}
             except yaml.YAMLError:
                 log.warning("%s: unreadable rosbag2 metadata record", info.path)

@@ -2,8 +2,9 @@
 
 Message payloads are built for whole arrays at once by :mod:`vbi_ros.bag.cdr` (template
 serialised by rosbags, stamps and values patched in with numpy); the container (MCAP chunks,
-message indexes, summary, ``metadata.yaml``, rosbag2 version 9) is rosbags' own writer. Optional
-zstd chunk compression is rosbags' ``CompressionMode.STORAGE``.
+message indexes, summary, ``metadata.yaml``, rosbag2 version 9) is rosbags' writer, with its
+MCAP storage extended to take whole chunks at once (same bytes as its per-message loop, plus
+chunk CRC-32s). Optional zstd chunk compression is rosbags' ``CompressionMode.STORAGE``.
 
 Bridge truth and drive parameters go in rosbag2 ``custom_data["vbi_ros"]`` (a JSON string, see
 :func:`drive_custom_data`); rosbags also copies ``custom_data`` into the MCAP ``rosbag2``
@@ -13,14 +14,14 @@ from __future__ import annotations
 
 import json
 import math
-from collections import defaultdict
 import os
 import shutil
 import tempfile
+import zlib
+from collections import defaultdict
+from io import BytesIO
 from pathlib import Path
 from typing import Any, Callable
-
-from io import BytesIO
 
 import numpy as np
 from rosbags.rosbag2 import Writer
@@ -169,8 +170,12 @@ class _BulkMcapStorage(McapWriter):
     """rosbags' MCAP storage plus :meth:`write_bulk`: whole chunks built from numpy arrays.
 
     The bytes are those rosbags' per-message ``write`` would produce (same chunking, message
-    indexes and chunk indexes; checked by a test), at a fraction of the per-message cost.
+    indexes and chunk indexes; checked by a test), at a fraction of the per-message cost, except
+    that each chunk carries the CRC-32 of its uncompressed records (rosbags writes 0, "not
+    computed"), so a reader detects flipped bytes in message payloads.
     """
+
+    write_crc = True
 
     def write_bulk(self, cids: list[int], stamps: list[np.ndarray], rows: list[Rows],
                    sizes: list[int]) -> None:
@@ -224,7 +229,7 @@ class _BulkMcapStorage(McapWriter):
         write_uint64(rec, start)
         write_uint64(rec, end)
         write_uint64(rec, len(data))
-        write_uint32(rec, 0)
+        write_uint32(rec, zlib.crc32(data) if self.write_crc else 0)
         compressed = self.compressor(data)
         write_string(rec, self.compression)
         write_uint64(rec, len(compressed))
@@ -281,6 +286,14 @@ class _BulkWriter(Writer):
                 self.max_timestamp = max(int(np.max(t)), self.max_timestamp)
 
 
+class _BulkMcapStorageNoCrc(_BulkMcapStorage):
+    write_crc = False
+
+
+class _BulkWriterNoCrc(_BulkWriter):
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _BulkMcapStorageNoCrc}
+
+
 def _as_rows(rows: np.ndarray | Rows) -> Rows:
     if callable(rows):
         return rows
@@ -290,12 +303,12 @@ def _as_rows(rows: np.ndarray | Rows) -> Rows:
 
 def write_encoded_bag(path: Path, topics: dict[str, tuple[str, np.ndarray, np.ndarray | Rows]],
                       *, compression: str | None = None, custom_data: dict[str, str] | None = None,
-                      bulk: bool = True) -> None:
+                      bulk: bool = True, crc: bool = True) -> None:
     """Write serialised messages ``topic -> (msgtype, stamp_ns, rows)`` as one rosbag2 MCAP at
     ``path`` (must not exist), interleaved by stamp (ties in the given topic order); the message
     log time equals the stamp. ``rows``: uint8 ``[n, size]`` (one fixed-size message per row) or
-    a lazy ``rows(i0, i1)``. ``bulk=False`` uses rosbags' per-message ``write`` (same bytes,
-    slower)."""
+    a lazy ``rows(i0, i1)``. ``bulk=False`` uses rosbags' per-message ``write`` (same bytes
+    but chunk CRCs 0, slower); ``crc=False`` makes the bulk writer omit chunk CRCs too."""
     if compression not in COMPRESSIONS:
         raise BagError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
     store = get_typestore()
@@ -306,7 +319,7 @@ def write_encoded_bag(path: Path, topics: dict[str, tuple[str, np.ndarray, np.nd
             raise BagError(f"{name}: stamps must be a non-decreasing 1-D array")
     rows = [_as_rows(topics[name][2]) for name in names]
     sizes = [int(r(0, 1).shape[1]) if len(t) else 0 for r, t in zip(rows, stamps)]
-    cls = _BulkWriter if bulk else Writer
+    cls = (_BulkWriter if crc else _BulkWriterNoCrc) if bulk else Writer
     writer = cls(path, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP)
     if compression == "zstd":
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
