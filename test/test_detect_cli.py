@@ -113,6 +113,16 @@ def test_bad_inputs_exit_2_with_a_clear_message(drives, smooth_ref, tmp_path, ca
     assert "outside the recorded pass" in capsys.readouterr().err
 
 
+def test_truncated_bag_is_a_clear_error(drives, smooth_ref, tmp_path, capsys):
+    src = drives / "smooth_v13_X2.5_gps+8" / "smooth_v13_X2.5_gps+8.mcap"
+    raw = src.read_bytes()
+    bad = tmp_path / "cut.mcap"
+    bad.write_bytes(raw[: len(raw) // 2])
+    assert main(["detect", str(bad), "-r", str(smooth_ref)]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and ("truncated" in err or "corrupt" in err or "cannot open" in err)
+
+
 def test_plot_writes_png(drives, smooth_ref, tmp_path):
     out = tmp_path / "p.png"
     assert main(["plot", str(drives / "smooth_v13_X2.5_gps+8"), "--reference", str(smooth_ref),
