@@ -363,11 +363,26 @@ def test_bad_feed_arguments_raise_clear_errors(syn_ref):
 def test_alignment_exception_is_a_counted_rejection(syn_ref, caplog):
     def broken(ref, win, cfg):
         raise RuntimeError("boom")
+    class MiniLog:            # the ROS node's adapter offers only these three
+        def __init__(self):
+            self.lines = []
+
+        def info(self, msg, *a):
+            self.lines.append(("I", msg % a))
+
+        def warning(self, msg, *a):
+            self.lines.append(("W", msg % a))
+
+        def error(self, msg, *a):
+            self.lines.append(("E", msg % a))
+
     d = make_drive(speed_mps=12.0, seed=13)
-    with caplog.at_level(logging.ERROR):
-        ev, det = run(d, [syn_ref], align=broken)
+    log = MiniLog()
+    ev, det = run(d, [syn_ref], align=broken, logger=log)
     assert ev == [] and det.diagnostics()["alignment_errors"] == 1
     assert "boom" in det.diagnostics()["last_reason"]
+    assert any(k == "E" and "RuntimeError: boom" in m for k, m in log.lines)
+    assert any(k == "W" and "no event" in m for k, m in log.lines)
 
 
 # ---------------------------------------------------------------------------------------------

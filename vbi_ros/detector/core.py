@@ -26,6 +26,7 @@ import collections
 import dataclasses
 import logging
 import math
+import traceback
 import uuid
 from dataclasses import dataclass, field
 
@@ -119,6 +120,7 @@ class Detector:
         """``align``: an ``align_window``-compatible callable (default: vbi_ros.dsp.align)."""
         self.config = config = config or DetectorConfig()
         config.validate()
+        # any object with info/warning/error(msg, *args) (logging.Logger, the ROS node's adapter)
         self.log = logger if logger is not None else logging.getLogger("vbi_ros.detector")
         refs = list(references)
         ids = [r.bridge_id for r in refs]
@@ -383,7 +385,8 @@ class Detector:
             al = self._align(ref, win, acfg)
         except Exception as exc:  # a bug or a degenerate window must not kill the service
             self.counts["alignment_errors"] += 1
-            self.log.exception("alignment of bridge %s failed", ref.bridge_id)
+            self.log.error("alignment of bridge %s failed: %s", ref.bridge_id,
+                           traceback.format_exc(limit=4))
             return self._reject(p, f"alignment failed: {type(exc).__name__}: {exc}")
         self.counts["alignments"] += 1
         self.last_score = float(al.score)
