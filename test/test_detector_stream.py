@@ -446,3 +446,18 @@ def test_shared_drive_pipeline_and_gps_prior(reference_data):
         got = detect_batches(variant, [ref], detector=Detector([ref], DetectorConfig(min_score=0.0),
                                                                 align=placeholder_align), interleave=inter)
         assert [e.to_json() for e in got] == want
+
+
+def test_opposite_direction_gives_no_event(syn_ref):
+    """GPS shows the vehicle crossing the bridge exit-to-entry: the reference does not apply."""
+    d = make_drive(speed_mps=12.0, seed=14, start_c=940.0, end_c=1100.0)
+    out = []
+    for b in d.batches:
+        if b.topic == TOPIC_GPS:
+            c = np.interp(b.stamp_ns, d.t_ns, d.chainage_m)
+            lat, lon = chainage_to_latlon(2 * 1015.0 - c, LAT0, LON0)
+            b = _Batch(b.topic, b.kind, b.stamp_ns, {"latitude_deg": lat, "longitude_deg": lon})
+        out.append(b)
+    ev, det = run(_Holder(out), [syn_ref])
+    diag = det.diagnostics()
+    assert ev == [] and diag["passes_rejected"] == 1 and "opposite direction" in diag["last_reason"]
