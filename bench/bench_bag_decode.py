@@ -74,11 +74,12 @@ def baseline_rate(path: Path, max_messages: int) -> tuple[float, int]:
     return n / (time.perf_counter() - t0), n
 
 
-def fast_rate(path: Path, max_batch: int) -> tuple[float, int, int, float]:
+def fast_rate(path: Path, max_batch: int, verify_crc: bool = True
+              ) -> tuple[float, int, int, float]:
     """iter_batches over the whole bag; returns (IMU msg/s, IMU msgs, all msgs, seconds)."""
     n_imu = n_all = 0
     t0 = time.perf_counter()
-    for batch in iter_batches(path, max_batch=max_batch):
+    for batch in iter_batches(path, max_batch=max_batch, verify_crc=verify_crc):
         n_all += len(batch)
         if batch.kind == "imu":
             n_imu += len(batch)
@@ -136,10 +137,12 @@ def main(argv: list[str] | None = None) -> int:
 
     base, n_base = baseline_rate(path, args.baseline_messages)
     fast, n_imu, n_all, dt = fast_rate(path, args.max_batch)
+    nocrc, _, _, dt2 = fast_rate(path, args.max_batch, verify_crc=False)
     print(f"(a) rosbags AnyReader + deserialize_cdr : {base:12,.0f} IMU msg/s "
           f"(timed on the first {n_base} IMU msgs, extrapolated)")
     print(f"(b) vbi_ros iter_batches (all topics)  : {fast:12,.0f} IMU msg/s "
-          f"({n_imu} IMU of {n_all} msgs in {dt:.2f} s)")
+          f"({n_imu} IMU of {n_all} msgs in {dt:.2f} s; chunk CRCs checked, the default)")
+    print(f"(c) the same, verify_crc=False         : {nocrc:12,.0f} IMU msg/s ({dt2:.2f} s)")
     print(f"speed-up {fast / base:.1f}x; target >= 1,000,000 IMU msg/s: "
           f"{'met' if fast >= 1e6 else 'NOT met'}")
     return 0

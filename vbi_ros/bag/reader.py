@@ -309,7 +309,7 @@ def _add_loose(info: _McapFile, body: bytes) -> None:
     ch.start_ns, ch.end_ns = min(ch.start_ns, log_time), max(ch.end_ns, log_time)
 
 
-def _decompress(info: _McapFile, ch: _Chunk, f) -> bytes:
+def _decompress(info: _McapFile, ch: _Chunk, f, verify_crc: bool = True) -> bytes:
     if ch.loose is not None:
         return ch.loose
     f.seek(ch.data_offset)
@@ -333,7 +333,7 @@ def _decompress(info: _McapFile, ch: _Chunk, f) -> bytes:
     if len(data) != ch.uncompressed_size:
         raise BagError(f"{where}: chunk decompressed to {len(data)} B, header says "
                        f"{ch.uncompressed_size} B (corrupt MCAP)")
-    if ch.crc and zlib.crc32(data) != ch.crc:
+    if verify_crc and ch.crc and zlib.crc32(data) != ch.crc:
         raise BagError(f"{where}: chunk CRC mismatch (corrupt MCAP)")
     return data
 
@@ -635,21 +635,23 @@ class _Merger:
 
 
 def iter_batches(path, topics: Iterable[str] | None = None, max_batch: int = 50_000, *,
-                 allow_truncated: bool = False, stats: ReadStats | None = None) -> Iterator[Batch]:
+                 allow_truncated: bool = False, stats: ReadStats | None = None,
+                 verify_crc: bool = True) -> Iterator[Batch]:
     """Time-ordered batches of decoded messages from a rosbag2 directory or a bare ``.mcap``.
 
     ``topics``: the topics to read (all must exist, else BagError); default every topic of a
     decodable type (Imu, Odometry, NavSatFix). A contract topic (issue 2) of another type is a
     BagError. A truncated file is a BagError unless ``allow_truncated``: then the complete chunks
     are read and ``stats`` (a :class:`ReadStats` filled in as the read goes) tells how many
-    messages were lost (known when the bag's metadata.yaml lists the counts).
+    messages were lost (known when the bag's metadata.yaml lists the counts). Chunk CRCs (written
+    by vbi_ros and the mcap library; rosbags writes none) are checked unless ``verify_crc=False``.
     """
     if not (isinstance(max_batch, int) and max_batch >= 1):
         raise ValueError(f"max_batch must be a positive int, got {max_batch!r}")
     stats = stats if stats is not None else ReadStats()
     bag, files, meta = _open(path, allow_truncated)
     selected = _select(bag, files, topics)
-    return _iter(bag, files, meta, selected, max_batch, stats)
+    return _iter(bag, files, meta, selected, max_batch, stats, verify_crc)
 
 
 _GROUP_BYTES = 8 << 20  # decode ~8 MiB of chunks at once (fewer, larger numpy operations)
@@ -685,7 +687,7 @@ def _decode_group(info: _McapFile, group: list[tuple[bytes, dict]], selected: di
 
 
 def _iter(bag: Path, files: list[_McapFile], meta: dict | None, selected: dict[str, str],
-          max_batch: int, stats: ReadStats) -> Iterator[Batch]:
+          max_batch: int, stats: ReadStats, verify_crc: bool = True) -> Iterator[Batch]:
     kinds = {t: _kind(t, m) for t, m in selected.items()}
     stats.files = len(files)
     stats.truncated = any(not f.complete for f in files)
@@ -705,7 +707,7 @@ def _iter(bag: Path, files: list[_McapFile], meta: dict | None, selected: dict[s
                     and not (set(ch.index) & wanted)
                     and all(cid in info.channels for cid in ch.index))
             if not skip:  # else nothing we want in this chunk
-                data = _decompress(info, ch, handles[fi])
+                data = _decompress(info, ch, handles[fi], verify_crc)
                 group.append((data, _chunk_index(info, ch, data)))
                 group_bytes += len(data)
                 stats.chunks += 1
