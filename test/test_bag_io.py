@@ -302,6 +302,8 @@ def test_reads_bags_of_the_mcap_library_writer(tmp_path, drive):
                     msg = cdr.imu_message(t, "front_axle", (0, 0, rows[i, -80:-72].view("<f8")[0]))
                     data = bytes(store.serialize_cdr(msg, IMU, little_endian=False))
                 w.add_message(cid, t, data, t)
+                if i == 100:  # a garbage message: counted and dropped, the others kept
+                    w.add_message(cid, t, b"\x00\x01\x00\x00garbage", t)
             w.finish()
         stats = ReadStats()
         batches = list(iter_batches(path, stats=stats, max_batch=128))
@@ -310,6 +312,7 @@ def test_reads_bags_of_the_mcap_library_writer(tmp_path, drive):
         np.testing.assert_array_equal(b.values["acc_z_mps2"], drive.imu.acc_front_mps2[:300] + G)
         assert b.values["frame_id"] == "front_axle"
         assert stats.fallback_messages == len(range(3, 300, 7))
+        assert stats.rejected == {FRONT_IMU_TOPIC: 1}
         assert sum(len(x) for x in batches) == 300
 
 

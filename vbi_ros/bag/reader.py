@@ -69,7 +69,8 @@ class ReadStats:
     files: int = 0
     chunks: int = 0
     messages: dict[str, int] = field(default_factory=dict)
-    fallback_messages: int = 0
+    fallback_messages: int = 0  # decoded one by one by rosbags (not the fixed numpy layout)
+    rejected: dict[str, int] = field(default_factory=dict)  # undecodable messages, dropped
     truncated: bool = False
     bytes_unread: int = 0
     messages_expected: dict[str, int] | None = None
@@ -78,6 +79,10 @@ class ReadStats:
     @property
     def total_messages(self) -> int:
         return sum(self.messages.values())
+
+    @property
+    def total_rejected(self) -> int:
+        return sum(self.rejected.values())
 
 
 @dataclass
@@ -536,18 +541,25 @@ def _decode_channel(topic: str, msgtype: str, kind: str, buf: np.ndarray, t: np.
         bad = np.flatnonzero(~ok)
         if isinstance(values["frame_id"], str):  # pragma: no cover - decode_fixed keeps arrays then
             values["frame_id"] = np.full(len(t), values["frame_id"], dtype=object)
+        keep = np.ones(len(t), dtype=bool)
         for i in bad.tolist():
             raw = bytes(buf[off[i]:off[i] + length[i]])
             try:
                 s, vals = cdr.decode_with_rosbags(msgtype, raw)
-            except Exception as exc:
-                raise BagError(f"{where}: {topic} message at log time {t[i]} is not a valid "
-                               f"{msgtype} ({type(exc).__name__}: {exc})") from None
+            except Exception as exc:  # not a valid message of its type: counted and dropped
+                keep[i] = False
+                stats.rejected[topic] = stats.rejected.get(topic, 0) + 1
+                log.warning("%s: dropped a %s message at log time %d: not a valid %s (%s: %s)",
+                            where, topic, t[i], msgtype, type(exc).__name__, exc)
+                continue
             stamp[i] = s
             for k, val in vals.items():
                 values[k][i] = val
-        stats.fallback_messages += bad.size
-        log.info("%s: %d %s messages decoded by the slow path", where, bad.size, topic)
+        stats.fallback_messages += int(keep[bad].sum())
+        log.info("%s: %d %s messages decoded by the slow path", where, int(keep[bad].sum()), topic)
+        if not keep.all():
+            t, stamp = t[keep], stamp[keep]
+            values = {k: v[keep] for k, v in values.items()}
         frames = values["frame_id"]
         if len(frames) and all(fr == frames[0] for fr in frames):
             values["frame_id"] = frames[0]
