@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
+from scipy.signal import zoom_fft
 
 from vbi_ros.dsp.window import DistanceWindow
 
@@ -164,9 +165,10 @@ def spectrum_of_series(t_s: np.ndarray, d: np.ndarray, config: IndicatorConfig
     """Energy spectrum |X(f)|^2 of a (possibly non-uniformly sampled) series on a fine grid.
 
     The series is re-sampled uniformly in time (linear interpolation at the median sampling
-    rate, capped), a low-order polynomial (``detrend_order``) removed, optionally Hann-tapered, and zero-padded to ``fine_df_hz``.
-    X(f) approximates the continuous Fourier transform (units of d times seconds). Returns
-    (f_hz, energy, dt_s)."""
+    rate, capped), a low-order polynomial (``detrend_order``) removed, optionally Hann-tapered,
+    and transformed on the band [f_min, f_max] (+ one stored step) at ``fine_df_hz`` by a zoom
+    DFT. X(f) approximates the continuous Fourier transform (units of d times seconds).
+    Returns (f_hz, energy, dt_s)."""
     duration = float(t_s[-1] - t_s[0])
     dt = float(np.median(np.diff(t_s)))
     dt = max(dt, 1.0 / config.max_resample_hz)
@@ -178,9 +180,12 @@ def spectrum_of_series(t_s: np.ndarray, d: np.ndarray, config: IndicatorConfig
         du = du - np.polynomial.legendre.legval(tt, np.polynomial.legendre.legfit(tt, du, config.detrend_order))
     if config.taper == "hann":
         du = du * np.hanning(n) * np.sqrt(8.0 / 3.0)  # energy-preserving on white input
-    nfft = max(n, int(np.ceil(1.0 / (config.fine_df_hz * dt))))
-    X = np.fft.rfft(du, nfft) * dt
-    f = np.fft.rfftfreq(nfft, dt)
+    # the band only, on the fine grid: a chirp-z (zoom) DFT instead of a huge zero-padded FFT
+    f_lo = max(0.0, config.f_min_hz - config.spectrum_df_hz)
+    f_hi = min(config.f_max_hz + config.spectrum_df_hz, 0.5 / dt)
+    m = int(np.floor((f_hi - f_lo) / config.fine_df_hz)) + 1
+    f = f_lo + config.fine_df_hz * np.arange(m)
+    X = zoom_fft(du, [f_lo, f_lo + config.fine_df_hz * m], m=m, fs=1.0 / dt, endpoint=False) * dt
     return f, np.abs(X) ** 2, dt
 
 
