@@ -52,31 +52,52 @@ class DriveBatch:
     values: dict
 
 
+def drive_streams(drive: Drive) -> dict[str, tuple[np.ndarray, dict]]:
+    """topic -> (stamp_ns, values) of the drive's detector topics (IMU with ``+g``, as in a bag)."""
+    g = float(drive.metadata.get("gravity_mps2", GRAVITY_MPS2)) if drive.metadata else GRAVITY_MPS2
+    ti = drive.stamp_ns(drive.imu.t_s)
+    return {
+        TOPIC_FRONT: (ti, {"acc_z_mps2": np.asarray(drive.imu.acc_front_mps2, float) + g}),
+        TOPIC_REAR: (ti, {"acc_z_mps2": np.asarray(drive.imu.acc_rear_mps2, float) + g}),
+        TOPIC_ODOM: (drive.stamp_ns(drive.odom.t_s), {"distance_m": np.asarray(drive.odom.distance_m, float),
+                                                       "speed_mps": np.asarray(drive.odom.speed_mps, float)}),
+        TOPIC_GPS: (drive.stamp_ns(drive.gps.t_s), {"latitude_deg": np.asarray(drive.gps.latitude_deg, float),
+                                                     "longitude_deg": np.asarray(drive.gps.longitude_deg, float)}),
+    }
+
+
+_KINDS = {TOPIC_FRONT: "imu", TOPIC_REAR: "imu", TOPIC_ODOM: "odom", TOPIC_GPS: "gps"}
+
+
+def stream_batches(streams: dict[str, tuple[np.ndarray, dict]], slice_s: float = 1.0,
+                   t0_ns: int | None = None) -> list[DriveBatch]:
+    """Cut per-topic message arrays into ``slice_s`` batches interleaved across topics, in
+    ARRIVAL order (array order; stamps need not be monotonic: faults may be injected)."""
+    width = int(round(slice_s * 1e9))
+    firsts = [int(t[0]) for t, _ in streams.values() if len(t)]
+    if not firsts:
+        return []
+    t0 = min(firsts) if t0_ns is None else int(t0_ns)
+    # arrival slice of each message: the running maximum of its stamps (late stamps stay put)
+    slot = {tp: (np.maximum.accumulate(np.asarray(t, np.int64)) - t0) // width
+            for tp, (t, _) in streams.items() if len(t)}
+    n = int(max(int(s[-1]) for s in slot.values())) + 1
+    bounds = {tp: np.searchsorted(s, np.arange(n + 1)) for tp, s in slot.items()}
+    out: list[DriveBatch] = []
+    for k in range(n):
+        for tp, (t, vals) in streams.items():
+            if tp not in bounds:
+                continue
+            a, b = bounds[tp][k], bounds[tp][k + 1]
+            if b > a:
+                out.append(DriveBatch(tp, _KINDS.get(tp, "imu"), np.asarray(t[a:b], np.int64),
+                                      {key: v[a:b] for key, v in vals.items()}))
+    return out
+
+
 def drive_batches(drive: Drive, slice_s: float = 1.0) -> list[DriveBatch]:
     """The drive's detector topics as time-ordered ``slice_s`` batches (IMU with ``+g``, as in a bag)."""
-    g = float(drive.metadata.get("gravity_mps2", GRAVITY_MPS2)) if drive.metadata else GRAVITY_MPS2
-    ti, to, tg = (drive.stamp_ns(s.t_s) for s in (drive.imu, drive.odom, drive.gps))
-    ends = [int(t[-1]) for t in (ti, to, tg) if t.size]
-    if not ends:
-        return []
-    width = int(round(slice_s * 1e9))
-    cuts = drive.t0_ns + width * np.arange((max(ends) - drive.t0_ns) // width + 2)
-    ci, co, cg = (np.searchsorted(t, cuts) for t in (ti, to, tg))
-    out: list[DriveBatch] = []
-    for k in range(cuts.size - 1):
-        a, b = ci[k], ci[k + 1]
-        if b > a:
-            out.append(DriveBatch(TOPIC_FRONT, "imu", ti[a:b], {"acc_z_mps2": drive.imu.acc_front_mps2[a:b] + g}))
-            out.append(DriveBatch(TOPIC_REAR, "imu", ti[a:b], {"acc_z_mps2": drive.imu.acc_rear_mps2[a:b] + g}))
-        a, b = co[k], co[k + 1]
-        if b > a:
-            out.append(DriveBatch(TOPIC_ODOM, "odom", to[a:b], {"distance_m": drive.odom.distance_m[a:b],
-                                                               "speed_mps": drive.odom.speed_mps[a:b]}))
-        a, b = cg[k], cg[k + 1]
-        if b > a:
-            out.append(DriveBatch(TOPIC_GPS, "gps", tg[a:b], {"latitude_deg": drive.gps.latitude_deg[a:b],
-                                                             "longitude_deg": drive.gps.longitude_deg[a:b]}))
-    return out
+    return stream_batches(drive_streams(drive), slice_s, drive.t0_ns)
 
 
 def surveyed_ends_odom(drive: Drive) -> dict[str, tuple[float, float]]:

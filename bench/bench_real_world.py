@@ -1,0 +1,88 @@
+"""Issue 6 real-world drives suite: one command, tables against the targets.
+
+    python bench/bench_real_world.py [--seeds N] [--scenarios a,b] [--quick] [--verbose]
+
+For each scenario and seed: simulate a reference pass and a test pass, build surveyed
+references, run the streaming detector on the test pass, score the events against truth
+(vbi_ros.suites.real_world). Prints per scenario P95 / max of |entry| and |exit| error, the
+detection rate, false events (per 10 km on the bridge-free road), compared with the targets
+(P95 <= 0.30 m, <= 0.50 m at 100 Hz and on resurfaced/patched roads; >= 99 % detected;
+<= 1 false event per 10 km), then the axle-equalisation road cancellation and the bridge
+discovery figures. Writes the markdown to bench/results_real_world.md (--out to change).
+Baseline measured in the same run: the paper's plain cross-correlation of D (method "paper")
+on the baseline scenario's seeds, for comparison with the hybrid alignment.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from vbi_ros.suites import real_world as rw  # noqa: E402
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, default=None, help="seeds per scenario (default 20, --quick 5)")
+    p.add_argument("--scenarios", default=None, help=f"comma list (default all): {', '.join(rw.SCENARIOS)}")
+    p.add_argument("--quick", action="store_true", help="the hardest scenarios only, 5 seeds")
+    p.add_argument("--verbose", action="store_true", help="one line per seed")
+    p.add_argument("--out", default=str(ROOT / "bench" / "results_real_world.md"))
+    p.add_argument("--no-extras", action="store_true", help="skip equalisation and discovery figures")
+    a = p.parse_args(argv)
+    seeds = a.seeds if a.seeds is not None else (5 if a.quick else 20)
+    names = a.scenarios.split(",") if a.scenarios else None
+    t0 = time.perf_counter()
+    prog = (lambda s: print("  " + s, flush=True)) if a.verbose else None
+    out = []
+    for name in (names or [n for n, s in rw.SCENARIOS.items() if s.quick or not a.quick]):
+        res = rw.run_suite([name], seeds, progress=prog)
+        s = res[0][0]
+        out.append(s)
+        v = s.meets()
+        print(f"{s.scenario:18s} P95 {s.p95_entry_m:.3f}/{s.p95_exit_m:.3f} m  max {s.max_entry_m:.3f}/"
+              f"{s.max_exit_m:.3f} m  detected {s.detected}/{s.bridges}  false {s.false_events}  "
+              f"verdicts {v}  ({s.seconds:.0f} s)", flush=True)
+        for reason, n in s.top_reasons:
+            print(f"{'':18s}   missed x{n}: {reason}", flush=True)
+    table = rw.markdown_table(out)
+    extras = ""
+    if not a.no_extras:
+        extras = _extras(seeds, prog)
+    total = time.perf_counter() - t0
+    md = (f"# Real-world drives suite (issue 6)\n\n"
+          f"`python bench/bench_real_world.py --seeds {seeds}"
+          f"{' --quick' if a.quick else ''}{' --scenarios ' + a.scenarios if a.scenarios else ''}` — "
+          f"{dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {total:.0f} s.\n\n"
+          f"Errors: true front-axle chainage at the event stamp minus the true end (entry and exit), "
+          f"P95 over spans >= 15 m; an event more than {rw.WRONG_EVENT_M:g} m off counts as false "
+          f"(and the bridge as missed). False events counted per event (entry and exit each).\n\n"
+          + table + "\n" + extras)
+    print()
+    print(md)
+    Path(a.out).write_text(md, encoding="utf-8")
+    print(f"wrote {a.out} ({total:.0f} s)")
+    return 0
+
+
+def _extras(seeds: int, prog) -> str:
+    """Equalisation cancellation and discovery figures (modules of this suite)."""
+    parts = []
+    try:
+        from vbi_ros.suites.real_world import discovery_figures, equalisation_figures
+    except ImportError as exc:
+        return f"(extras not available: {exc})\n"
+    parts.append(equalisation_figures(seeds))
+    parts.append(discovery_figures(max(2, seeds // 4)))
+    for s in parts:
+        print(s, flush=True)
+    return "\n".join(parts)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,327 @@
+"""Issue 6 "bad input and faults" on a simulated drive (real physics, class A road, one 30 m bridge).
+
+Every fault must give a clear error or a counted degradation in ``Detector.diagnostics()``,
+never a crash or a wrong event. A fault the detector does not handle yet is a strict xfail with
+the precise reason (it flips to a failure, i.e. must be un-marked, once the owner fixes it).
+"""
+from __future__ import annotations
+
+import dataclasses
+import shutil
+
+import numpy as np
+import pytest
+
+from vbi_ros.detector.config import DetectorConfig
+from vbi_ros.detector.core import Detector
+from vbi_ros.detector.offline import (TOPIC_FRONT, TOPIC_GPS, TOPIC_ODOM, TOPIC_REAR,
+                                      detect_bag, detect_batches)
+from vbi_ros.errors import BagError, UserError
+from vbi_ros.params import VehicleParams
+from vbi_ros.scenario import scenario_from_dict
+from vbi_ros.simulate import simulate
+from vbi_ros.suites.real_world import (_bridge, _pass, build_references, drive_streams,
+                                       stream_batches, true_chainage_at)
+
+G = 9.81
+TOL_M = 0.15          # a correct event (the clean run is within a few cm)
+WRONG_M = 1.0
+
+
+@pytest.fixture(scope="module")
+def world():
+    """Reference pass at 10 m/s and a test pass at 12 m/s with GPS 9 m behind; refs built once."""
+    b = [_bridge(damping=0.015)]
+    ref_s = scenario_from_dict(_pass(10, bridges=b, road_seed=101, speed=10.0, start_m=-130.0, end_m=130.0))
+    test_s = scenario_from_dict(_pass(11, bridges=b, road_seed=101, speed=12.0, start_m=-200.0,
+                                      end_m=130.0, gps={"offset_m": -9.0}))
+    cfg = DetectorConfig()
+    refs = build_references(simulate(ref_s), cfg, ref_s.vehicle)
+    drive = simulate(test_s)
+    return drive, refs, cfg
+
+
+def run(world, streams=None, *, config=None, refs=None):
+    drive, refs0, cfg = world
+    refs = refs0 if refs is None else refs
+    det = Detector(refs, config or cfg)
+    batches = stream_batches(streams if streams is not None else drive_streams(drive), 1.0, drive.t0_ns)
+    ev = detect_batches(batches, refs, detector=det, interleave=False)
+    return ev, det
+
+
+def errors(drive, events, stamp_shift_ns=0) -> dict[str, float]:
+    site = drive.bridges[0]
+    out = {}
+    for e in events:
+        end = site.entry_chainage_m if e.event == "entry" else site.exit_chainage_m
+        out[e.event] = float(true_chainage_at(drive, e.stamp_ns + stamp_shift_ns)) - end
+    return out
+
+
+def assert_never_wrong(drive, ev, det, stamp_shift_ns=0):
+    """Either the correct pair of events, or none with a counted rejection; never a wrong one."""
+    err = errors(drive, ev, stamp_shift_ns)
+    assert all(abs(v) <= WRONG_M for v in err.values()), (err, det.diagnostics())
+    if not ev:
+        assert det.diagnostics()["passes_rejected"] >= 1, det.diagnostics()
+    return err
+
+
+def assert_correct(drive, ev, det, stamp_shift_ns=0):
+    err = errors(drive, ev, stamp_shift_ns)
+    assert set(err) == {"entry", "exit"}, det.diagnostics()
+    assert abs(err["entry"]) <= TOL_M and abs(err["exit"]) <= TOL_M, err
+    return err
+
+
+def streams_copy(drive):
+    return {k: (t.copy(), {n: v.copy() for n, v in vals.items()}) for k, (t, vals) in drive_streams(drive).items()}
+
+
+def imu_index_at(drive, chainage_m: float) -> int:
+    """IMU sample index when the front axle is at ``chainage_m``."""
+    t = float(np.interp(chainage_m, drive.truth.chainage_m, drive.truth.t_s))
+    return int(round(t * drive.fs_hz))
+
+
+# ---------------------------------------------------------------------------------------------
+def test_clean_run_is_correct(world):
+    drive, _, _ = world
+    ev, det = run(world)
+    assert_correct(drive, ev, det)
+
+
+def test_nan_and_inf_samples_are_counted(world):
+    """0.5 % of IMU samples NaN/inf (both axles), some odometry and GPS NaN: dropped, counted."""
+    drive, _, _ = world
+    s = streams_copy(drive)
+    rng = np.random.default_rng(1)
+    for topic in (TOPIC_FRONT, TOPIC_REAR):
+        a = s[topic][1]["acc_z_mps2"]
+        idx = rng.choice(a.size, a.size // 200, replace=False)
+        a[idx[::2]] = np.nan
+        a[idx[1::2]] = np.inf
+    s[TOPIC_ODOM][1]["speed_mps"][rng.choice(s[TOPIC_ODOM][0].size, 20, replace=False)] = np.nan
+    s[TOPIC_GPS][1]["latitude_deg"][rng.choice(s[TOPIC_GPS][0].size, 10, replace=False)] = np.nan
+    ev, det = run(world, s)
+    d = det.diagnostics()
+    assert d["front_nonfinite_dropped"] > 0 and d["rear_nonfinite_dropped"] > 0, d
+    assert d["gps_invalid"] + d["gps_no_fix"] > 0, d
+    assert_correct(drive, ev, det)
+
+
+def _stuck(drive, chainage_m: float, seconds: float):
+    s = streams_copy(drive)
+    i = imu_index_at(drive, chainage_m)
+    n = int(seconds * drive.fs_hz)
+    a = s[TOPIC_FRONT][1]["acc_z_mps2"]
+    a[i:i + n] = a[i]
+    return s
+
+
+def test_stuck_at_sensor_on_the_bridge_gives_no_wrong_event(world):
+    """Front accelerometer stuck at one value for 1.5 s while on the bridge."""
+    drive, _, _ = world
+    ev, det = run(world, _stuck(drive, 8.0, 1.5))
+    assert_never_wrong(drive, ev, det)
+
+
+@pytest.mark.xfail(strict=True, reason="detector (vbi_ros/dsp/subtraction.py, SpatialPipeline) has no "
+                   "stuck-at detection: a constant run of identical IMU values is consumed as data and "
+                   "no diagnostics counter reports it")
+def test_stuck_at_sensor_is_counted(world):
+    drive, _, _ = world
+    ev, det = run(world, _stuck(drive, 8.0, 1.5))
+    d = det.diagnostics()
+    assert any("stuck" in k and v for k, v in d.items()), sorted(d)
+
+
+def _saturated(drive, limit_mps2: float):
+    """Accelerometer range exceeded: specific force clipped to g +- limit (both axles)."""
+    s = streams_copy(drive)
+    for topic in (TOPIC_FRONT, TOPIC_REAR):
+        a = s[topic][1]["acc_z_mps2"]
+        np.clip(a, G - limit_mps2, G + limit_mps2, out=a)
+    return s
+
+
+def test_saturated_samples_give_no_wrong_event(world):
+    drive, _, _ = world
+    acc = np.abs(drive.imu.acc_front_mps2)
+    limit = float(np.percentile(acc, 97))      # 3 % of samples clipped
+    ev, det = run(world, _saturated(drive, limit))
+    assert_never_wrong(drive, ev, det)
+
+
+@pytest.mark.xfail(strict=True, reason="detector (vbi_ros/dsp/subtraction.py, SpatialPipeline) does not "
+                   "detect saturation (runs of samples at the same extreme value); no diagnostics counter")
+def test_saturated_samples_are_counted(world):
+    drive, _, _ = world
+    limit = float(np.percentile(np.abs(drive.imu.acc_front_mps2), 97))
+    ev, det = run(world, _saturated(drive, limit))
+    d = det.diagnostics()
+    assert any(("satur" in k or "clip" in k) and v for k, v in d.items()), sorted(d)
+
+
+def test_duplicated_messages_are_counted_and_harmless(world):
+    """10 % of the messages of every topic delivered twice."""
+    drive, _, _ = world
+    rng = np.random.default_rng(2)
+    s = {}
+    for topic, (t, vals) in drive_streams(drive).items():
+        rep = np.where(rng.uniform(size=t.size) < 0.1, 2, 1)
+        s[topic] = (np.repeat(t, rep), {k: np.repeat(v, rep) for k, v in vals.items()})
+    ev, det = run(world, s)
+    d = det.diagnostics()
+    assert d["front_duplicate_dropped"] > 0 and d["rear_duplicate_dropped"] > 0, d
+    assert d["odom_duplicate_dropped"] > 0 and d["gps_duplicate_dropped"] > 0, d
+    assert_correct(drive, ev, det)
+
+
+def _dropped(drive, frac=0.1, seed=3):
+    rng = np.random.default_rng(seed)
+    s = {}
+    for topic, (t, vals) in drive_streams(drive).items():
+        keep = rng.uniform(size=t.size) >= frac
+        s[topic] = (t[keep], {k: v[keep] for k, v in vals.items()})
+    return s
+
+
+def test_dropped_messages_10pct_still_correct(world):
+    """10 % of the messages of every topic lost (independently per topic)."""
+    drive, _, _ = world
+    ev, det = run(world, _dropped(drive))
+    assert_correct(drive, ev, det)
+
+
+@pytest.mark.xfail(strict=True, reason="detector diagnostics have no count of lost IMU samples: "
+                   "<gap-threshold holes (vbi_ros/dsp/sync.py AxleResampler) are interpolated silently; "
+                   "'front_gaps' counts only gaps > max_imu_gap_s")
+def test_dropped_messages_are_counted(world):
+    drive, _, _ = world
+    ev, det = run(world, _dropped(drive))
+    d = det.diagnostics()
+    lost = [k for k, v in d.items() if ("missing" in k or "lost" in k) and k.startswith("front") and v]
+    assert lost, sorted(d)
+
+
+def test_out_of_order_messages_are_counted_and_harmless(world):
+    """2 % of IMU messages swapped with their successor, odometry and GPS likewise."""
+    drive, _, _ = world
+    rng = np.random.default_rng(4)
+    s = streams_copy(drive)
+    for topic, (t, vals) in s.items():
+        i = rng.choice(np.arange(0, t.size - 1, 2), max(2, t.size // 50), replace=False)
+        for arr in [t] + list(vals.values()):
+            arr[i], arr[i + 1] = arr[i + 1].copy(), arr[i].copy()
+    ev, det = run(world, s)
+    d = det.diagnostics()
+    assert d["front_out_of_order_dropped"] > 0 and d["odom_out_of_order_dropped"] > 0, d
+    assert d["gps_out_of_order_dropped"] > 0, d
+    assert_correct(drive, ev, det)
+
+
+def test_clock_jump_backwards_is_counted_and_never_wrong(world):
+    """Every clock jumps back by 3 s (NTP step) when the front axle is 150 m before the bridge."""
+    drive, _, _ = world
+    t_jump = int(float(np.interp(-150.0, drive.truth.chainage_m, drive.truth.t_s)) * 1e9) + drive.t0_ns
+    s = streams_copy(drive)
+    back = 3_000_000_000
+    for topic, (t, vals) in s.items():
+        t[t >= t_jump] -= back
+    ev, det = run(world, s)
+    d = det.diagnostics()
+    assert d["front_out_of_order_dropped"] > 0 and d["odom_out_of_order_dropped"] > 0, d
+    err = assert_never_wrong(drive, ev, det, stamp_shift_ns=back)
+    assert set(err) in (set(), {"entry", "exit"})
+
+
+def _reversing(drive, at_m=-120.0, back_m=20.0):
+    """Forward to ``at_m``, back up ``back_m`` (the same messages replayed backwards in time,
+    odometer decreasing, speed negative), then forward again over the same road."""
+    s = drive_streams(drive)
+    ta = float(np.interp(at_m, drive.truth.chainage_m, drive.truth.t_s))
+    tb = float(np.interp(at_m - back_m, drive.truth.chainage_m, drive.truth.t_s))
+    ta_ns, tb_ns = drive.t0_ns + int(ta * 1e9), drive.t0_ns + int(tb * 1e9)
+    dur = ta_ns - tb_ns
+    out = {}
+    for topic, (t, vals) in s.items():
+        pre = t < ta_ns
+        seg = (t >= tb_ns) & (t < ta_ns)
+        post = t >= tb_ns
+        rev_t = ta_ns + (ta_ns - t[seg][::-1])          # backing up: mirrored in time
+        parts_t = [t[pre], rev_t, t[post] + 2 * dur]
+        parts_v = {}
+        for k, v in vals.items():
+            r = v[seg][::-1]
+            if k == "speed_mps":
+                r = -r
+            parts_v[k] = np.concatenate([v[pre], r, v[post]])
+        tt = np.concatenate(parts_t)
+        order = np.argsort(tt, kind="stable")
+        out[topic] = (tt[order], {k: v[order] for k, v in parts_v.items()})
+    return out, 2 * dur, ta_ns + 2 * dur
+
+
+def test_reversing_is_counted_and_never_wrong(world):
+    drive, _, _ = world
+    s, shift, after_ns = _reversing(drive)
+    ev, det = run(world, s)
+    d = det.diagnostics()
+    assert d["odom_backwards_clamped"] > 0, d
+    # events are after the manoeuvre: their true time is stamp - shift
+    err = assert_never_wrong(drive, ev, det, stamp_shift_ns=-shift)
+    assert all(e.stamp_ns > after_ns for e in ev)
+    assert set(err) in (set(), {"entry", "exit"})
+
+
+def test_truncated_bag_is_a_clear_error(world, tmp_path):
+    from vbi_ros.bag.writer import write_drive_bag
+    drive, refs, cfg = world
+    bag = write_drive_bag(drive, tmp_path / "drive")
+    mcap = next(bag.glob("*.mcap"))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: int(len(data) * 0.6)])
+    with pytest.raises(BagError) as exc:
+        detect_bag(bag, refs, cfg)
+    assert str(mcap.name) in str(exc.value) or str(bag) in str(exc.value)
+    assert "truncat" in str(exc.value).lower() or "corrupt" in str(exc.value).lower()
+
+
+def _wheelbase_config(cfg, wheelbase_m):
+    return dataclasses.replace(cfg, wheelbase_m=wheelbase_m,
+                               vehicle=dataclasses.replace(cfg.vehicle, d1_m=wheelbase_m / 2,
+                                                           d2_m=wheelbase_m / 2))
+
+
+@pytest.mark.xfail(strict=True, reason="vbi_ros/detector/core.py Detector.__init__ checks only the grid "
+                   "step of a reference; a reference recorded with wheelbase 3.75 m (meta['wheelbase_m']) "
+                   "is accepted by a detector configured for 4.5 m")
+def test_reference_for_another_wheelbase_is_refused(world):
+    drive, refs, cfg = world
+    assert refs[0].meta["wheelbase_m"] == pytest.approx(3.75)
+    with pytest.raises((UserError, ValueError)) as exc:
+        Detector(refs, _wheelbase_config(cfg, 4.5))
+    assert "wheelbase" in str(exc.value)
+
+
+@pytest.mark.xfail(strict=True, reason="with a 3.75 m-wheelbase reference and a 4.5 m detector the "
+                   "alignment (vbi_ros/dsp/align.py, road fingerprint) locks 17.1 m off and the detector "
+                   "emits a wrong entry/exit pair (score above min_score); fixed by refusing the reference")
+def test_reference_for_another_wheelbase_never_gives_a_wrong_event(world):
+    """Until it is refused: the pass on the other vehicle's grid must not produce a wrong event."""
+    drive, refs, cfg = world
+    ev, det = run(world, config=_wheelbase_config(cfg, 4.5))
+    assert_never_wrong(drive, ev, det)
+
+
+@pytest.mark.xfail(strict=True, reason="vbi_ros/detector/core.py Detector.__init__ ignores the reference's "
+                   "meta['vehicle'] (the VehicleParams of the recording vehicle): a reference of a vehicle "
+                   "with 40 % heavier axles is accepted silently")
+def test_reference_for_another_vehicle_is_refused(world):
+    drive, refs, cfg = world
+    other = VehicleParams(axle_mass_front_kg=1540.0, axle_mass_rear_kg=1540.0)
+    with pytest.raises((UserError, ValueError)) as exc:
+        Detector(refs, dataclasses.replace(cfg, vehicle=other, vehicle_id="bus-2"))
+    assert "vehicle" in str(exc.value)
