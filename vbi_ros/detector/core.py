@@ -355,7 +355,7 @@ class Detector:
         max_fill = max(1, int(round(c.max_window_gap_m / step)))
         front, lf = fill_short_gaps(win.front_mps2, max_fill)
         rear, lr = fill_short_gaps(win.rear_mps2, max_fill)
-        speed = win.speed_mps
+        speed, _ = fill_short_gaps(win.speed_mps, max_fill)
         if lf or lr:
             finite = np.isfinite(front) & np.isfinite(rear)
             x = win.x_m

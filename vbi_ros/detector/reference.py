@@ -158,6 +158,8 @@ def make_reference(grid: DistanceWindow, gps_odom_m, gps_lat, gps_lon, *, bridge
     max_fill = max(1, int(round(0.2 / w.step_m)))
     front, lf = fill_short_gaps(w.front_mps2, max_fill)
     rear, lr = fill_short_gaps(w.rear_mps2, max_fill)
+    speed, _ = fill_short_gaps(w.speed_mps, max_fill)
+    w = DistanceWindow(w.x0_m, w.step_m, w.front_mps2, w.rear_mps2, speed, w.stamp_ns)
     if lf or lr or not np.all(np.isfinite(w.speed_mps)):
         # keep the longest finite stretch that still holds the bridge and 1 m on either side
         finite = np.isfinite(front) & np.isfinite(rear) & np.isfinite(w.speed_mps)

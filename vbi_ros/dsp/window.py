@@ -15,9 +15,11 @@ coordinate; the detector turns them into stamps with ``window.stamp_at(x)``.
 
 Coordinates: everything is in front-axle odometer metres. ``front_mps2[i]`` is S1 when the
 FRONT axle was at ``x_m[i]``; ``rear_mps2[i]`` is S2 when the REAR axle was at ``x_m[i]`` (it
-was recorded ``wheelbase/speed`` seconds later). Gravity is removed. Samples the detector
-could not fill (gaps, NaN input) are NaN in both arrays and ``valid`` is False there; the
-detector does not call the alignment on windows whose signature part has a long gap.
+was recorded ``wheelbase/speed`` seconds later). Gravity is removed. Grid samples the
+detector could not fill (IMU gaps, NaN input) are NaN in the ring buffer; before calling the
+alignment it fills runs up to ``max_window_gap_m`` (0.2 m) linearly, refuses passes with a
+longer gap within [predicted entry - search_m, predicted exit + search_m], and trims longer
+gaps further out, so the arrays handed over are finite (``valid`` stays for other users).
 
 Window extent: the live window nominally covers [reference entry - search_m - context_m,
 reference exit + search_m + context_m] in GPS-predicted odometer metres, with
