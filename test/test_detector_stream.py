@@ -461,3 +461,19 @@ def test_opposite_direction_gives_no_event(syn_ref):
     ev, det = run(_Holder(out), [syn_ref])
     diag = det.diagnostics()
     assert ev == [] and diag["passes_rejected"] == 1 and "opposite direction" in diag["last_reason"]
+
+
+def test_short_gap_on_the_bridge_is_filled_and_counted(syn_ref):
+    """A 10 ms IMU drop-out (0.12 m at 12 m/s, under max_window_gap_m) does not cost the event."""
+    d = make_drive(speed_mps=12.0, gps_offset_m=2.0, seed=15)
+    cut = []
+    for b in d.batches:
+        if b.topic == TOPIC_FRONT:
+            c = np.interp(b.stamp_ns, d.t_ns, d.chainage_m)
+            keep = ~((c > 1012.0) & (c < 1012.12))
+            b = _Batch(b.topic, b.kind, b.stamp_ns[keep], {"acc_z_mps2": b.values["acc_z_mps2"][keep]})
+        cut.append(b)
+    ev, det = run(_Holder(cut), [syn_ref])
+    assert det.diagnostics()["front_gaps"] == 1
+    err = errors(d, ev)
+    assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05
