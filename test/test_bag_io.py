@@ -92,6 +92,27 @@ def test_imu_codec_is_byte_identical_to_rosbags(frame):
     np.testing.assert_array_equal(values["acc_x"], acc[:, 0])
 
 
+def test_decode_mixed_layouts_in_one_array():
+    """Different frame ids (same and other lengths) and a big-endian message in one buffer."""
+    store = get_typestore()
+    frames = ["front_axle", "front_axlf", "rear_axle", "front_axle"]
+    acc = np.array([9.8, 9.7, 9.6, 9.5])
+    msgs = [bytes(store.serialize_cdr(cdr.imu_message(i, f, (0, 0, a)), IMU))
+            for i, (f, a) in enumerate(zip(frames, acc))]
+    msgs.append(bytes(store.serialize_cdr(cdr.imu_message(9, "x", (0, 0, 1.0)), IMU,
+                                          little_endian=False)))
+    lengths = np.array([len(m) for m in msgs])
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    buf = np.frombuffer(b"".join(msgs), dtype=np.uint8)
+    stamp, values, ok = cdr.decode_fixed(IMU, buf, offsets, lengths)
+    np.testing.assert_array_equal(ok, [True, True, True, True, False])
+    np.testing.assert_array_equal(stamp[:4], [0, 1, 2, 3])
+    np.testing.assert_array_equal(values["acc_z"][:4], acc)
+    assert list(values["frame_id"][:4]) == frames
+    assert cdr.decode_with_rosbags(IMU, msgs[4]) == (9, {"acc_x": 0.0, "acc_y": 0.0,
+                                                         "acc_z": 1.0, "frame_id": "x"})
+
+
 @pytest.mark.parametrize("frame,child", [("odom", "base_link"), ("map", "front_axle"), ("", ""),
                                          ("abc", "abcdefg")])
 def test_odometry_codec_is_byte_identical_to_rosbags(frame, child):
@@ -279,6 +300,44 @@ def test_metadata_compression_and_custom_data(bag, plain_bag, drive):
         assert info.rate_hz(FRONT_IMU_TOPIC) == pytest.approx(1000.0, rel=1e-3)
         assert info.topics[GPS_TOPIC].count == drive.gps.t_s.size
     assert bag_info(bag).compression == ["zstd"]
+
+
+def test_split_bag_of_two_files_reads_as_one(tmp_path, drive):
+    """A rosbag2 directory listing two .mcap files (a split recording) merges by time."""
+    from vbi_ros.bag.writer import encode_drive
+
+    enc = encode_drive(drive)
+    t_split = int(drive.stamp_ns(np.array([1.5]))[0])
+    split = tmp_path / "split"
+    split.mkdir()
+    metas = []
+    for part, keep in (("a", lambda t: t < t_split), ("b", lambda t: t >= t_split)):
+        topics = {}
+        for topic, (stamps, rows) in enc.items():
+            sel = np.flatnonzero(keep(stamps))
+            topics[topic] = (CONTRACT_TOPICS[topic], stamps[sel], rows(0, len(stamps))[sel])
+        write_encoded_bag(tmp_path / part, topics)
+        shutil.copy(tmp_path / part / f"{part}.mcap", split / f"{part}.mcap")
+        metas.append(yaml.safe_load((tmp_path / part / "metadata.yaml").read_text()))
+    meta = metas[0]
+    meta["rosbag2_bagfile_information"]["relative_file_paths"] = ["b.mcap", "a.mcap"]
+    (split / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    whole = read_bag(split)
+    np.testing.assert_array_equal(whole[REAR_IMU_TOPIC].stamp_ns, drive.stamp_ns(drive.imu.t_s))
+    np.testing.assert_array_equal(whole[ODOM_TOPIC].values["distance_m"], drive.odom.distance_m)
+    firsts = [int(b.log_time_ns[0]) for b in iter_batches(split, max_batch=500)]
+    assert firsts == sorted(firsts)
+    assert bag_info(split).topics[FRONT_IMU_TOPIC].count == drive.imu.t_s.size
+
+
+def test_empty_series_are_written_as_empty_topics(tmp_path):
+    d = make_drive(duration_s=0.3)
+    d.gps = GpsSeries(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), 0.3)  # no fix at all
+    bag = write_drive_bag(d, tmp_path / "nogps")
+    data = read_bag(bag)
+    assert len(data[GPS_TOPIC]) == 0 and data[GPS_TOPIC].kind == "gps"
+    assert len(data[FRONT_IMU_TOPIC]) == d.imu.t_s.size
+    assert bag_info(bag).topics[GPS_TOPIC].count == 0
 
 
 def test_reads_bags_of_the_mcap_library_writer(tmp_path, drive):
