@@ -227,3 +227,44 @@ def test_aggregation_consensus_is_robust(tmp_path):
     clat, clon = chainage_to_latlon(true_entry + med_entry, LAT0, LON0, heading_deg=30.0)
     assert b["entry"]["latitude"] == pytest.approx(float(clat), abs=2e-7)
     assert b["entry"]["longitude"] == pytest.approx(float(clon), abs=2e-7)
+
+
+def test_existing_scheduler_is_used(tmp_path):
+    from dask.distributed import LocalCluster
+
+    make_bags(tmp_path / "bags", 3)
+    with LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster:
+        s = run_fleet(discover_bags([str(tmp_path / "bags")]), str(tmp_path / "out"), {}, task=fake_task,
+                      scheduler=cluster.scheduler_address, progress_stream=None)
+    assert s.n_processed == 3
+    with pytest.raises(UserError, match="scheduler"):
+        run_fleet(discover_bags([str(tmp_path / "bags")]), str(tmp_path / "out2"), {}, task=fake_task,
+                  scheduler="tcp://127.0.0.1:9", progress_stream=None, scheduler_timeout_s=1.0)
+
+
+def test_indicator_trend_follows_a_stiffness_loss():
+    """Passes over 30 days while the bridge frequency drops 1 %/10 days: the per-day combined
+    estimate tracks it and the fitted trend has the right slope (synthetic D, known truth)."""
+    from test_indicators import ENTRY_M, SPAN_M, synthetic_window
+    from vbi_ros.dsp.indicators import bridge_indicators
+
+    events = []
+    f0 = 4.0
+    for i in range(30):
+        day = i
+        f = f0 * (1.0 - 0.001 * day)
+        w = synthetic_window(10.0 + (i % 7), f1_hz=f, noise=0.1, seed=i, phase=0.7 * i)
+        ind = bridge_indicators(w, ENTRY_M, ENTRY_M + SPAN_M)
+        stamp = T0_NS + day * 86400 * 10**9
+        events += [{"bag_hash": f"{i:064x}", "bridge_id": "K", "event": "entry", "stamp_ns": stamp},
+                   {"bag_hash": f"{i:064x}", "bridge_id": "K", "event": "exit", "stamp_ns": stamp + 3 * 10**9,
+                    "indicator": ind}]
+    (b,) = aggregate(events, AggregateConfig())
+    ind = b["indicator"]
+    assert ind["n_passes"] == 30
+    assert ind["trend_hz_per_day"] == pytest.approx(-0.004, rel=0.25)
+    bins = ind["bins"]
+    assert len(bins) == 30
+    assert bins[0]["frequency_hz"] == pytest.approx(4.0, abs=0.05)
+    assert bins[-1]["frequency_hz"] == pytest.approx(4.0 * (1 - 0.029), abs=0.05)
+    assert ind["frequency_hz"] == pytest.approx(4.0 * (1 - 0.0145), abs=0.06)

@@ -112,14 +112,14 @@ def _events_for_ledger(bag: BagRef, bag_hash: str, vehicle_id: str, events: list
     return out
 
 
-def _make_client(scheduler: str | None, workers: int, processes: bool):
+def _make_client(scheduler: str | None, workers: int, processes: bool, timeout_s: float = 10.0):
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError as exc:  # pragma: no cover - the 'fleet' extra
         raise UserError("vbi-ros fleet needs dask[distributed] (pip install 'vbi_ros[fleet]')") from exc
     if scheduler:
         try:
-            return Client(scheduler, timeout="10s"), None
+            return Client(scheduler, timeout=f"{timeout_s}s"), None
         except (OSError, TimeoutError) as exc:
             raise UserError(f"cannot connect to the Dask scheduler at --scheduler {scheduler}: {exc}") from exc
     if workers < 1:
@@ -132,7 +132,7 @@ def _make_client(scheduler: str | None, workers: int, processes: bool):
 def run_fleet(bags: list[BagRef], out_dir: str, options: dict, *, task: BagTask | None = None,
               scheduler: str | None = None, workers: int = 1, processes: bool = False,
               vehicle_id_from: str = "dirname", progress_stream: TextIO | None = sys.stderr,
-              merge: bool = True, client=None) -> FleetSummary:
+              merge: bool = True, client=None, scheduler_timeout_s: float = 10.0) -> FleetSummary:
     """Run ``task`` over ``bags`` on Dask, store each result in ``out_dir``'s ledger, then (if
     ``merge``) rebuild the merged outputs. Returns counts and throughput of this run."""
     if task is None:
@@ -163,7 +163,7 @@ def run_fleet(bags: list[BagRef], out_dir: str, options: dict, *, task: BagTask 
     cluster = None
     if todo:
         if own_client:
-            client, cluster = _make_client(scheduler, workers, processes)
+            client, cluster = _make_client(scheduler, workers, processes, scheduler_timeout_s)
         try:
             _submit_and_collect(client, task, todo, options, ledger, summary, prog, vehicle_id_from)
         finally:
