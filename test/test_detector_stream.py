@@ -358,6 +358,9 @@ def test_bad_feed_arguments_raise_clear_errors(syn_ref):
         Detector([syn_ref], DetectorConfig(search_m=-1.0))
     with pytest.raises(ValueError, match="grid step"):
         Detector([syn_ref], DetectorConfig(step_m=0.02))
+    assert det.flush() == [] and det.flush() == []
+    with pytest.raises(RuntimeError, match="new Detector"):
+        det.feed_odom([1], [0.0], [0.0])
 
 
 def test_alignment_exception_is_a_counted_rejection(syn_ref, caplog):

@@ -153,16 +153,23 @@ class Detector:
 
     # -- feeding ------------------------------------------------------------------------------
     def feed_imu(self, axle: str, stamp_ns, acc_z_mps2) -> list[BridgeEvent]:
+        self._check_open()
         self.pipe.add_imu(axle, stamp_ns, acc_z_mps2)
         return self._advance()
 
     def feed_odom(self, stamp_ns, distance_m, speed_mps) -> list[BridgeEvent]:
+        self._check_open()
         self.pipe.add_odom(stamp_ns, distance_m, speed_mps)
         return self._advance()
 
     def feed_gps(self, stamp_ns, latitude_deg, longitude_deg) -> list[BridgeEvent]:
+        self._check_open()
         self.pipe.add_gps(stamp_ns, latitude_deg, longitude_deg)
         return self._advance()
+
+    def _check_open(self) -> None:
+        if self._flushed:
+            raise RuntimeError("Detector.flush() was called: create a new Detector for new input")
 
     def flush(self) -> list[BridgeEvent]:
         """End of input: consume everything and decide the passes still open."""
