@@ -272,7 +272,8 @@ def _strings(buf: np.ndarray, base: np.ndarray, rel: int, nbytes: int
     return names, inverse.reshape(-1)
 
 
-def _empty(kind: str, n: int) -> dict[str, np.ndarray]:
+def empty_values(kind: str, n: int) -> dict[str, np.ndarray]:
+    """NaN-filled value arrays (keys as :func:`decode_fixed`) for ``n`` messages of ``kind``."""
     f = np.full(n, np.nan)
     if kind == IMU:
         return {"acc_x": f.copy(), "acc_y": f.copy(), "acc_z": f, "frame_id": np.full(n, "", dtype=object)}
@@ -298,7 +299,7 @@ def decode_fixed(msgtype: str, buf: np.ndarray, data_off: np.ndarray, data_len: 
         if uniform is not None:
             return uniform
     stamp = np.zeros(n, dtype=np.int64)
-    values = _empty(msgtype, n)
+    values = empty_values(msgtype, n)
     ok = np.zeros(n, dtype=bool)
     if n == 0:
         return stamp, values, ok

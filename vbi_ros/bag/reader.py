@@ -760,7 +760,7 @@ def read_bag(path, topics: Iterable[str] | None = None, *, allow_truncated: bool
         kind = _kind(topic, msgtype)
         if not batches:
             p = _Piece(np.zeros(0, np.int64), np.zeros(0, np.int64),
-                       _to_contract(kind, cdr._empty(msgtype, 0)))
+                       _to_contract(kind, cdr.empty_values(msgtype, 0)))
         else:
             p = _concat([_Piece(b.log_time_ns, b.stamp_ns, b.values) for b in batches])
         out[topic] = Batch(topic, kind, p.stamp, p.values, p.log)
