@@ -51,3 +51,30 @@ def test_fleet_cli_bad_input_is_a_clear_error(tmp_path, capsys):
     assert "reference" in capsys.readouterr().err
     assert cli_main(["report", str(tmp_path / "o")]) == 2
     assert "bridges.json" in capsys.readouterr().err
+
+
+def test_corrupt_and_foreign_bags_fail_alone(tmp_path):
+    """A truncated bag and a bag without the IMU topics are reported with reasons; the good
+    bag of the same run is processed."""
+    import shutil
+
+    truth = make_fleet(tmp_path, FleetSpec(n_bags=1, seed=2))
+    good = tmp_path / "bags" / "bus-00" / "trip000"
+    bad = tmp_path / "bags" / "bus-01" / "cut"
+    bad.mkdir(parents=True)
+    (mcap,) = good.glob("*.mcap")
+    data = mcap.read_bytes()
+    (bad / mcap.name).write_bytes(data[: len(data) // 3])  # truncated copy
+    shutil.copy(good / "metadata.yaml", bad / "metadata.yaml")
+    (tmp_path / "bags" / "bus-02").mkdir()
+    (tmp_path / "bags" / "bus-02" / "notes.mcap").write_bytes(b"\x89MCAP0\r\n not really")
+    out = tmp_path / "out"
+    rc = cli_main(["fleet", str(tmp_path / "bags"), "--references", str(tmp_path / "references"),
+                   "-o", str(out), "--quiet"])
+    assert rc == 1  # some bags failed
+    fails = [json.loads(x) for x in (out / "failures.jsonl").read_text().splitlines()]
+    assert sorted(f["bag_path"].rsplit("/", 1)[-1] for f in fails) == ["cut", "notes.mcap"]
+    assert all(f["reason"] for f in fails)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_bags_done"] == 1 and summary["n_failed"] == 2
+    assert score_fleet(out, truth)["B1"]["found"]

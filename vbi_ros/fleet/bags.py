@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import glob
 import hashlib
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,10 +145,19 @@ def _custom_data(bag: BagRef) -> dict:
 def vehicle_id_for(bag: BagRef, mode: str) -> str | None:
     """The vehicle id of a bag: ``dirname`` = the directory holding the bag (a per-vehicle
     folder, e.g. ``fleet/bus-07/2026-12-13.mcap``); ``metadata`` = ``custom_data.vehicle_id`` of
-    the rosbag2 metadata (None when absent; the caller decides)."""
+    the rosbag2 metadata, else ``vehicle_id`` in the vbi_ros custom data's ``metadata`` (bags
+    written by ``vbi-ros simulate``/``record``); None when absent (the caller decides)."""
     if mode == "dirname":
         return Path(bag.path).resolve().parent.name or None
     if mode == "metadata":
-        vid = _custom_data(bag).get("vehicle_id")
+        custom = _custom_data(bag)
+        vid = custom.get("vehicle_id")
+        if vid in (None, "") and isinstance(custom.get("vbi_ros"), str):
+            try:
+                doc = json.loads(custom["vbi_ros"])
+                meta = doc.get("metadata") if isinstance(doc, dict) else None
+                vid = meta.get("vehicle_id") if isinstance(meta, dict) else None
+            except ValueError:
+                vid = None
         return str(vid) if vid not in (None, "") else None
     raise UserError(f"--vehicle-id-from must be 'dirname' or 'metadata', got {mode!r}")
