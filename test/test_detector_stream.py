@@ -359,8 +359,19 @@ def test_bad_feed_arguments_raise_clear_errors(syn_ref):
     with pytest.raises(ValueError, match="grid step"):
         Detector([syn_ref], DetectorConfig(step_m=0.02))
     assert det.flush() == [] and det.flush() == []
-    with pytest.raises(RuntimeError, match="new Detector"):
-        det.feed_odom([1], [0.0], [0.0])
+
+
+def test_input_after_flush_starts_a_fresh_stream(syn_ref):
+    """flush() ends a drive; feeding again (the ROS node after silence) detects the next one."""
+    d1 = make_drive(speed_mps=12.0, gps_offset_m=5.0, seed=16)
+    d2 = make_drive(speed_mps=13.0, gps_offset_m=-6.0, seed=17, t0_ns=1_767_300_000_000_000_000,
+                    odom_offset_m=50.0)
+    det = Detector([syn_ref], align=placeholder_align)
+    ev1 = detect_batches(d1.batches, [syn_ref], detector=det)
+    ev2 = detect_batches(d2.batches, [syn_ref], detector=det)
+    assert len(ev1) == 2 and len(ev2) == 2
+    assert max(map(abs, errors(d2, ev2).values())) < 0.05
+    assert det.diagnostics()["passes_detected"] == 2
 
 
 def test_alignment_exception_is_a_counted_rejection(syn_ref, caplog):

@@ -131,6 +131,17 @@ class Detector:
                 raise ValueError(f"reference {r.bridge_id} has grid step {r.window.step_m} m but the "
                                  f"detector uses {config.step_m} m")
         self.references = refs
+        self._align = align if align is not None else _align_function()
+        self.counts = collections.Counter()
+        self.last_score = float("nan")
+        self.last_reason = ""
+        self.last_method = ""
+        self._still_ns = 0
+        self._new_stream()
+
+    def _new_stream(self) -> None:
+        """Fresh stream state (at construction and when input resumes after flush())."""
+        config, refs = self.config, self.references
         self.pipe = SpatialPipeline(step_m=config.step_m, wheelbase_m=config.wheelbase_m,
                                     gravity_mps2=config.gravity_mps2, max_imu_gap_s=config.max_imu_gap_s,
                                     max_odom_gap_s=config.max_odom_gap_s)
@@ -141,14 +152,8 @@ class Detector:
         self._fixes: collections.deque = collections.deque()
         self._passes: dict[str, _Pass | None] = {r.bridge_id: None for r in refs}
         self._armed: dict[str, bool] = {r.bridge_id: True for r in refs}
-        self._align = align if align is not None else _align_function()
         self._in_dropout = False
         self._flushed = False
-        self.counts = collections.Counter()
-        self.last_score = float("nan")
-        self.last_reason = ""
-        self.last_method = ""
-        self._still_ns = 0
         self._last_consumed: tuple[int, float] | None = None
 
     # -- feeding ------------------------------------------------------------------------------
@@ -168,8 +173,10 @@ class Detector:
         return self._advance()
 
     def _check_open(self) -> None:
-        if self._flushed:
-            raise RuntimeError("Detector.flush() was called: create a new Detector for new input")
+        if self._flushed:   # input after flush(): a new drive, nothing carried over but counters
+            self.counts["streams_restarted"] += 1
+            self.log.info("input after flush(): starting a fresh stream")
+            self._new_stream()
 
     def flush(self) -> list[BridgeEvent]:
         """End of input: consume everything and decide the passes still open."""
@@ -452,6 +459,7 @@ class Detector:
                  sum(len(s) for s in self._staged), references_loaded=len(self.references),
                  passes_open=sum(p is not None for p in self._passes.values()),
                  passes_opened=self.counts["passes_opened"], passes_detected=self.counts["passes_detected"],
+                 streams_restarted=self.counts["streams_restarted"],
                  passes_rejected=self.counts["passes_rejected"], events=self.counts["events"],
                  alignment_errors=self.counts["alignment_errors"], last_score=self.last_score,
                  last_method=self.last_method, last_reason=self.last_reason,
