@@ -7,7 +7,8 @@
     root/truth.json                          the true bridge ends (chainage) and FEM frequencies
 
 The drives differ in vehicle (directory), speed, sensor-noise seed and level, GPS offset and
-the day they were driven; on a rough road all follow the same wheel path as the reference.
+the day they were driven; on a rough road they follow the reference's wheel path or one
+``wander_m`` to the side.
 Chainage 0 is the first bridge's entry; odometry is exact, so the odometer reads
 ``chainage - start_m``.
 """
@@ -31,6 +32,7 @@ class FleetSpec:
     noise_pct: tuple[float, float] = (0.5, 3.0)   # paper's rule (smooth road)
     sigma_mps2: float | None = None      # absolute sensor sigma instead (MEMS class, rough roads)
     gps_offset_m: tuple[float, float] = (-10.0, 10.0)
+    wander_m: tuple[float, float] = (0.0, 0.0)    # lateral wheel-path offset (rough 2-D road)
     start_m: float = -45.0
     end_m: float = 185.0
     seed: int = 0
@@ -44,13 +46,13 @@ class FleetSpec:
 
 
 def _scenario_dict(spec: FleetSpec, *, speed: float, seed: int, noise_pct: float | None,
-                   gps_offset_m: float, t0_ns: int, name: str) -> dict:
+                   gps_offset_m: float, t0_ns: int, name: str, wander_m: float = 0.0) -> dict:
     road = {"type": "smooth"} if spec.road == "smooth" else {"type": "iso", "class": spec.road,
                                                              "seed": spec.seed + 1000}
     imu = {"noise_pct": None, "sigma_mps2": spec.sigma_mps2} if spec.sigma_mps2 is not None \
         else {"noise_pct": noise_pct}
     return {"name": name, "seed": int(seed), "t0_ns": int(t0_ns), "start_m": spec.start_m,
-            "end_m": spec.end_m, "bridges": [dict(b) for b in spec.bridges], "road": road,
+            "end_m": spec.end_m, "wander_m": float(wander_m), "bridges": [dict(b) for b in spec.bridges], "road": road,
             "speed": float(speed), "sensors": {"imu": imu, "gps": {"offset_m": float(gps_offset_m)}}}
 
 
@@ -91,16 +93,17 @@ def make_fleet(root: str | Path, spec: FleetSpec = FleetSpec()) -> dict:
         speed = float(rng.uniform(*spec.speeds_mps))
         noise = float(rng.uniform(*spec.noise_pct))
         gps = float(rng.uniform(*spec.gps_offset_m))
+        wander = float(rng.uniform(*spec.wander_m))
         day = i // spec.n_vehicles
         t0 = spec.t0_ns + (day * SECONDS_PER_DAY + int(rng.integers(6 * 3600, 20 * 3600))) * 10**9
         trip = f"trip{i:03d}"
         path = root / "bags" / vehicle / trip
         if not path.exists():
             sc = _scenario_dict(spec, speed=speed, seed=spec.seed * 1000 + i, noise_pct=noise,
-                                gps_offset_m=gps, t0_ns=t0, name=trip)
+                                gps_offset_m=gps, t0_ns=t0, name=trip, wander_m=wander)
             write_drive_bag(simulate(scenario_from_dict(sc)), path)
         drives.append({"trip": trip, "vehicle_id": vehicle, "speed_mps": speed, "noise_pct": noise,
-                       "gps_offset_m": gps, "t0_ns": t0, "path": str(path)})
+                       "gps_offset_m": gps, "wander_m": wander, "t0_ns": t0, "path": str(path)})
     truth = {"road": spec.road, "bridges": {b["bridge_id"]: {"entry_chainage_m": b["start_chainage_m"],
                                                              "exit_chainage_m": b["start_chainage_m"] + b["span_m"]}
                                             for b in spec.bridges},
