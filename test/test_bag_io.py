@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -257,7 +258,7 @@ def test_bulk_writer_equals_rosbags_per_message_writer(tmp_path, compression):
     drive = make_drive(duration_s=7.0, seed=2)  # > 4 MiB: several chunks
     topics = {t: (CONTRACT_TOPICS[t], s, rows) for t, (s, rows) in encode_drive(drive).items()}
     from mcap.reader import make_reader
-    from vbi_ros.bag.reader import _scan_file
+    from vbi_ros.bag.reader import _decompress, _scan_file
 
     out = {}
     for name, kwargs in [("rosbags", dict(bulk=False)), ("bulk", dict(crc=False)), ("crc", {})]:
@@ -266,16 +267,25 @@ def test_bulk_writer_equals_rosbags_per_message_writer(tmp_path, compression):
         out[name] = (bytearray((path / "bag.mcap").read_bytes()),
                      (path / "metadata.yaml").read_text())
     assert out["bulk"] == out["rosbags"]
-    # with CRCs: the same bytes but for each chunk's uncompressed_crc field, which is right
+    # with CRCs (and checksummed zstd frames): the same chunk records, with right CRC-32s
     crc_file = tmp_path / "crc" / "bag" / "bag.mcap"
-    chunks = _scan_file(crc_file).chunks
-    assert len(chunks) >= 3
-    raw = out["crc"][0]
-    for ch in chunks:
-        at = ch.record_offset + 9 + 24
-        assert raw[at:at + 4] != bytes(4)
-        raw[at:at + 4] = bytes(4)
-    assert out["crc"] == out["rosbags"]
+    ref_file = tmp_path / "rosbags" / "bag" / "bag.mcap"
+    info, ref_info = _scan_file(crc_file), _scan_file(ref_file)
+    chunks, ref_chunks = info.chunks, ref_info.chunks
+    assert len(chunks) == len(ref_chunks) >= 3
+    with open(crc_file, "rb") as f, open(ref_file, "rb") as g:
+        for ch, ref in zip(chunks, ref_chunks):
+            assert (ch.start_ns, ch.end_ns, ch.uncompressed_size) == \
+                (ref.start_ns, ref.end_ns, ref.uncompressed_size)
+            data = _decompress(info, ch, f)
+            assert data == _decompress(ref_info, ref, g)
+            assert ch.crc == zlib.crc32(data) and ref.crc == 0
+    if compression is None:  # byte for byte, but for each chunk's uncompressed_crc field
+        raw = out["crc"][0]
+        for ch in chunks:
+            at = ch.record_offset + 9 + 24
+            raw[at:at + 4] = bytes(4)
+        assert out["crc"] == out["rosbags"]
     with open(crc_file, "rb") as f:  # the mcap library checks the CRCs as it reads
         n = sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages())
     assert n == sum(len(s) for _, s, _ in topics.values())
@@ -482,6 +492,8 @@ def test_truncated_between_chunk_and_its_indexes(plain_bag, tmp_path):
 
 
 def test_corrupt_bytes(bag, plain_bag, tmp_path):
+    from vbi_ros.bag.reader import _scan_file
+
     # bad magic
     p = tmp_path / "magic.mcap"
     raw = bytearray(_mcap(plain_bag).read_bytes())
@@ -496,6 +508,14 @@ def test_corrupt_bytes(bag, plain_bag, tmp_path):
     assert at > 0 and raw[at] == 0x05
     raw[at + 9] ^= 0xFF  # channel id of that record
     p = tmp_path / "flip.mcap"
+    p.write_bytes(raw)
+    with pytest.raises(BagError, match="corrupt"):
+        read_bag(p)
+    # one flipped bit inside a zstd chunk's payload (the frame checksum catches it)
+    raw = bytearray(_mcap(bag).read_bytes())
+    ch = _scan_file(_mcap(bag)).chunks[1]
+    raw[ch.data_offset + ch.data_length // 2] ^= 0x10
+    p = tmp_path / "zstd_flip.mcap"
     p.write_bytes(raw)
     with pytest.raises(BagError, match="corrupt"):
         read_bag(p)

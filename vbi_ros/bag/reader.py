@@ -314,6 +314,13 @@ def _add_loose(info: _McapFile, body: bytes) -> None:
     ch.start_ns, ch.end_ns = min(ch.start_ns, log_time), max(ch.end_ns, log_time)
 
 
+def _zstd_checksummed(ch: _Chunk, raw: bytes) -> bool:
+    """True when the chunk is one zstd frame with a content checksum, which the decompressor has
+    just verified (XXH64): the CRC-32 of the same bytes would add nothing but time."""
+    return (ch.compression == "zstd" and raw[:4] == b"\x28\xb5\x2f\xfd" and len(raw) > 4
+            and bool(raw[4] & 0x04))
+
+
 def _decompress(info: _McapFile, ch: _Chunk, f, verify_crc: bool = True) -> bytes:
     if ch.loose is not None:
         return ch.loose
@@ -338,7 +345,7 @@ def _decompress(info: _McapFile, ch: _Chunk, f, verify_crc: bool = True) -> byte
     if len(data) != ch.uncompressed_size:
         raise BagError(f"{where}: chunk decompressed to {len(data)} B, header says "
                        f"{ch.uncompressed_size} B (corrupt MCAP)")
-    if verify_crc and ch.crc and zlib.crc32(data) != ch.crc:
+    if verify_crc and ch.crc and not _zstd_checksummed(ch, raw) and zlib.crc32(data) != ch.crc:
         raise BagError(f"{where}: chunk CRC mismatch (corrupt MCAP)")
     return data
 
@@ -656,7 +663,8 @@ def iter_batches(path, topics: Iterable[str] | None = None, max_batch: int = 50_
     BagError. A truncated file is a BagError unless ``allow_truncated``: then the complete chunks
     are read and ``stats`` (a :class:`ReadStats` filled in as the read goes) tells how many
     messages were lost (known when the bag's metadata.yaml lists the counts). Chunk CRCs (written
-    by vbi_ros and the mcap library; rosbags writes none) are checked unless ``verify_crc=False``.
+    by vbi_ros and the mcap library; rosbags writes none) are checked unless ``verify_crc=False``
+    (zstd frame checksums are always checked by the decompressor).
     """
     if not (isinstance(max_batch, int) and max_batch >= 1):
         raise ValueError(f"max_batch must be a positive int, got {max_batch!r}")

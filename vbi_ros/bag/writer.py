@@ -4,7 +4,8 @@ Message payloads are built for whole arrays at once by :mod:`vbi_ros.bag.cdr` (t
 serialised by rosbags, stamps and values patched in with numpy); the container (MCAP chunks,
 message indexes, summary, ``metadata.yaml``, rosbag2 version 9) is rosbags' writer, with its
 MCAP storage extended to take whole chunks at once (same bytes as its per-message loop, plus
-chunk CRC-32s). Optional zstd chunk compression is rosbags' ``CompressionMode.STORAGE``.
+chunk CRC-32s, and zstd frames with content checksums). Optional zstd chunk compression is
+rosbags' ``CompressionMode.STORAGE``.
 
 Bridge truth and drive parameters go in rosbag2 ``custom_data["vbi_ros"]`` (a JSON string, see
 :func:`drive_custom_data`); rosbags also copies ``custom_data`` into the MCAP ``rosbag2``
@@ -16,6 +17,7 @@ import json
 import math
 import os
 import shutil
+import sys
 import tempfile
 import zlib
 from collections import defaultdict
@@ -24,6 +26,11 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+if sys.version_info >= (3, 14):  # the zstd module rosbags itself uses
+    from compression import zstd as _zstd
+else:
+    from backports import zstd as _zstd
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2.storage_mcap import (McapWriter, PendingChunk, write_record, write_string,
@@ -161,6 +168,10 @@ def encode_drive(drive: Drive) -> dict[str, tuple[np.ndarray, Rows]]:
     }
 
 
+def _zstd_with_checksum(data: bytes) -> bytes:
+    return _zstd.compress(data, options={_zstd.CompressionParameter.checksum_flag: 1})
+
+
 _RECORD_HEADER = np.dtype([("op", "u1"), ("len", "<u8"), ("cid", "<u2"), ("seq", "<u4"),
                            ("log", "<u8"), ("pub", "<u8")])  # packed: 31 bytes
 _CHUNK_LIMIT = 2**20  # rosbags closes a chunk once it exceeds 1 MiB
@@ -172,10 +183,18 @@ class _BulkMcapStorage(McapWriter):
     The bytes are those rosbags' per-message ``write`` would produce (same chunking, message
     indexes and chunk indexes; checked by a test), at a fraction of the per-message cost, except
     that each chunk carries the CRC-32 of its uncompressed records (rosbags writes 0, "not
-    computed"), so a reader detects flipped bytes in message payloads.
+    computed") and zstd frames carry a content checksum, so a reader detects flipped bytes in
+    message payloads.
     """
 
     write_crc = True
+
+    def __init__(self, path: Path, compression: CompressionMode) -> None:
+        super().__init__(path, compression)
+        if self.compression == "zstd" and self.write_crc:
+            # zstd frames with a content checksum (XXH64): a reader's decompressor verifies it
+            # far faster than the chunk CRC-32; rosbags' own frames carry none.
+            self.compressor = _zstd_with_checksum
 
     def write_bulk(self, cids: list[int], stamps: list[np.ndarray], rows: list[Rows],
                    sizes: list[int]) -> None:
