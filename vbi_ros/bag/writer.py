@@ -391,10 +391,15 @@ def write_drive_bag(drive: Drive, path: str | os.PathLike, *, compression: str |
             compression=compression,
             custom_data={CUSTOM_DATA_KEY: drive_custom_data(drive)},
         )
+        old = tmp_root / (path.name + ".old")
         if path.exists():
-            old = tmp_root / (path.name + ".old")
             os.replace(path, old)
-        os.replace(staged, path)
+        try:
+            os.replace(staged, path)
+        except OSError:
+            if old.exists():
+                os.replace(old, path)  # put the previous bag back
+            raise
     finally:
         shutil.rmtree(tmp_root, ignore_errors=True)
     return path
