@@ -423,10 +423,7 @@ def _shared_errors(events, tt, tab):
 
 @pytest.mark.parametrize("ref_name,test_name,tol_m", [
     ("smooth_ref_v10_X1", "smooth_v13_X2.5_gps+8", 0.10),
-    pytest.param("roadA2D_ref_v10", "roadA2D_v16_wander0.15_gps-12", 0.10, marks=pytest.mark.xfail(
-        reason="align.py's road fingerprint finds 'no overlap' with only ~40 m of road before the "
-               "bridge in these sample drives (window 8..102 m); reported to the alignment side",
-        strict=False)),
+    ("roadA2D_ref_v10", "roadA2D_v16_wander0.15_gps-12", 0.10),
 ])
 def test_shared_drives_against_truth(reference_data, ref_name, test_name, tol_m):
     pytest.importorskip("vbi_ros.dsp.align", reason="needs the alignment (vbi_ros.dsp.align)")

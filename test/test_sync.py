@@ -193,3 +193,20 @@ def test_ring_buffer_keeps_only_the_last_capacity_samples():
     assert w.x0_m == pytest.approx(41.0) and len(w) == 1000
     assert np.array_equal(w.front_mps2, np.arange(4100, 5100, dtype=float))
     assert w.stamp_at(w.x0_m + 0.3 * 0.01) == 4100 and w.stamp_at(w.x0_m + 1.7 * 0.01) == 4102
+
+
+def test_100_hz_sensor_is_not_one_long_gap():
+    """The break threshold follows the stream's own rate (100 Hz: 10 ms steps are no gap)."""
+    n = 1000
+    t = T0 + np.arange(n) * 10_000_000
+    d = 8.0 * np.arange(n) / 100.0
+    a = np.sin(2 * np.pi * d / 4.0)
+    k0, val, _, r = _resample(t, d, a, [7] * (n // 7) + [n % 7])
+    assert r.gap_s == pytest.approx(0.035) and r.counters["gaps"] == 0
+    x = (k0 + np.arange(val.size)) * 0.01
+    assert not np.isnan(val).any()
+    assert np.max(np.abs(val - np.sin(2 * np.pi * x / 4.0))[10:-10]) < 1e-4
+    keep = np.ones(n, bool)
+    keep[500:505] = False                    # 60 ms missing: a gap at 100 Hz
+    _, val2, _, r2 = _resample(t[keep], d[keep], a[keep], [int(keep.sum())])
+    assert r2.counters["gaps"] == 1 and np.isnan(val2).any()

@@ -11,8 +11,9 @@ Three streaming stages, all chunk-invariant:
    ``merge_m`` (default step/4) only the first is kept. At normal speeds (> merge_m * fs,
    2.5 m/s at 1 kHz) nothing is dropped; a vehicle standing still keeps one sample, so memory
    stays bounded and no distance difference is ever zero.
-2. *Breaks*: a stamp gap larger than ``max_gap_s`` (IMU drop-out, NaN samples removed) splits
-   the stream into segments; grid points between two segments are NaN, never interpolated.
+2. *Breaks*: a stamp gap larger than ``max(max_gap_s, 3.5 x the nominal sample interval)``
+   (IMU drop-out, NaN samples removed; the nominal interval is the median of the stream's
+   first 16 intervals, so 100 Hz sensors work as well as 1 kHz ones) splits the stream; grid points between two segments are NaN, never interpolated.
 3. *Resampling*: grid points inside interval [d_j, d_{j+1}) are the cubic Lagrange interpolant
    through samples j-1..j+2 (local cubic, the paper's spline need at 20 m/s), falling back to
    linear next to a break. Output for an interval is final once sample j+2 (or a break) is
@@ -78,6 +79,8 @@ class AxleResampler:
         self._t = np.zeros(0, np.int64)
         self._b = np.zeros(0, bool)
         self._next_k: int | None = None   # first grid index not yet emitted
+        self._hold: list[tuple] = []      # samples held until the nominal rate is known
+        self.gap_s: float | None = None   # the break threshold in use
 
     # -- stage 1 and 2 ------------------------------------------------------------------------
     def _collapse(self, t: np.ndarray, d: np.ndarray, a: np.ndarray, v: np.ndarray,
@@ -89,7 +92,7 @@ class AxleResampler:
             return empty
         prev_t = np.concatenate(([self._last_t if self._last_t is not None else t[0]], t[:-1]))
         gap_s = (t - prev_t) * 1e-9
-        brk = gap_s > self.max_gap_s
+        brk = gap_s > self.gap_s
         if brk.any():
             self.counters["gaps"] += int(np.count_nonzero(brk))
             self.counters["longest_gap_s"] = max(self.counters["longest_gap_s"], float(gap_s[brk].max()))
@@ -123,6 +126,16 @@ class AxleResampler:
         a = np.asarray(acc_mps2, dtype=float)
         v = np.asarray(speed_mps, dtype=float)
         ok = np.ones(t.size, bool) if ok is None else np.asarray(ok, bool)
+        if self.gap_s is None:
+            self._hold.append((t, d, a, v, ok))
+            held = sum(x[0].size for x in self._hold)
+            if held < 17 and not final:
+                return empty_chunk(0)
+            t, d, a, v, ok = (np.concatenate([x[i] for x in self._hold]) for i in range(5))
+            self._hold = []
+            nominal_s = float(np.median(np.diff(t[:17]))) * 1e-9 if t.size >= 2 else 0.0
+            self.gap_s = max(self.max_gap_s, 3.5 * nominal_s)
+            self.counters["gap_threshold_s"] = self.gap_s
         nd, na, nv, nt, nb = self._collapse(t, d, a, v, ok)
         D = np.concatenate((self._d, nd))
         A = np.concatenate((self._a, na))
