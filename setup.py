@@ -26,7 +26,7 @@ setup(
         "numpy>=1.24",
         "scipy>=1.10",
         "numba>=0.59",
-        "rosbags>=0.10",
+        "rosbags>=0.11.9,<0.12",  # the bag writer extends rosbags 0.11 MCAP storage internals
         "mcap>=1.1",
         "pyyaml>=6",
         "matplotlib>=3.7",

@@ -23,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--csv", metavar="FILE", help="also write the noise-free per-step trace CSV")
     parser.add_argument("--plot", metavar="PNG", help="also draw the drive (accelerations, subtraction, deflection)")
     parser.add_argument("--force", action="store_true", help="replace an existing bag")
-    parser.add_argument("--compression", choices=["none", "zstd"], default=None, help="MCAP chunk compression")
+    parser.add_argument("--compression", choices=["none", "zstd"], default="zstd", help="MCAP chunk compression (default zstd: ~12x smaller, faster to read)")
     g = parser.add_argument_group("overrides (replace the scenario file's values)")
     g.add_argument("--speed", type=float, metavar="MPS", help="constant speed (replaces any speed profile)")
     g.add_argument("--road", metavar="ROAD", help="smooth | A | B | C | D | E | PATH.csv")
