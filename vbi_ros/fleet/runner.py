@@ -4,24 +4,27 @@ The per-bag function is pluggable: ``task(bag_path: str, options: dict) -> dict`
 ``{"events": [event dicts], "n_imu_msgs": int, ...}`` (plain JSON-able values; the default is
 :func:`vbi_ros.fleet.process.process_bag`). Tasks run on a ``dask.distributed`` LocalCluster by
 default (threads, or a few processes with ``processes=True``) or on an existing cluster
-(``scheduler`` address). The client keys each bag by its content hash, skips bags already done
-in the ledger, and writes every result atomically as soon as its task finishes; a task that
-raises (or a worker that dies) becomes a failure record with its reason, and the other bags go on.
+(``scheduler`` address). Each bag is keyed by its content hash (computed on the workers, cached
+in OUT/hash_cache.json by file size and mtime); bags already done in the ledger are skipped and
+every result is written atomically as soon as its task finishes; a task that raises (or a
+worker that dies) becomes a failure record with its reason, and the other bags go on.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import logging
+import os
 import sys
 import time
 import traceback
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable, TextIO
 
 from vbi_ros.errors import UserError
 from vbi_ros.fleet.bags import BagRef, content_hash, imu_message_count, vehicle_id_for
-from vbi_ros.fleet.ledger import Ledger
+from vbi_ros.fleet.ledger import Ledger, atomic_write_bytes
 
 log = logging.getLogger(__name__)
 
@@ -129,50 +132,92 @@ def _make_client(scheduler: str | None, workers: int, processes: bool, timeout_s
     return Client(cluster), cluster
 
 
+def _hash_task(files: tuple[str, ...]) -> str:
+    """Worker side: SHA-256 of a bag's MCAP bytes (the bag is read where it is processed)."""
+    return content_hash(BagRef(files[0], tuple(files), ""))
+
+
+class HashCache:
+    """OUT/hash_cache.json: bag file list + sizes + mtimes -> content hash, so reruns do not
+    re-read every bag. A bag whose files changed (size or mtime) is hashed again."""
+
+    def __init__(self, out_dir: str) -> None:
+        self.path = Path(out_dir) / "hash_cache.json"
+        try:
+            self.entries: dict = json.loads(self.path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            self.entries = {}
+        self.dirty = False
+
+    @staticmethod
+    def _stat(bag: BagRef) -> list | None:
+        try:
+            return [[f, os.stat(f).st_size, os.stat(f).st_mtime_ns] for f in bag.mcap_files]
+        except OSError:
+            return None
+
+    def get(self, bag: BagRef) -> str | None:
+        e = self.entries.get(os.path.abspath(bag.path))
+        st = self._stat(bag)
+        return e["sha256"] if e and st is not None and e.get("files") == st else None
+
+    def put(self, bag: BagRef, digest: str) -> None:
+        st = self._stat(bag)
+        if st is not None:
+            self.entries[os.path.abspath(bag.path)] = {"files": st, "sha256": digest}
+            self.dirty = True
+
+    def save(self) -> None:
+        if self.dirty:
+            atomic_write_bytes(self.path, json.dumps(self.entries, sort_keys=True).encode("utf-8"))
+            self.dirty = False
+
+
 def run_fleet(bags: list[BagRef], out_dir: str, options: dict, *, task: BagTask | None = None,
               scheduler: str | None = None, workers: int = 1, processes: bool = False,
               vehicle_id_from: str = "dirname", progress_stream: TextIO | None = sys.stderr,
               merge: bool = True, client=None, scheduler_timeout_s: float = 10.0) -> FleetSummary:
     """Run ``task`` over ``bags`` on Dask, store each result in ``out_dir``'s ledger, then (if
-    ``merge``) rebuild the merged outputs. Returns counts and throughput of this run."""
+    ``merge``) rebuild the merged outputs. Returns counts and throughput of this run.
+
+    Bags are hashed on the workers (in parallel, where they are read anyway) unless the hash
+    cache knows them; as each hash arrives the client skips the bag if the ledger has it done
+    (or another bag of this run has the same content) and otherwise submits its task."""
     if task is None:
         from vbi_ros.fleet.process import process_bag
         task = process_bag
     ledger = Ledger(out_dir)
+    cache = HashCache(out_dir)
     summary = FleetSummary(n_bags=len(bags))
     t0 = time.perf_counter()
 
-    todo: dict[str, tuple[BagRef, str]] = {}
+    entries: list[tuple[BagRef, str, str | None]] = []
     for bag in bags:
         try:
-            vid = vehicle_id_for(bag, vehicle_id_from)
-            h = content_hash(bag)
-        except UserError as exc:
-            h = hashlib.sha256(bag.path.encode("utf-8")).hexdigest()
-            ledger.write_failure(h, bag.path, str(exc), stage="hash")
-            summary.n_failed += 1
-            summary.failures.append({"bag_path": bag.path, "reason": str(exc)})
+            vid = vehicle_id_for(bag, vehicle_id_from) or ""
+        except (UserError, OSError) as exc:
+            _record_failure(ledger, summary, bag, None, f"vehicle id: {exc}", "vehicle_id")
             continue
-        if ledger.is_done(h) or h in todo:
-            summary.n_skipped += 1
-            continue
-        todo[h] = (bag, vid or "")
-
-    prog = Progress(len(todo), progress_stream)
+        entries.append((bag, vid, cache.get(bag)))
+    # nothing to hash and everything done: no cluster at all (a rerun over a complete output)
+    needs_work = any(h is None or not ledger.is_done(h) for _, _, h in entries)
+    prog = Progress(len(entries), progress_stream)
     own_client = client is None
     cluster = None
-    if todo:
+    if needs_work:
         if own_client:
             client, cluster = _make_client(scheduler, workers, processes, scheduler_timeout_s)
         try:
-            _submit_and_collect(client, task, todo, options, ledger, summary, prog, vehicle_id_from)
+            _submit_and_collect(client, task, entries, options, ledger, cache, summary, prog, vehicle_id_from)
         finally:
+            cache.save()
             if own_client:
                 client.close()
                 if cluster is not None:
                     cluster.close()
-    if todo:
         prog.draw(final=True)
+    else:
+        summary.n_skipped = len(entries)
     summary.elapsed_s = time.perf_counter() - t0
     if merge:
         from vbi_ros.fleet.merge import merge_outputs
@@ -180,17 +225,56 @@ def run_fleet(bags: list[BagRef], out_dir: str, options: dict, *, task: BagTask 
     return summary
 
 
-def _submit_and_collect(client, task, todo, options, ledger, summary, prog, vehicle_id_from) -> None:
+def _record_failure(ledger: Ledger, summary: FleetSummary, bag: BagRef, h: str | None, reason: str,
+                    stage: str, vehicle_id: str = "") -> None:
+    if h is None:
+        h = hashlib.sha256(bag.path.encode("utf-8")).hexdigest()
+    ledger.write_failure(h, bag.path, reason, stage=stage, vehicle_id=vehicle_id)
+    summary.n_failed += 1
+    summary.failures.append({"bag_path": bag.path, "bag_hash": h, "reason": reason})
+    log.warning("fleet: bag %s failed: %s", bag.path, reason)
+
+
+def _submit_and_collect(client, task, entries, options, ledger, cache, summary, prog, vehicle_id_from) -> None:
     from dask.distributed import as_completed
 
-    futures = {}
-    for h, (bag, _vid) in todo.items():
-        fut = client.submit(_run_task, task, bag.path, options, key=f"vbi-bag-{h[:16]}-{time.time_ns()}",
-                            pure=False)
-        futures[fut] = h
-    for fut in as_completed(list(futures)):
-        h = futures[fut]
-        bag, vid = todo[h]
+    ac = as_completed()
+    pending: dict = {}
+    seen: set[str] = set()
+
+    def consider(bag: BagRef, vid: str, h: str) -> None:
+        if ledger.is_done(h) or h in seen:
+            summary.n_skipped += 1
+            prog.update(True)
+            return
+        seen.add(h)
+        opts = dict(options, vehicle_id=vid) if vid else options
+        fut = client.submit(_run_task, task, bag.path, opts, key=f"vbi-bag-{h[:16]}-{time.time_ns()}", pure=False)
+        pending[fut] = ("process", bag, vid, h)
+        ac.add(fut)
+
+    for bag, vid, h in entries:
+        if h is None:
+            fut = client.submit(_hash_task, bag.mcap_files, key=f"vbi-hash-{time.time_ns()}-{len(pending)}",
+                                pure=False)
+            pending[fut] = ("hash", bag, vid, None)
+            ac.add(fut)
+    for bag, vid, h in entries:
+        if h is not None:
+            consider(bag, vid, h)
+
+    for fut in ac:
+        stage, bag, vid, h = pending.pop(fut)
+        if stage == "hash":
+            try:
+                h = fut.result()
+            except Exception as exc:  # noqa: BLE001 - unreadable bag file
+                _record_failure(ledger, summary, bag, None, f"{type(exc).__name__}: {exc}", "hash", vid)
+                prog.update(False)
+                continue
+            cache.put(bag, h)
+            consider(bag, vid, h)
+            continue
         try:
             result = fut.result()
         except Exception as exc:  # noqa: BLE001 - a killed worker, a lost task
@@ -213,11 +297,7 @@ def _submit_and_collect(client, task, todo, options, ledger, summary, prog, vehi
             summary.n_events += len(events)
             summary.n_imu_msgs += int(n_imu)
         else:
-            reason = str(result.get("reason", "unknown failure"))
-            ledger.write_failure(h, bag.path, reason, stage="process", vehicle_id=vid)
-            summary.n_failed += 1
-            summary.failures.append({"bag_path": bag.path, "bag_hash": h, "reason": reason})
-            log.warning("fleet: bag %s failed: %s", bag.path, reason)
+            _record_failure(ledger, summary, bag, h, str(result.get("reason", "unknown failure")), "process", vid)
         prog.update(bool(result.get("ok")))
 
 
