@@ -15,6 +15,7 @@ from vbi_ros.detector.offline import (_Batch, detect_bag, detect_batches, gridde
                                       gridded_pass, iter_bag, TOPIC_FRONT, TOPIC_GPS, TOPIC_ODOM,
                                       TOPIC_REAR)
 from vbi_ros.detector.reference import make_reference
+from vbi_ros.errors import ReferenceFileError
 from vbi_ros.geo import chainage_to_latlon
 
 G = 9.81
@@ -356,7 +357,7 @@ def test_bad_feed_arguments_raise_clear_errors(syn_ref):
         det.feed_imu("front", [1, 2], [9.81])
     with pytest.raises(ValueError, match="search_m"):
         Detector([syn_ref], DetectorConfig(search_m=-1.0))
-    with pytest.raises(ValueError, match="grid step"):
+    with pytest.raises(ReferenceFileError, match="grid step"):
         Detector([syn_ref], DetectorConfig(step_m=0.02))
     assert det.flush() == [] and det.flush() == []
 
@@ -486,5 +487,43 @@ def test_short_gap_on_the_bridge_is_filled_and_counted(syn_ref):
         cut.append(b)
     ev, det = run(_Holder(cut), [syn_ref])
     assert det.diagnostics()["front_gaps"] == 1
+    err = errors(d, ev)
+    assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05
+
+
+def test_reference_of_another_vehicle_or_wheelbase_is_refused(syn_ref):
+    import dataclasses
+    from vbi_ros.params import VehicleParams
+    veh = dataclasses.asdict(VehicleParams())
+    ok = dataclasses.replace(syn_ref, meta={**syn_ref.meta, "wheelbase_m": 3.75, "vehicle": veh})
+    Detector([ok])                                    # same vehicle: accepted
+    wb = dataclasses.replace(syn_ref, meta={**syn_ref.meta, "wheelbase_m": 4.2})
+    with pytest.raises(ReferenceFileError, match="wheelbase 4.2 m"):
+        Detector([wb])
+    other = dataclasses.replace(syn_ref, meta={**syn_ref.meta, "vehicle": {**veh, "axle_mass_rear_kg": 1500.0}})
+    with pytest.raises(ReferenceFileError, match="another vehicle.*axle_mass_rear_kg"):
+        Detector([other])
+    with pytest.raises(ReferenceFileError, match="duplicate"):
+        Detector([syn_ref, syn_ref])
+
+
+def test_stuck_and_saturated_sensor_samples_are_dropped_and_counted(syn_ref):
+    """A front sensor stuck for 0.5 s far before the bridge and clipped readings: counted."""
+    d = make_drive(speed_mps=12.0, gps_offset_m=4.0, seed=18, start_c=900.0)
+    out = []
+    for b in d.batches:
+        if b.topic == TOPIC_FRONT:
+            c = np.interp(b.stamp_ns, d.t_ns, d.chainage_m)
+            a = b.values["acc_z_mps2"].copy()
+            a[(c > 910.0) & (c < 916.0)] = 9.5          # stuck at one reading (0.5 s)
+            a[(c > 930.0) & (c < 930.1)] = 30.0         # saturated at the +-3 g rail... above
+            b = _Batch(b.topic, b.kind, b.stamp_ns, {"acc_z_mps2": a})
+        out.append(b)
+    cfg = DetectorConfig(stuck_samples=50, saturation_mps2=29.0)
+    ev, det = run(_Holder(out), [syn_ref], cfg)
+    diag = det.diagnostics()
+    assert diag["front_stuck_dropped"] == pytest.approx(500 - 50, abs=2)
+    assert diag["front_saturated_dropped"] == pytest.approx(8, abs=1)
+    assert diag["front_gaps"] == 2
     err = errors(d, ev)
     assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05

@@ -16,7 +16,10 @@ class DetectorConfig:
     ``context_m`` further on both sides (road fingerprint context).
     Robustness: IMU stamp gaps > ``max_imu_gap_s`` split the signal (never interpolated);
     a NaN run longer than ``max_window_gap_m`` inside the signature window rejects the pass;
-    GPS silent for ``gps_dropout_timeout_s`` (in data time) lets the detector proceed without it.
+    GPS silent for ``gps_dropout_timeout_s`` (in data time) lets the detector proceed without it;
+    ``stuck_samples`` > 0 drops readings of a stuck sensor (runs of identical values longer than
+    that; 0 = off, noise-free simulations repeat values), ``saturation_mps2`` > 0 drops
+    readings at or beyond the sensor's range (|specific force|, gravity included).
     """
 
     vehicle_id: str = "vehicle"
@@ -34,6 +37,8 @@ class DetectorConfig:
     max_cross_track_m: float = 50.0
     flush_min_after_m: float = 5.0
     min_speed_mps: float = 0.5
+    stuck_samples: int = 0
+    saturation_mps2: float = 0.0
     vehicle: VehicleParams = field(default_factory=VehicleParams)
 
     def validate(self) -> None:
@@ -43,7 +48,8 @@ class DetectorConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0):
                 raise ValueError(f"detector.{name} must be > 0, got {value!r}")
-        for name in ("context_m", "max_window_gap_m", "flush_min_after_m", "min_speed_mps"):
+        for name in ("context_m", "max_window_gap_m", "flush_min_after_m", "min_speed_mps",
+                     "stuck_samples", "saturation_mps2"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0):
                 raise ValueError(f"detector.{name} must be >= 0, got {value!r}")

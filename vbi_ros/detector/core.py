@@ -37,6 +37,7 @@ from vbi_ros.detector.events import BridgeEvent
 from vbi_ros.detector.reference import ReferenceSignature, fill_short_gaps
 from vbi_ros.dsp.subtraction import DistanceRing, JoinedChunk, SpatialPipeline
 from vbi_ros.dsp.window import AlignConfig, Alignment, DistanceWindow
+from vbi_ros.errors import ReferenceFileError
 
 _PASS_NS = uuid.UUID("1b3f0a51-9c3e-5d0e-8a41-7661692d7061")
 _MAX_ESTIMATES = 2000
@@ -99,6 +100,29 @@ def placeholder_align(reference, window: DistanceWindow, config: AlignConfig) ->
                      "xcorr-placeholder", "")
 
 
+def _check_compatible(ref: ReferenceSignature, config: DetectorConfig) -> None:
+    """A reference recorded with another grid, wheelbase or vehicle is refused (clear reason)."""
+    where = f"reference {ref.bridge_id}"
+    src = ref.meta.get("source_bag")
+    if src:
+        where += f" (from {src})"
+    if abs(ref.window.step_m - config.step_m) > 1e-12:
+        raise ReferenceFileError(f"{where} has grid step {ref.window.step_m} m but the detector uses "
+                                 f"{config.step_m} m")
+    wb = ref.meta.get("wheelbase_m")
+    if isinstance(wb, (int, float)) and abs(float(wb) - config.wheelbase_m) > 1e-6:
+        raise ReferenceFileError(f"{where} was recorded with wheelbase {wb} m but this vehicle's "
+                                 f"wheelbase_m is {config.wheelbase_m} m: record a reference with it")
+    veh = ref.meta.get("vehicle")
+    if isinstance(veh, dict):
+        mine = dataclasses.asdict(config.vehicle)
+        differ = [k for k, v in mine.items() if isinstance(veh.get(k), (int, float))
+                  and not math.isclose(float(veh[k]), float(v), rel_tol=1e-9, abs_tol=1e-12)]
+        if differ:
+            raise ReferenceFileError(f"{where} was recorded with another vehicle ({', '.join(differ[:4])} "
+                                     f"differ): record a reference with this vehicle")
+
+
 @dataclass
 class _Pass:
     ref: ReferenceSignature
@@ -125,11 +149,9 @@ class Detector:
         refs = list(references)
         ids = [r.bridge_id for r in refs]
         if len(set(ids)) != len(ids):
-            raise ValueError(f"duplicate bridge ids in references: {ids}")
+            raise ReferenceFileError(f"duplicate bridge ids in references: {ids}")
         for r in refs:
-            if abs(r.window.step_m - config.step_m) > 1e-12:
-                raise ValueError(f"reference {r.bridge_id} has grid step {r.window.step_m} m but the "
-                                 f"detector uses {config.step_m} m")
+            _check_compatible(r, config)
         self.references = refs
         self._align = align if align is not None else _align_function()
         self.counts = collections.Counter()
@@ -144,7 +166,8 @@ class Detector:
         config, refs = self.config, self.references
         self.pipe = SpatialPipeline(step_m=config.step_m, wheelbase_m=config.wheelbase_m,
                                     gravity_mps2=config.gravity_mps2, max_imu_gap_s=config.max_imu_gap_s,
-                                    max_odom_gap_s=config.max_odom_gap_s)
+                                    max_odom_gap_s=config.max_odom_gap_s,
+                                    stuck_samples=config.stuck_samples, saturation_mps2=config.saturation_mps2)
         longest = max([r.span_m for r in refs] + [30.0])
         history_m = longest + 2 * (config.search_m + config.context_m) + 40.0
         self.ring = DistanceRing(int(np.ceil(history_m / config.step_m)), config.step_m)
@@ -440,6 +463,8 @@ class Detector:
             d[f"{name}_out_of_order_dropped"] = c.out_of_order_dropped
             d[f"{name}_duplicate_dropped"] = c.duplicate_dropped
             d[f"{name}_no_odometry_dropped"] = c.no_odometry_dropped
+            d[f"{name}_stuck_dropped"] = c.stuck_dropped
+            d[f"{name}_saturated_dropped"] = c.saturated_dropped
             d[f"{name}_gaps"] = q.resampler.counters["gaps"]
             d[f"{name}_longest_gap_s"] = q.resampler.counters["longest_gap_s"]
             d[f"{name}_collapsed"] = q.resampler.counters["collapsed"]

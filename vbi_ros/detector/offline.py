@@ -256,7 +256,8 @@ def gridded_batches(batches: Iterable, config: DetectorConfig | None = None,
     config = config or DetectorConfig()
     pipe = SpatialPipeline(step_m=config.step_m, wheelbase_m=config.wheelbase_m,
                            gravity_mps2=config.gravity_mps2, max_imu_gap_s=config.max_imu_gap_s,
-                           max_odom_gap_s=config.max_odom_gap_s)
+                           max_odom_gap_s=config.max_odom_gap_s,
+                                    stuck_samples=config.stuck_samples, saturation_mps2=config.saturation_mps2)
     chunks: list[JoinedChunk] = []
     gps: list[tuple] = []
     first_front: list[np.ndarray] = []

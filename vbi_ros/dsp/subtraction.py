@@ -179,6 +179,8 @@ class StreamCounters:
     out_of_order_dropped: int = 0
     duplicate_dropped: int = 0
     no_odometry_dropped: int = 0
+    stuck_dropped: int = 0
+    saturated_dropped: int = 0
 
 
 @dataclass
@@ -195,6 +197,8 @@ class _AxleQueue:
         self.last_in_ns = np.iinfo(np.int64).min
         self.last_resolved_ns: int | None = None
         self.seen = False
+        self.last_value = np.nan
+        self.run_len = 0
 
 
 class SpatialPipeline:
@@ -203,13 +207,19 @@ class SpatialPipeline:
     def __init__(self, *, step_m: float = 0.01, wheelbase_m: float = 3.75,
                  gravity_mps2: float = 9.81, max_imu_gap_s: float = 0.005,
                  max_odom_gap_s: float = 0.5, max_pending_samples: int = 600_000,
-                 max_join_pending_m: float = 500.0) -> None:
+                 max_join_pending_m: float = 500.0, stuck_samples: int = 0,
+                 saturation_mps2: float = 0.0) -> None:
+        """``stuck_samples`` > 0: the samples of a run of bit-identical readings beyond that
+        many are dropped (stuck sensor; off by default since noise-free simulations repeat
+        values). ``saturation_mps2`` > 0: readings with |specific force| >= it are dropped."""
         if not (wheelbase_m > 0):
             raise ValueError(f"wheelbase_m must be > 0, got {wheelbase_m!r}")
         self.step_m = step_m
         self.wheelbase_m = wheelbase_m
         self.gravity_mps2 = gravity_mps2
         self.max_pending_samples = int(max_pending_samples)
+        self.stuck_samples = int(stuck_samples)
+        self.saturation_mps2 = float(saturation_mps2)
         self.odometer = OdometerInterpolator(max_gap_s=max_odom_gap_s)
         self.axles = {
             "front": _AxleQueue(AxleResampler(step_m, max_gap_s=max_imu_gap_s), 0.0),
@@ -244,13 +254,34 @@ class SpatialPipeline:
         t, a = t[keep], a[keep]
         fin = np.isfinite(a)
         c.nonfinite_dropped += int(np.count_nonzero(~fin))
-        t, a = t[fin], a[fin] - self.gravity_mps2
+        t, a = t[fin], a[fin]
+        if self.saturation_mps2 > 0 and a.size:
+            sat = np.abs(a) >= self.saturation_mps2
+            c.saturated_dropped += int(np.count_nonzero(sat))
+            t, a = t[~sat], a[~sat]
+        if self.stuck_samples > 0 and a.size:
+            stuck = self._stuck(q, a)
+            c.stuck_dropped += int(np.count_nonzero(stuck))
+            t, a = t[~stuck], a[~stuck]
+        a = a - self.gravity_mps2
         q.t = np.concatenate((q.t, t))
         q.a = np.concatenate((q.a, a))
         if q.t.size > self.max_pending_samples:
             n = q.t.size - self.max_pending_samples
             c.no_odometry_dropped += n
             q.t, q.a = q.t[n:], q.a[n:]
+
+    def _stuck(self, q: _AxleQueue, a: np.ndarray) -> np.ndarray:
+        """Samples beyond ``stuck_samples`` in a run of identical values (run carried over)."""
+        n = a.size
+        same = np.empty(n, bool)
+        same[0] = a[0] == q.last_value
+        same[1:] = a[1:] == a[:-1]
+        idx = np.arange(n)
+        last_start = np.maximum.accumulate(np.where(~same, idx, -1))
+        run = np.where(last_start >= 0, idx - last_start + 1, idx + 1 + q.run_len)
+        q.last_value, q.run_len = float(a[-1]), int(run[-1])
+        return run > self.stuck_samples
 
     def add_odom(self, stamp_ns, distance_m, speed_mps) -> None:
         self.odometer.add(stamp_ns, distance_m, speed_mps)
