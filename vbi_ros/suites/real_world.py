@@ -467,7 +467,9 @@ def run_case(scenario: SuiteScenario | str, seed: int) -> CaseResult:
         s = by_bridge.get(b.bridge_id, {})
         ok = ("entry" in s and "exit" in s and abs(s["entry"]) <= WRONG_EVENT_M
               and abs(s["exit"]) <= WRONG_EVENT_M)
-        why = "" if ok else next((m for m in handler.messages if f"bridge {b.bridge_id}:" in m), "no pass")
+        wrong = [f"{k} {s[k]:+.2f} m" for k in ("entry", "exit") if k in s and abs(s[k]) > WRONG_EVENT_M]
+        why = "" if ok else (f"wrong event ({', '.join(wrong)}, {s.get('method')})" if wrong else next(
+            (m for m in handler.messages if f"bridge {b.bridge_id}:" in m), "no pass opened (GPS)"))
         results.append(EndResult(b.bridge_id, b.exit_chainage_m - b.entry_chainage_m, ok,
                                  s.get("entry", float("nan")), s.get("exit", float("nan")),
                                  s.get("method", ""), s.get("score", float("nan")), why))
@@ -586,3 +588,85 @@ def markdown_table(summaries: list[Summary]) -> str:
         rows.append(f"| {s.scenario} | {s.seeds} | {_fmt(s.p95_entry_m)} / {_fmt(s.p95_exit_m)} | "
                     f"{_fmt(s.max_entry_m)} / {_fmt(s.max_exit_m)} | {tgt} | {det} | {fa} | {meth or '–'} |")
     return head + "\n".join(rows) + "\n"
+
+
+# ------------------------------------------------------------------------------------------
+# axle equalisation and bridge discovery figures (vbi_ros.dsp.equalise / discovery)
+# ------------------------------------------------------------------------------------------
+def _test_grid(name: str, seed: int, config: DetectorConfig | None = None):
+    case = case_for(SCENARIOS[name], seed)
+    drive = simulate(scenario_from_dict(case.test))
+    grid = gridded_batches(drive_batches(drive), config or DetectorConfig(**case.detector)).grid
+    return drive, grid
+
+
+def equalisation_row(seed: int) -> dict:
+    """Road cancellation off the bridge on one mismatched-axles test pass: plain D vs equalised.
+
+    Fit on odometer [entry - 110, entry - 30] m, measured on [entry - 28, entry - 6] m and
+    [exit + 10, exit + 60] m (not used for the fit)."""
+    from vbi_ros.dsp.equalise import cancellation_db, equalise_window
+    drive, grid = _test_grid("mismatched_axles", seed)
+    (entry, exit_), = surveyed_ends_odom(drive).values()
+    eq, w = equalise_window(grid, entry - 110.0, entry - 30.0, wheelbase_m=drive.wheelbase_m)
+    x = grid.x_m
+    ev = ((x >= entry - 28.0) & (x <= entry - 6.0)) | ((x >= exit_ + 10.0) & (x <= exit_ + 60.0))
+    veh = drive.metadata["scenario"]["vehicle"]
+    return {"seed": seed, "mass_ratio": veh["axle_mass_rear_kg"] / veh["axle_mass_front_kg"],
+            "tyre_ratio": veh["tyre_stiffness_rear_npm"] / veh["tyre_stiffness_front_npm"],
+            "raw_db": cancellation_db(grid.front_mps2, grid.rear_mps2, ev),
+            "eq_db": cancellation_db(grid.front_mps2, w.rear_mps2, ev),
+            "speed_mps": float(np.nanmedian(grid.speed_mps))}
+
+
+def equalisation_figures(seeds: int = 20) -> str:
+    rows = [equalisation_row(s) for s in range(seeds)]
+    raw = np.array([r["raw_db"] for r in rows])
+    eq = np.array([r["eq_db"] for r in rows])
+    ok = int(np.sum(eq >= 20.0))
+    return ("## Axle equalisation (vbi_ros.dsp.equalise), mismatched axles\n\n"
+            "Road cancellation off the bridge, 10 log10(P(S1) / P(S1 - X)), X = S2 (plain) or H S2 "
+            "(equalised, fitted on 80 m before the bridge, measured on other off-bridge stretches); "
+            f"rear/front axle mass and tyre stiffness ratios 0.69-1.45, {seeds} seeds.\n\n"
+            "| | min | median | max | seeds ≥ 20 dB |\n|---|---|---|---|---|\n"
+            f"| plain D (dB) | {raw.min():.1f} | {np.median(raw):.1f} | {raw.max():.1f} | "
+            f"{int(np.sum(raw >= 20))}/{seeds} |\n"
+            f"| equalised (dB) | {eq.min():.1f} | {np.median(eq):.1f} | {eq.max():.1f} | {ok}/{seeds} |\n")
+
+
+def discovery_scores(name: str, seed: int, config=None) -> dict:
+    """Candidates of :func:`vbi_ros.dsp.discovery.discover` on one test pass vs its bridges."""
+    from vbi_ros.dsp.discovery import DiscoveryConfig, discover
+    drive, grid = _test_grid(name, seed)
+    cands = discover(grid, config or DiscoveryConfig())
+    ends = surveyed_ends_odom(drive)
+    used = set()
+    found, loc = 0, []
+    for e, x in ends.values():
+        hit = [i for i, c in enumerate(cands) if c.start_m <= x and c.end_m >= e]
+        if hit:
+            found += 1
+            used.update(hit)
+            loc.append(min(abs(cands[i].start_m - e) for i in hit))
+    km = (float(drive.truth.chainage_m[-1]) - float(drive.truth.chainage_m[0])) / 1000.0
+    return {"bridges": len(ends), "found": found, "false": len(cands) - len(used), "km": km,
+            "entry_loc_m": loc}
+
+
+def discovery_figures(seeds: int = 5) -> str:
+    lines = ["## Bridge discovery without a reference (vbi_ros.dsp.discovery)\n",
+             "Energy of D low-passed to 2 cycles/m over 4 m, relative to a 400 m running median; "
+             "a stretch > 10 dB for >= 6 m is a candidate. Found = a candidate overlaps the bridge; "
+             "false = a candidate overlapping none.\n",
+             "| scenario | seeds | bridges found | median / max entry error of found (m) | "
+             "false candidates | km | false / 10 km |", "|---|---|---|---|---|---|---|"]
+    for name in ("baseline", "route", "mismatched_axles", "wander", "bridge_free"):
+        rs = [discovery_scores(name, s) for s in range(seeds)]
+        b = sum(r["bridges"] for r in rs)
+        f = sum(r["found"] for r in rs)
+        fa = sum(r["false"] for r in rs)
+        km = sum(r["km"] for r in rs)
+        loc = [v for r in rs for v in r["entry_loc_m"]]
+        locs = f"{np.median(loc):.1f} / {np.max(loc):.1f}" if loc else "–"
+        lines.append(f"| {name} | {seeds} | {f}/{b} | {locs} | {fa} | {km:.1f} | {10 * fa / km:.2f} |")
+    return "\n".join(lines) + "\n"

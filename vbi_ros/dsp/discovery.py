@@ -1,0 +1,133 @@
+"""Bridge discovery without a reference: flag stretches where the subtraction's energy says "bridge".
+
+Off a bridge both axles ride the same road, so D = S1 - S2 (Eq. 12; or the equalised
+D = S1 - H S2 of :mod:`vbi_ros.dsp.equalise` on mismatched axles) is close to the sensor noise;
+on a bridge the deck deflects differently under the two axles and D carries the bridge
+response (Sec. II-C). The discovery statistic is the short-term energy of D low-passed to
+``band_hi_cpm`` (above that, D is sensor noise), averaged over ``window_m``, relative to a
+robust floor (the median of the energy over a long running window ``floor_m``):
+
+    r(x) = 10 log10( E_W[D_lp^2](x) / median_{floor}(E_W) )
+
+Stretches with r > ``threshold_db`` for at least ``min_length_m`` are candidates (merged
+across gaps shorter than ``merge_m``); each gives an approximate entry/exit (the stretch's
+ends, widened back by half the averaging window) to seed a reference (``vbi-ros reference
+build --near-odom``). Potholes and joints are seen by both axles and cancel in D; what remains
+of them is a short (< 1 m) burst that ``min_length_m`` rejects.
+
+Public API: :class:`DiscoveryConfig`, :class:`Candidate`, :func:`energy_ratio_db`,
+:func:`discover`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage, signal
+
+from vbi_ros.dsp.window import DistanceWindow
+
+
+@dataclass(frozen=True)
+class DiscoveryConfig:
+    band_hi_cpm: float = 2.0       # D low-passed to this (cycles/m)
+    window_m: float = 4.0          # energy averaging length
+    floor_m: float = 400.0         # running-median floor length
+    threshold_db: float = 10.0     # r above this ...
+    min_length_m: float = 6.0      # ... for at least this long
+    merge_m: float = 6.0           # candidates closer than this are one
+    decimate_m: float = 0.1        # statistic computed on this grid
+    road_normalise: bool = False   # divide by the local road (S1) energy (see energy_ratio_db)
+
+    def validate(self) -> None:
+        for name in ("band_hi_cpm", "window_m", "floor_m", "min_length_m", "decimate_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0):
+                raise ValueError(f"discovery.{name} must be > 0, got {v!r}")
+        if not self.merge_m >= 0:
+            raise ValueError(f"discovery.merge_m must be >= 0, got {self.merge_m!r}")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A stretch that looks like a bridge (odometer metres of the gridded pass)."""
+
+    start_m: float
+    end_m: float
+    peak_db: float
+    mean_db: float
+
+    @property
+    def length_m(self) -> float:
+        return self.end_m - self.start_m
+
+
+def _energy(a: np.ndarray, bad: np.ndarray, step_m: float, q: int, config: DiscoveryConfig) -> np.ndarray:
+    """Low-passed energy averaged over ``window_m`` on the decimated grid (NaN where unknown)."""
+    x = np.where(bad, 0.0, a)
+    fs = 1.0 / step_m
+    hi = min(config.band_hi_cpm, 0.45 * fs / q)
+    sos = signal.butter(4, hi, btype="low", fs=fs, output="sos")
+    lp = signal.sosfiltfilt(sos, x) if x.size > 30 else x
+    e = lp[::q] ** 2
+    valid = ~bad[::q]
+    w = max(1, int(round(config.window_m / (step_m * q))))
+    num = ndimage.uniform_filter1d(np.where(valid, e, 0.0), w, mode="nearest")
+    den = ndimage.uniform_filter1d(valid.astype(float), w, mode="nearest")
+    return np.where(den > 0.5, num / np.maximum(den, 1e-12), np.nan)
+
+
+def energy_ratio_db(d: np.ndarray, step_m: float, config: DiscoveryConfig = DiscoveryConfig(),
+                    front: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """r(x) on a grid of ``config.decimate_m`` (and that step). NaN in ``d`` count as no energy
+    and are excluded from the floor. With ``front`` (S1), the energy of D is first divided by
+    ``1 + E[S1]/median E[S1]`` so that a rough stretch of road (a patch, where the imperfect
+    cancellation leaves more D) does not look like a bridge."""
+    config.validate()
+    d = np.asarray(d, float)
+    q = max(1, int(round(config.decimate_m / step_m)))
+    bad = ~np.isfinite(d)
+    step_q = step_m * q
+    ew = _energy(d, bad, step_m, q, config)
+    if front is not None:
+        es = _energy(np.asarray(front, float), bad | ~np.isfinite(front), step_m, q, config)
+        ref = np.nanmedian(es) if np.isfinite(es).any() else 1.0
+        ew = ew / (1.0 + np.nan_to_num(es, nan=ref) / max(ref, 1e-300))
+    nf = max(3, int(round(config.floor_m / step_q)) | 1)
+    filled = np.where(np.isfinite(ew), ew, np.nanmedian(ew) if np.isfinite(ew).any() else 1.0)
+    floor = ndimage.median_filter(filled, size=nf, mode="nearest") if filled.size > nf else \
+        np.full(filled.size, np.median(filled))
+    r = 10.0 * np.log10(np.maximum(ew, 1e-300) / np.maximum(floor, 1e-300))
+    return r, step_q
+
+
+def discover(window: DistanceWindow, config: DiscoveryConfig = DiscoveryConfig(),
+             subtraction: np.ndarray | None = None) -> list[Candidate]:
+    """Candidates along a gridded pass (``subtraction``: an equalised D instead of S1 - S2)."""
+    d = window.subtraction if subtraction is None else np.asarray(subtraction, float)
+    if d.size != len(window):
+        raise ValueError(f"subtraction has {d.size} samples, the window {len(window)}")
+    r, sq = energy_ratio_db(d, window.step_m, config, front=window.front_mps2 if config.road_normalise else None)
+    on = np.nan_to_num(r, nan=-np.inf) > config.threshold_db
+    edges = np.diff(np.concatenate(([0], on.astype(np.int8), [0])))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    runs: list[list[int]] = []
+    gap = int(round(config.merge_m / sq))
+    for a, b in zip(starts, stops):
+        if runs and a - runs[-1][1] <= gap:
+            runs[-1][1] = b
+        else:
+            runs.append([a, b])
+    half = 0.5 * config.window_m
+    out = []
+    for a, b in runs:
+        if (b - a) * sq < config.min_length_m:
+            continue
+        seg = r[a:b]
+        seg = seg[np.isfinite(seg)]
+        x0 = window.x0_m + a * sq + half
+        x1 = window.x0_m + (b - 1) * sq - half
+        if x1 <= x0:
+            x0 = x1 = window.x0_m + 0.5 * (a + b - 1) * sq
+        out.append(Candidate(float(x0), float(x1), float(seg.max()), float(seg.mean())))
+    return out
