@@ -62,7 +62,7 @@ class Synth:
 
 def make_drive(speed_mps=10.0, gps_offset_m=0.0, start_c=950.0, end_c=1090.0, entry_c=1000.0,
                span_m=30.0, seed=1, sigma=1e-3, stop_at_c=None, stop_s=0.0, odom_offset_m=0.0,
-               wheelbase_m=3.75, t0_ns=1_767_225_600_000_000_000) -> Synth:
+               wheelbase_m=3.75, t0_ns=1_767_225_600_000_000_000, odom_scale=1.0) -> Synth:
     fs = 1000.0
     rng = np.random.default_rng(seed)
     # speed profile: constant, optionally a stop (decelerate 1 m/s^2, stand, accelerate)
@@ -104,7 +104,7 @@ def make_drive(speed_mps=10.0, gps_offset_m=0.0, start_c=950.0, end_c=1090.0, en
         batches.append(_Batch(TOPIC_FRONT, "imu", t_ns[sl], {"acc_z_mps2": front[sl] + G}))
         batches.append(_Batch(TOPIC_REAR, "imu", t_ns[sl], {"acc_z_mps2": rear[sl] + G}))
         o = idx[idx % 10 == 0]
-        batches.append(_Batch(TOPIC_ODOM, "odom", t_ns[o], {"distance_m": c[o] - start_c + odom_offset_m,
+        batches.append(_Batch(TOPIC_ODOM, "odom", t_ns[o], {"distance_m": (c[o] - start_c) * odom_scale + odom_offset_m,
                                                            "speed_mps": v[o]}))
         gi = idx[idx % 100 == 0] // 100
         batches.append(_Batch(TOPIC_GPS, "gps", t_ns[::100][gi], {"latitude_deg": lat[gi],
@@ -527,3 +527,14 @@ def test_stuck_and_saturated_sensor_samples_are_dropped_and_counted(syn_ref):
     assert diag["front_gaps"] == 2
     err = errors(d, ev)
     assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05
+
+
+def test_odometer_scale_error_is_estimated_from_the_wheelbase_lag(syn_ref):
+    """Odometer 1.5 % long: the rear lands 5.6 cm off the nominal shift; diagnostics say so."""
+    d = make_drive(speed_mps=12.0, seed=19, start_c=900.0, odom_scale=1.015)
+    ev, det = run(d, [syn_ref], DetectorConfig(min_score=0.0))
+    diag = det.diagnostics()
+    assert diag["odometer_scale_error_est"] == pytest.approx(0.015, abs=0.0015)
+    d0 = make_drive(speed_mps=12.0, seed=19, start_c=900.0)
+    _, det0 = run(d0, [syn_ref])
+    assert abs(det0.diagnostics()["odometer_scale_error_est"]) < 0.001

@@ -210,3 +210,19 @@ def test_100_hz_sensor_is_not_one_long_gap():
     keep[500:505] = False                    # 60 ms missing: a gap at 100 Hz
     _, val2, _, r2 = _resample(t[keep], d[keep], a[keep], [int(keep.sum())])
     assert r2.counters["gaps"] == 1 and np.isnan(val2).any()
+
+
+def test_wheelbase_residual_from_front_rear_correlation():
+    """An odometer reading 1 % long makes the rear land 3.75 cm off; the correlation finds it."""
+    from vbi_ros.dsp.subtraction import wheelbase_residual_m
+    x = np.arange(0, 40, 0.01)
+    rng = np.random.default_rng(2)
+    k = rng.uniform(0.2, 3.0, 30)
+    ph = rng.uniform(0, 6.3, 30)
+    road = lambda xx: (np.sin(2 * np.pi * k[None, :] * xx[:, None] + ph[None, :]) / k).sum(1)
+    r_true = 0.0375
+    front = road(x)
+    rear = road(x + r_true) + rng.normal(0, 0.05, x.size)
+    r, peak = wheelbase_residual_m(front, rear, 0.01)
+    assert r == pytest.approx(r_true, abs=0.003) and peak > 0.9
+    assert np.isnan(wheelbase_residual_m(np.zeros(x.size), rng.normal(0, 1, x.size), 0.01)[0])

@@ -35,7 +35,7 @@ import numpy as np
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.events import BridgeEvent
 from vbi_ros.detector.reference import ReferenceSignature, fill_short_gaps
-from vbi_ros.dsp.subtraction import DistanceRing, JoinedChunk, SpatialPipeline
+from vbi_ros.dsp.subtraction import DistanceRing, JoinedChunk, SpatialPipeline, wheelbase_residual_m
 from vbi_ros.dsp.window import AlignConfig, Alignment, DistanceWindow
 from vbi_ros.errors import ReferenceFileError
 
@@ -159,6 +159,7 @@ class Detector:
         self.last_reason = ""
         self.last_method = ""
         self._still_ns = 0
+        self.last_wheelbase_residual_m = float("nan")
         self._new_stream()
 
     def _new_stream(self) -> None:
@@ -412,6 +413,9 @@ class Detector:
                                  speed[a:b + 1], win.stamp_ns[a:b + 1])
         else:
             win = DistanceWindow(win.x0_m, step, front, rear, speed, win.stamp_ns)
+        pre = win.slice_m(win.x0_m, pred - c.search_m - 2.0)
+        if len(pre) >= 1000:   # road before the bridge: residual of the wheelbase shift
+            self.last_wheelbase_residual_m = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, step)[0]
         sp = win.speed_mps[np.isfinite(win.speed_mps)]
         if sp.size == 0 or float(np.median(sp)) < c.min_speed_mps:
             return self._reject(p, "vehicle too slow over the bridge window")
@@ -488,5 +492,7 @@ class Detector:
                  passes_rejected=self.counts["passes_rejected"], events=self.counts["events"],
                  alignment_errors=self.counts["alignment_errors"], last_score=self.last_score,
                  last_method=self.last_method, last_reason=self.last_reason,
+                 last_wheelbase_residual_m=self.last_wheelbase_residual_m,
+                 odometer_scale_error_est=-self.last_wheelbase_residual_m / self.config.wheelbase_m,
                  odometer_m=None if self.ring.k_next is None else (self.ring.k_next - 1) * self.config.step_m)
         return d

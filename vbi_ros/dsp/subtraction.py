@@ -391,3 +391,39 @@ def _cat_grid(a: GridChunk, b: GridChunk) -> GridChunk:
         return a
     return GridChunk(a.k0, np.concatenate((a.value, b.value)), np.concatenate((a.stamp_ns, b.stamp_ns)),
                      np.concatenate((a.speed_mps, b.speed_mps)))
+
+
+def wheelbase_residual_m(front_mps2: np.ndarray, rear_mps2: np.ndarray, step_m: float,
+                         max_lag_m: float = 0.15, min_corr: float = 0.5) -> tuple[float, float]:
+    """Residual lag of the wheelbase shift, from the front/rear correlation off the bridge.
+
+    ``rear_mps2`` is already shifted by the nominal wheelbase; on a road both axles see, S2(x)
+    ~ S1(x + r) with r the residual (odometer scale error x wheelbase, or a wrong wheelbase).
+    Returns (r in odometer metres, peak correlation); (nan, peak) when the road gives no clear
+    peak (smooth road) or the data are too short.
+    """
+    f = np.asarray(front_mps2, float)
+    r = np.asarray(rear_mps2, float)
+    ok = np.isfinite(f) & np.isfinite(r)
+    m = int(round(max_lag_m / step_m))
+    if np.count_nonzero(ok) < 20 * m or not ok.all():
+        return float("nan"), 0.0
+    f = f - f.mean()
+    r = r - r.mean()
+    n = f.size
+    lags = np.arange(-m, m + 1)
+    c = np.empty(lags.size)
+    for i, k in enumerate(lags):
+        a = f[max(0, k):n + min(0, k)]
+        b = r[max(0, -k):n - max(0, k)]
+        den = np.sqrt(np.dot(a, a) * np.dot(b, b))
+        c[i] = np.dot(a, b) / den if den > 0 else 0.0
+    j = int(np.argmax(c))
+    peak = float(c[j])
+    if peak < min_corr or j in (0, lags.size - 1):
+        return float("nan"), peak
+    y0, y1, y2 = c[j - 1], c[j], c[j + 1]
+    den = y0 - 2 * y1 + y2
+    frac = 0.5 * (y0 - y2) / den if den < 0 else 0.0
+    # S2(x) = S1(x + r): the rear matches the front shifted forward by r
+    return float((lags[j] + frac) * step_m), peak
