@@ -532,9 +532,16 @@ def test_stuck_and_saturated_sensor_samples_are_dropped_and_counted(syn_ref):
 def test_odometer_scale_error_is_estimated_from_the_wheelbase_lag(syn_ref):
     """Odometer 1.5 % long: the rear lands 5.6 cm off the nominal shift; diagnostics say so."""
     d = make_drive(speed_mps=12.0, seed=19, start_c=900.0, odom_scale=1.015)
-    ev, det = run(d, [syn_ref], DetectorConfig(min_score=0.0))
+    ev, det = run(d, [syn_ref])
     diag = det.diagnostics()
     assert diag["odometer_scale_error_est"] == pytest.approx(0.015, abs=0.0015)
+    assert diag["wheelbase_lag_corrected"] == 1
+    # the window is rescaled to the reference's metres: the ends stay right
+    err = errors(d, ev)
+    assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05, err
+    assert ev[1].odom_m - ev[0].odom_m == pytest.approx(30.0 * 1.015, abs=0.05)
+    ev_raw, _ = run(d, [syn_ref], DetectorConfig(correct_wheelbase_lag=False, min_score=0.0))
+    assert max(map(abs, errors(d, ev_raw).values())) > 0.1       # without: off by ~0.2 m
     d0 = make_drive(speed_mps=12.0, seed=19, start_c=900.0)
     _, det0 = run(d0, [syn_ref])
     assert abs(det0.diagnostics()["odometer_scale_error_est"]) < 0.001

@@ -20,6 +20,9 @@ class DetectorConfig:
     ``stuck_samples`` > 0 drops readings of a stuck sensor (runs of identical values longer than
     that; 0 = off, noise-free simulations repeat values), ``saturation_mps2`` > 0 drops
     readings at or beyond the sensor's range (|specific force|, gravity included).
+    ``correct_wheelbase_lag``: when the front/rear correlation on the road before the bridge
+    shows the wheelbase shift off by r (odometer scale error x wheelbase), re-shift the rear
+    by r in the window handed to the alignment.
     """
 
     vehicle_id: str = "vehicle"
@@ -38,6 +41,7 @@ class DetectorConfig:
     flush_min_after_m: float = 5.0
     min_speed_mps: float = 0.5
     stuck_samples: int = 0
+    correct_wheelbase_lag: bool = True
     saturation_mps2: float = 0.0
     vehicle: VehicleParams = field(default_factory=VehicleParams)
 

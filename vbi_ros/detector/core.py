@@ -100,6 +100,24 @@ def placeholder_align(reference, window: DistanceWindow, config: AlignConfig) ->
                      "xcorr-placeholder", "")
 
 
+def _to_ref(win: DistanceWindow, scale: float, x_m: float) -> float:
+    """Live odometer metres -> the reference's scale (anchored at the window start)."""
+    return win.x0_m + (x_m - win.x0_m) / scale
+
+
+def _rescaled(win: DistanceWindow, scale: float):
+    """The window resampled onto the reference pass's odometer scale (live = scale x ref)."""
+    step = win.step_m
+    n = int(np.floor((win.x_end_m - win.x0_m) / scale / step)) + 1
+    u = win.x0_m + step * np.arange(n)
+    x = win.x0_m + (u - win.x0_m) * scale           # where each new sample lies on the live grid
+    xs = win.x_m
+    out = DistanceWindow(win.x0_m, step, np.interp(x, xs, win.front_mps2), np.interp(x, xs, win.rear_mps2),
+                         np.interp(x, xs, win.speed_mps) / scale,
+                         np.round(np.interp(x, xs, win.stamp_ns.astype(float))).astype(np.int64))
+    return out, (lambda um: win.x0_m + (um - win.x0_m) * scale)
+
+
 def _check_compatible(ref: ReferenceSignature, config: DetectorConfig) -> None:
     """A reference recorded with another grid, wheelbase or vehicle is refused (clear reason)."""
     where = f"reference {ref.bridge_id}"
@@ -414,16 +432,37 @@ class Detector:
         else:
             win = DistanceWindow(win.x0_m, step, front, rear, speed, win.stamp_ns)
         pre = win.slice_m(win.x0_m, pred - c.search_m - 2.0)
+        resid = float("nan")
         if len(pre) >= 1000:   # road before the bridge: residual of the wheelbase shift
-            self.last_wheelbase_residual_m = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, step)[0]
+            resid, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, step)
+            self.last_wheelbase_residual_m = resid
+            if c.correct_wheelbase_lag and math.isfinite(resid) and peak >= 0.8 and abs(resid) >= step / 2:
+                # S2(x) = S1(x + r): re-shift the rear so that the road cancels again (odometer
+                # scale error x wheelbase); the alignment sees the corrected window
+                x = win.x_m
+                rear_c = np.interp(x - resid, x, win.rear_mps2)
+                win = DistanceWindow(win.x0_m, step, win.front_mps2, rear_c, win.speed_mps, win.stamp_ns)
+                self.counts["wheelbase_lag_corrected"] += 1
         sp = win.speed_mps[np.isfinite(win.speed_mps)]
         if sp.size == 0 or float(np.median(sp)) < c.min_speed_mps:
             return self._reject(p, "vehicle too slow over the bridge window")
-        acfg = AlignConfig(search_m=c.search_m, context_m=c.context_m, prior_shift_m=pred - ref.entry_m,
+        # odometer scale relative to the reference pass: align in the reference's metres
+        scale = 1.0
+        if c.correct_wheelbase_lag and math.isfinite(resid) and abs(resid) >= step / 2:
+            e_live = -resid / c.wheelbase_m
+            e_ref = ref.meta.get("odometer_scale_error_est", 0.0)
+            e_ref = float(e_ref) if isinstance(e_ref, (int, float)) and math.isfinite(e_ref) else 0.0
+            scale = (1.0 + e_live) / (1.0 + e_ref)
+        awin, to_live = _rescaled(win, scale) if abs(scale - 1.0) > 2e-4 else (win, lambda u: u)
+        prior = float(_to_ref(win, scale, pred) if abs(scale - 1.0) > 2e-4 else pred)
+        acfg = AlignConfig(search_m=c.search_m, context_m=c.context_m, prior_shift_m=prior - ref.entry_m,
                            min_score=c.min_score, method=c.align_method, wheelbase_m=c.wheelbase_m,
-                           vehicle=c.vehicle)
+                           vehicle=c.vehicle, extra={"wheelbase_residual_m": resid, "odometer_scale": scale})
         try:
-            al = self._align(ref, win, acfg)
+            al = self._align(ref, awin, acfg)
+            if awin is not win and al.ok:
+                e, x = float(to_live(al.entry_m)), float(to_live(al.exit_m))
+                al = dataclasses.replace(al, entry_m=e, exit_m=x, shift_m=e - ref.entry_m)
         except Exception as exc:  # a bug or a degenerate window must not kill the service
             self.counts["alignment_errors"] += 1
             self.log.error("alignment of bridge %s failed: %s", ref.bridge_id,
@@ -489,6 +528,7 @@ class Detector:
                  passes_open=sum(p is not None for p in self._passes.values()),
                  passes_opened=self.counts["passes_opened"], passes_detected=self.counts["passes_detected"],
                  streams_restarted=self.counts["streams_restarted"],
+                 wheelbase_lag_corrected=self.counts["wheelbase_lag_corrected"],
                  passes_rejected=self.counts["passes_rejected"], events=self.counts["events"],
                  alignment_errors=self.counts["alignment_errors"], last_score=self.last_score,
                  last_method=self.last_method, last_reason=self.last_reason,

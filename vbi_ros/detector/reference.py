@@ -22,7 +22,9 @@ the fixes' local east/north against odometer within 100 m of the bridge), ``ends
 ("surveyed" or "estimated:<method>"), ``speed_mps`` (mean over the bridge), ``fs_hz``,
 ``wheelbase_m``, ``search_m``/``context_m`` (the window is [entry - search - context,
 exit + search + context], clipped to the recording), ``vehicle`` (VehicleParams fields),
-``created_utc``, ``source_bag``, ``software``.
+``created_utc``, ``source_bag``, ``software``; optional ``odometer_scale_error_est`` (that
+pass's odometer scale error, from the front/rear lag on the road before the bridge; live
+passes are rescaled to the reference's metres before alignment).
 """
 from __future__ import annotations
 
@@ -181,11 +183,23 @@ def make_reference(grid: DistanceWindow, gps_odom_m, gps_lat, gps_lon, *, bridge
     else:
         w = DistanceWindow(w.x0_m, w.step_m, front, rear, w.speed_mps, w.stamp_ns)
     (elat, elon), (xlat, xlon) = fit_geo_at(gps_odom_m, gps_lat, gps_lon, [entry_m, exit_m])
+    # odometer scale of this pass (from the front/rear lag on the road before the bridge), so
+    # that a live pass can be rescaled to this reference's metres
+    from vbi_ros.dsp.subtraction import wheelbase_residual_m
+    wheelbase = float((meta or {}).get("wheelbase_m", 3.75))
+    pre = grid.slice_m(entry_m - search_m - context_m - 100.0, entry_m - 2.0)
+    scale_est = None
+    if len(pre) >= 1000:
+        r, _ = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, grid.step_m)
+        if np.isfinite(r):
+            scale_est = float(-r / wheelbase)
     on = (w.x_m >= entry_m) & (w.x_m <= exit_m)
     speed = float(np.mean(w.speed_mps[on]))
     m = dict(meta or {})
     m.update(format=FORMAT, version=VERSION, bridge_id=bridge_id, search_m=float(search_m),
              context_m=float(context_m))
+    if scale_est is not None:
+        m.setdefault("odometer_scale_error_est", scale_est)
     m.setdefault("created_utc", _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
     ref = ReferenceSignature(bridge_id, w, float(entry_m), float(exit_m), elat, elon, xlat, xlon,
                              ends_source, speed, m)

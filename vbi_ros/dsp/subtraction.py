@@ -400,7 +400,8 @@ def wheelbase_residual_m(front_mps2: np.ndarray, rear_mps2: np.ndarray, step_m: 
     ``rear_mps2`` is already shifted by the nominal wheelbase; on a road both axles see, S2(x)
     ~ S1(x + r) with r the residual (odometer scale error x wheelbase, or a wrong wheelbase).
     Returns (r in odometer metres, peak correlation); (nan, peak) when the road gives no clear
-    peak (smooth road) or the data are too short.
+    peak (smooth road) or the data are too short. An odometer reading (1 + e) times the true
+    distance gives r = -e * wheelbase.
     """
     f = np.asarray(front_mps2, float)
     r = np.asarray(rear_mps2, float)
