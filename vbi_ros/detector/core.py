@@ -432,7 +432,7 @@ class Detector:
         else:
             win = DistanceWindow(win.x0_m, step, front, rear, speed, win.stamp_ns)
         pre = win.slice_m(win.x0_m, pred - c.search_m - 2.0)
-        resid = float("nan")
+        resid, peak = float("nan"), 0.0
         if len(pre) >= 1000:   # road before the bridge: residual of the wheelbase shift
             resid, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, step)
             self.last_wheelbase_residual_m = resid
@@ -448,7 +448,7 @@ class Detector:
             return self._reject(p, "vehicle too slow over the bridge window")
         # odometer scale relative to the reference pass: align in the reference's metres
         scale = 1.0
-        if c.correct_wheelbase_lag and math.isfinite(resid) and abs(resid) >= step / 2:
+        if c.correct_wheelbase_lag and math.isfinite(resid) and peak >= 0.8 and abs(resid) >= step / 2:
             e_live = -resid / c.wheelbase_m
             e_ref = ref.meta.get("odometer_scale_error_est", 0.0)
             e_ref = float(e_ref) if isinstance(e_ref, (int, float)) and math.isfinite(e_ref) else 0.0
