@@ -12,10 +12,11 @@ bridges, ~230 m drives), then times, on the same bags:
 and prints bags/s and IMU messages/s for each, the accuracy of the fleet's result against the
 simulation's truth, and a scaling model for N workers fitted to the measured parts:
 
-  T(N) = T_fixed + n * t_client + n * t_task / min(N, C)
+  T(N) = T_start + T_merge + n * t_client + n * (t_task + t_hash) / min(N, C)
 
-(T_fixed: cluster start + merge, t_client: hashing + ledger per bag on the client, t_task: the
-per-bag detector work; C: cores available to the workers). This machine has about one
+(T_start: cluster start, T_merge: rebuilding the merged outputs, t_client: the client's serial
+per-bag work (scheduling, ledger writes with fsync), t_task + t_hash: the per-bag detector work
+and content hash on a worker; C: cores available to the workers). This machine has about one
 effective core, so only N=1 (and N=2 on that core) are measured; larger N are projections.
 """
 from __future__ import annotations
@@ -43,6 +44,7 @@ def main() -> int:
     ap.add_argument("--bags", type=int, default=20)
     ap.add_argument("--road", default="smooth", help="smooth, or an ISO class (A: MEMS sensor sigma 0.01)")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--repeat", type=int, default=2, help="best of this many timed runs")
     ap.add_argument("--keep", default=None, help="keep the fleet in this directory (reused if present)")
     args = ap.parse_args()
     logging.getLogger("vbi_ros.detector").setLevel(logging.ERROR)
@@ -58,15 +60,20 @@ def main() -> int:
     print(f"fleet: {len(bags)} bags ({args.road} road) in {root}; simulated + written in {t_gen:.1f} s; "
           f"cores visible: {os.cpu_count()}, sched_getaffinity: {len(os.sched_getaffinity(0))}")
 
-    # warm-up (imports, reference library cache), not timed
+    # warm-up (imports, reference library cache, first cluster start), not timed
     process_bag(bags[0].path, options)
+    warm = root / "out-warmup"
+    shutil.rmtree(warm, ignore_errors=True)
+    run_fleet(bags[:1], str(warm), options, workers=1, progress_stream=None)
 
     rows = []
-    t0 = time.perf_counter()
-    n_imu = 0
-    for b in bags:
-        n_imu += process_bag(b.path, options)["n_imu_msgs"]
-    t_serial = time.perf_counter() - t0
+    t_serial = float("inf")
+    for _ in range(args.repeat):  # shared machine: best of a few runs
+        t0 = time.perf_counter()
+        n_imu = 0
+        for b in bags:
+            n_imu += process_bag(b.path, options)["n_imu_msgs"]
+        t_serial = min(t_serial, time.perf_counter() - t0)
     rows.append(("serial loop", t_serial, n_imu))
 
     t0 = time.perf_counter()
@@ -78,13 +85,15 @@ def main() -> int:
     for n in args.workers:
         for procs in ((False, True) if n > 1 else (False,)):
             out = root / f"out-w{n}{'p' if procs else 't'}"
-            shutil.rmtree(out, ignore_errors=True)
-            t0 = time.perf_counter()
-            s = run_fleet(bags, str(out), options, workers=n, processes=procs, progress_stream=None)
-            dt = time.perf_counter() - t0
+            best = float("inf")
+            for _ in range(args.repeat):
+                shutil.rmtree(out, ignore_errors=True)
+                t0 = time.perf_counter()
+                s = run_fleet(bags, str(out), options, workers=n, processes=procs, progress_stream=None)
+                best = min(best, time.perf_counter() - t0)
             label = f"fleet {n} {'process' if procs else 'thread'}{'es' if procs and n > 1 else ('s' if n > 1 else '')}"
-            rows.append((label, dt, s.n_imu_msgs))
-            fleet_out[(n, procs)] = (out, dt, s)
+            rows.append((label, best, s.n_imu_msgs))
+            fleet_out[(n, procs)] = (out, best, s)
     out1, t_fleet1, _ = fleet_out[(args.workers[0], False)]
     t0 = time.perf_counter()
     s = run_fleet(bags, str(out1), options, workers=1, progress_stream=None)
@@ -101,22 +110,46 @@ def main() -> int:
           f"merge {t_merge:.2f} s")
 
     # scaling model from the measured parts
-    t_task = t_serial / len(bags)
-    t_client = t_hash / len(bags) + 0.005  # hashing + ledger write (fsyncs) per bag
-    t_fixed = max(t_fleet1 - len(bags) * (t_task + t_client), 0.0)
-    print(f"\nscaling model T(N) = {t_fixed:.2f} s + n*{t_client * 1e3:.0f} ms + n*{t_task:.3f} s / min(N, C)"
-          f"   (fitted: fixed = fleet-1 wall - n*(t_task + t_client))")
-    print(f"{'N workers (C = N cores)':<26}{'T for ' + str(len(bags)) + ' bags':>16}{'bags/s':>9}{'IMU msg/s':>12}  source")
-    msgs_per_bag = n_imu / len(bags)
-    for n in (1, 2, 4, 8, 16, 64):
-        T = t_fixed + len(bags) * t_client + len(bags) * t_task / n
-        src = "measured (1 core)" if n == 1 else "projected"
-        print(f"{n:<26}{T:>16.2f}{len(bags) / T:>9.2f}{len(bags) * msgs_per_bag / T:>12,.0f}  {src}")
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    from vbi_ros.fleet.ledger import Ledger
+    n = len(bags)
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as c, \
+            Client(c) as client:
+        t_start = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for f in as_completed([client.submit(len, [i], pure=False) for i in range(2 * n)]):
+            f.result()
+        t_sched = (time.perf_counter() - t0) / n  # two round trips (hash + task) per bag
+    header, events = Ledger(out1).read_result(Ledger(out1).done_hashes()[0])
+    led = Ledger(root / "out-ledger-bench")
+    t0 = time.perf_counter()
+    for i in range(n):
+        led.write_result(f"{i:064x}", header, events)
+    t_ledger = (time.perf_counter() - t0) / n
+    t_task = t_serial / n
+    t_h = t_hash / n
+    t_client = t_sched + t_ledger
+    print(f"\nscaling model T(N) = T_start + T_merge + n*t_client + n*(t_task + t_hash)/min(N, C)")
+    print(f"  measured separately: T_start {t_start:.2f} s (LocalCluster + client, warm), T_merge {t_merge:.2f} s, "
+          f"t_task {t_task * 1e3:.0f} ms, t_hash {t_h * 1e3:.0f} ms (on the workers), t_client "
+          f"{t_client * 1e3:.1f} ms/bag (scheduling {t_sched * 1e3:.1f} + ledger write {t_ledger * 1e3:.1f})")
+    print(f"{'N workers (C = N cores)':<26}{'T for ' + str(n) + ' bags':>16}{'bags/s':>9}{'IMU msg/s':>12}  source")
+    msgs_per_bag = n_imu / n
+
+    def model(nb: int, workers: int) -> float:
+        return t_start + t_merge * nb / n + nb * t_client + nb * (t_task + t_h) / workers
+
+    for w in (1, 2, 4, 8, 16, 64):
+        T = model(n, w)
+        src = f"model; measured fleet-1: {t_fleet1:.2f} s" if w == 1 else "projected"
+        print(f"{w:<26}{T:>16.2f}{n / T:>9.2f}{n * msgs_per_bag / T:>12,.0f}  {src}")
     nb = 10000
-    for n in (1, 16, 64):
-        T = t_fixed + nb * t_client + nb * t_task / n
-        print(f"  {nb} bags on {n} cores: {T / 60:.1f} min (client-side hashing bound: "
-              f"{nb * t_client / 60:.1f} min; Amdahl limit {1 + t_task / t_client:.0f}x)")
+    for w in (1, 16, 64):
+        print(f"  {nb} bags ({nb * msgs_per_bag / 1e6:.0f} M IMU msgs) on {w} cores: {model(nb, w) / 60:.1f} min "
+              f"(serial client part {nb * t_client / 60:.1f} min; speed-up limit "
+              f"{(t_task + t_h + t_client) / max(t_client, 1e-9):.0f}x)")
 
     score = score_fleet(out1, truth)
     print("\naccuracy of the fleet output against the simulation's truth:")
