@@ -407,54 +407,17 @@ class Detector:
             if slope < 0:
                 return self._reject(p, "vehicle crosses the bridge in the opposite direction to the "
                                        "reference")
-        # gaps: fill short NaN runs, reject a long one inside the signature search region
-        max_fill = max(1, int(round(c.max_window_gap_m / step)))
-        front, lf = fill_short_gaps(win.front_mps2, max_fill)
-        rear, lr = fill_short_gaps(win.rear_mps2, max_fill)
-        speed, _ = fill_short_gaps(win.speed_mps, max_fill)
-        if lf or lr:
-            finite = np.isfinite(front) & np.isfinite(rear)
-            x = win.x_m
-            core = (x >= pred - c.search_m) & (x <= pred + ref.span_m + c.search_m)
-            if not finite[core].all():
-                bad_x = x[core & ~finite]
-                self.counts["passes_rejected_gap"] += 1
-                return self._reject(p, f"data gap of {max(lf, lr) * step:.2f} m near x={bad_x[0]:.2f} m "
-                                       f"inside the signature window")
-            ic = np.flatnonzero(core)
-            a, b = ic[0], ic[-1]
-            while a > 0 and finite[a - 1]:
-                a -= 1
-            while b < finite.size - 1 and finite[b + 1]:
-                b += 1
-            win = DistanceWindow(win.x0_m + a * step, step, front[a:b + 1], rear[a:b + 1],
-                                 speed[a:b + 1], win.stamp_ns[a:b + 1])
-        else:
-            win = DistanceWindow(win.x0_m, step, front, rear, speed, win.stamp_ns)
-        pre = win.slice_m(win.x0_m, pred - c.search_m - 2.0)
-        resid, peak = float("nan"), 0.0
-        if len(pre) >= 1000:   # road before the bridge: residual of the wheelbase shift
-            resid, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, step)
-            self.last_wheelbase_residual_m = resid
-            if c.correct_wheelbase_lag and math.isfinite(resid) and peak >= 0.8 and abs(resid) >= step / 2:
-                # S2(x) = S1(x + r): re-shift the rear so that the road cancels again (odometer
-                # scale error x wheelbase); the alignment sees the corrected window
-                x = win.x_m
-                rear_c = np.interp(x - resid, x, win.rear_mps2)
-                win = DistanceWindow(win.x0_m, step, win.front_mps2, rear_c, win.speed_mps, win.stamp_ns)
-                self.counts["wheelbase_lag_corrected"] += 1
+        win = self._fill_or_trim_gaps(win, pred, ref.span_m)
+        if isinstance(win, str):
+            self.counts["passes_rejected_gap"] += 1
+            return self._reject(p, win)
+        win, resid, scale = self._lag_and_scale(win, ref, pred)
         sp = win.speed_mps[np.isfinite(win.speed_mps)]
         if sp.size == 0 or float(np.median(sp)) < c.min_speed_mps:
             return self._reject(p, "vehicle too slow over the bridge window")
-        # odometer scale relative to the reference pass: align in the reference's metres
-        scale = 1.0
-        if c.correct_wheelbase_lag and math.isfinite(resid) and peak >= 0.8 and abs(resid) >= step / 2:
-            e_live = -resid / c.wheelbase_m
-            e_ref = ref.meta.get("odometer_scale_error_est", 0.0)
-            e_ref = float(e_ref) if isinstance(e_ref, (int, float)) and math.isfinite(e_ref) else 0.0
-            scale = (1.0 + e_live) / (1.0 + e_ref)
-        awin, to_live = _rescaled(win, scale) if abs(scale - 1.0) > 2e-4 else (win, lambda u: u)
-        prior = float(_to_ref(win, scale, pred) if abs(scale - 1.0) > 2e-4 else pred)
+        rescale = abs(scale - 1.0) > 2e-4
+        awin, to_live = _rescaled(win, scale) if rescale else (win, lambda u: u)
+        prior = _to_ref(win, scale, pred) if rescale else pred
         acfg = AlignConfig(search_m=c.search_m, context_m=c.context_m, prior_shift_m=prior - ref.entry_m,
                            min_score=c.min_score, method=c.align_method, wheelbase_m=c.wheelbase_m,
                            vehicle=c.vehicle, extra={"wheelbase_residual_m": resid, "odometer_scale": scale})
@@ -494,6 +457,54 @@ class Detector:
         self.log.info("bridge %s: entry at %.3f m, exit at %.3f m (score %.2f, %s, GPS offset %+.2f m)",
                       ref.bridge_id, al.entry_m, al.exit_m, al.score, al.method, offset)
         return out
+
+    def _fill_or_trim_gaps(self, win: DistanceWindow, pred: float, span_m: float):
+        """Fill NaN runs <= max_window_gap_m; a longer one inside [pred - search, pred + span +
+        search] -> the rejection reason (str); further out -> the window is trimmed."""
+        c = self.config
+        step = win.step_m
+        max_fill = max(1, int(round(c.max_window_gap_m / step)))
+        front, lf = fill_short_gaps(win.front_mps2, max_fill)
+        rear, lr = fill_short_gaps(win.rear_mps2, max_fill)
+        speed, _ = fill_short_gaps(win.speed_mps, max_fill)
+        if not (lf or lr):
+            return DistanceWindow(win.x0_m, step, front, rear, speed, win.stamp_ns)
+        finite = np.isfinite(front) & np.isfinite(rear)
+        x = win.x_m
+        core = (x >= pred - c.search_m) & (x <= pred + span_m + c.search_m)
+        if not finite[core].all():
+            bad_x = x[core & ~finite]
+            return (f"data gap of {max(lf, lr) * step:.2f} m near x={bad_x[0]:.2f} m inside the "
+                    f"signature window")
+        ic = np.flatnonzero(core)
+        a, b = ic[0], ic[-1]
+        while a > 0 and finite[a - 1]:
+            a -= 1
+        while b < finite.size - 1 and finite[b + 1]:
+            b += 1
+        return DistanceWindow(win.x0_m + a * step, step, front[a:b + 1], rear[a:b + 1],
+                              speed[a:b + 1], win.stamp_ns[a:b + 1])
+
+    def _lag_and_scale(self, win: DistanceWindow, ref: ReferenceSignature, pred: float):
+        """Wheelbase-lag residual r on the road before the bridge (S2(x) = S1(x + r)); when clear,
+        re-shift the rear by r and return the odometer scale relative to the reference pass."""
+        c = self.config
+        step = win.step_m
+        pre = win.slice_m(win.x0_m, pred - c.search_m - 2.0)
+        if len(pre) < 1000:
+            return win, float("nan"), 1.0
+        resid, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, step)
+        self.last_wheelbase_residual_m = resid
+        if not (c.correct_wheelbase_lag and math.isfinite(resid) and peak >= 0.8 and abs(resid) >= step / 2):
+            return win, resid, 1.0
+        x = win.x_m
+        win = DistanceWindow(win.x0_m, step, win.front_mps2, np.interp(x - resid, x, win.rear_mps2),
+                             win.speed_mps, win.stamp_ns)
+        self.counts["wheelbase_lag_corrected"] += 1
+        e_live = -resid / c.wheelbase_m
+        e_ref = ref.meta.get("odometer_scale_error_est", 0.0)
+        e_ref = float(e_ref) if isinstance(e_ref, (int, float)) and math.isfinite(e_ref) else 0.0
+        return win, resid, (1.0 + e_live) / (1.0 + e_ref)
 
     # -- diagnostics --------------------------------------------------------------------------
     def diagnostics(self) -> dict:
