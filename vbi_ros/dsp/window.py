@@ -21,6 +21,12 @@ alignment it fills runs up to ``max_window_gap_m`` (0.2 m) linearly, refuses pas
 longer gap within [predicted entry - search_m, predicted exit + search_m], and trims longer
 gaps further out, so the arrays handed over are finite (``valid`` stays for other users).
 
+Odometer scale: when the front/rear correlation on the road before the bridge shows the
+wheelbase shift off by r (S2(x) = S1(x + r), an odometer reading (1 + e) x the true distance
+gives r = -e * wheelbase), the detector re-shifts the rear by r and resamples the live window
+to the reference pass's metres before calling ``align_window`` (and maps the ends back);
+``config.extra`` then carries ``wheelbase_residual_m`` and ``odometer_scale``.
+
 Window extent: the live window nominally covers [reference entry - search_m - context_m,
 reference exit + search_m + context_m] in GPS-predicted odometer metres, with
 ``AlignConfig.search_m`` (default 30 m) and ``context_m`` (default 20 m); a reference stores the
