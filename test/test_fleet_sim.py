@@ -78,3 +78,25 @@ def test_corrupt_and_foreign_bags_fail_alone(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_bags_done"] == 1 and summary["n_failed"] == 2
     assert score_fleet(out, truth)["B1"]["found"]
+
+
+def test_indicator_from_captured_window_matches_whole_pass(tmp_path):
+    """The exit event's indicator is computed on the window the detector aligned; without that
+    hook the fleet falls back to the detector's gridding of the whole bag: same answer."""
+    from vbi_ros.fleet.process import process_bag
+
+    make_fleet(tmp_path, FleetSpec(n_bags=2, seed=5))
+    opts = {"references": [str(tmp_path / "references")]}
+    found = 0
+    for bag in sorted((tmp_path / "bags").glob("*/*")):
+        a = process_bag(str(bag), opts)
+        b = process_bag(str(bag), dict(opts, capture_windows=False))
+        assert [e["event_id"] for e in a["events"]] == [e["event_id"] for e in b["events"]]
+        assert b["info"]["indicator_from_whole_pass"] == sum(e["event"] == "exit" for e in b["events"])
+        for ea, eb in zip(a["events"], b["events"]):
+            if ea["event"] == "exit":
+                found += 1
+                assert ea["indicator"]["ok"] and eb["indicator"]["ok"]
+                assert ea["indicator"]["peak_frequency_hz"] == pytest.approx(eb["indicator"]["peak_frequency_hz"], abs=0.05)
+                assert ea["indicator"]["raw_band_energy"] == pytest.approx(eb["indicator"]["raw_band_energy"], rel=1e-6)
+    assert found >= 2

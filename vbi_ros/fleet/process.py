@@ -6,6 +6,8 @@
 * ``options["detector"]``: flat DetectorConfig overrides (``DetectorConfig.from_dict``)
 * ``options["vehicle_id"]``: vehicle id for the detector's event ids (set per bag by the runner)
 * ``options["indicator"]``: IndicatorConfig overrides
+* ``options["capture_windows"]`` (default True): take the indicator's window from the detector's
+  alignment call (False: from ``gridded_pass`` of the whole bag, a second pass over the bag)
 * ``options["with_truth"]`` (default True): if the bag carries ``/ground_truth/odom`` (simulated
   drives), add ``truth_chainage_m`` (true front-axle chainage at the event's stamp) to each
   event and the bag's true bridge ends to ``info`` -- for evaluation only; the detector never
@@ -14,7 +16,8 @@
 The indicator is computed on the very DistanceWindow the detector aligned (captured around the
 detector's alignment call), over the aligned on-bridge stretch, and attached to the exit
 event as ``indicator`` (:func:`vbi_ros.dsp.indicators.bridge_indicators`); if an event already
-carries one (a detector that computes it itself), that is kept.
+carries one (a detector that computes it itself), that is kept; if no window was captured,
+the detector's ``gridded_pass`` of the whole bag is used between the pass's entry and exit.
 """
 from __future__ import annotations
 
@@ -62,7 +65,7 @@ def process_bag(bag_path: str, options: dict) -> dict:
 
     captured: list[tuple[str, Any, Any]] = []
     align = getattr(det, "_align", None)
-    if callable(align):
+    if callable(align) and options.get("capture_windows", True):
         def _capture(ref, window, acfg):
             al = align(ref, window, acfg)
             captured.append((ref.bridge_id, window, al))
@@ -71,17 +74,32 @@ def process_bag(bag_path: str, options: dict) -> dict:
 
     events = [e.to_dict() for e in detect_bag(bag_path, refs, config, detector=det)]
     icfg = indicator_config(options, config.vehicle)
-    for ev in events:
+    whole_pass = None
+    n_fallback = 0
+    for i, ev in enumerate(events):
         if ev.get("event") != "exit" or isinstance(ev.get("indicator"), dict):
             continue
         for bridge_id, window, al in reversed(captured):
             if bridge_id == ev["bridge_id"] and al.ok and math.isclose(al.exit_m, ev["odom_m"], abs_tol=1e-6):
                 ev["indicator"] = bridge_indicators(window, float(al.entry_m), float(al.exit_m), icfg)
                 break
+        else:
+            # no captured window (a detector without the hook): the detector's own gridding of
+            # the whole bag, over the stretch between this pass's entry and exit events
+            entry = next((e for e in reversed(events[:i]) if e.get("event") == "entry"
+                          and e.get("bridge_id") == ev["bridge_id"]), None)
+            if entry is None:
+                continue
+            if whole_pass is None:
+                from vbi_ros.detector.offline import gridded_pass
+                whole_pass = gridded_pass(bag_path, config).grid
+            ev["indicator"] = bridge_indicators(whole_pass, float(entry["odom_m"]), float(ev["odom_m"]), icfg)
+            n_fallback += 1
 
     info = bag_info(bag_path)
     n_imu = sum(t.count for name, t in info.topics.items() if t.kind == "imu")
-    out_info: dict = {"diagnostics": _plain(det.diagnostics()), "duration_s": info.duration_s}
+    out_info: dict = {"diagnostics": _plain(det.diagnostics()), "duration_s": info.duration_s,
+                      "indicator_from_whole_pass": n_fallback}
     if options.get("with_truth", True) and TRUTH_TOPIC in info.topics:
         _attach_truth(bag_path, events)
         if info.vbi_ros and isinstance(info.vbi_ros.get("bridges"), list):

@@ -16,7 +16,7 @@ import pyarrow.parquet as pq
 
 from vbi_ros.fleet.ledger import atomic_write_bytes
 
-# (column, arrow type, required). One row per event; null where a bag did not provide a value.
+# (column, arrow type). One row per event; null where a bag did not provide a value.
 EVENT_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
     ("vehicle_id", pa.string()),
     ("trip", pa.string()),
@@ -32,6 +32,9 @@ EVENT_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
     ("method", pa.string()),
     ("gps_offset_m", pa.float64()),
     ("event_id", pa.string()),
+    ("speed_mps", pa.float64()),
+    ("pass_id", pa.string()),
+    ("ends_source", pa.string()),
     ("peak_frequency_hz", pa.float64()),   # exit events carrying a bridge indicator
     ("truth_chainage_m", pa.float64()),    # evaluation only: true front-axle chainage at stamp_ns
 )
