@@ -305,3 +305,34 @@ def test_no_loss_across_publisher_kill_and_restart(tmp_path, broker):
     finally:
         sub.stop()
         proxy.close()
+
+
+def test_connection_cut_mid_stream_loses_nothing(tmp_path, broker):
+    """The link drops while QoS 1 messages are in flight: unacknowledged ones stay pending and
+    are retransmitted after the reconnect; the spool only forgets acknowledged records."""
+    proxy = Proxy(broker.port)
+    sub = Subscriber(broker.port)
+    assert sub.subscribed.wait(10)
+    pub = SpoolingPublisher(Spool(tmp_path / "spool"), MqttConfig(port=proxy.port, client_id="pub-c",
+                                                                  reconnect_min_s=0.05, reconnect_max_s=0.2))
+    pub.start()
+    try:
+        assert pub.wait_connected(10)
+        evs = events(500, 300, vehicle="bus-3")
+        for e in evs[:150]:
+            pub.submit(e)
+        proxy.close()  # cut while the first batch is still being sent / acknowledged
+        for e in evs[150:]:
+            pub.submit(e)
+        time.sleep(0.3)
+        pending_during_cut = len(pub.spool)
+        assert pending_during_cut >= 150  # at least everything submitted after the cut
+        proxy.reopen()
+        assert pub.wait_idle(30), f"{len(pub.spool)} still pending"
+        assert sub.wait_ids({e["event_id"] for e in evs})
+        n_dup = len(sub.received) - len(sub.ids())
+        assert n_dup >= 0 and pub.counters["disconnects"] >= 1
+    finally:
+        pub.stop()
+        sub.stop()
+        proxy.close()
