@@ -43,8 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vbi_ros.dsp.fingerprint import bandpass, fingerprint_shift, wheel_inputs_from_window
-from vbi_ros.dsp.transient import OnsetFit, onset_fit
+from vbi_ros.dsp.fingerprint import bandpass, fingerprint_shift, wheel_inputs_multi
+from vbi_ros.dsp.transient import KinkProfile, OnsetFit, fit_from_profile, kink_profile, onset_fit
 from vbi_ros.dsp.window import AlignConfig, Alignment, DistanceWindow
 from vbi_ros.params import VehicleParams
 
@@ -59,26 +59,33 @@ class AlignParams:
     fp_lo_cpm: float = 0.1               # fingerprint band (cycles/m)
     fp_hi_cpm: float = 1.0
     fp_min_peak: float = 0.5             # accepted fingerprint: normalised peak ...
-    fp_min_clarity: float = 1.3          # ... and peak / best rival beyond 1.5 m
-    fp_edge_m: float = 12.0              # window edges down-weighted (deconvolution start-up)
-    fp_span_margin_m: float = 12.0       # bridge span +- this masked out of the road fingerprint
+    fp_min_clarity: float = 1.4          # ... and peak / best rival beyond 1.5 m
+    fp_env_tol_m: float = 3.0            # ... and within this of the bridge-signal coarse shift
+    fp_edge_m: float = 8.0               # window edges down-weighted (deconvolution start-up)
+    fp_span_margin_m: float = 3.0        # bridge span +- this masked out of the road fingerprint
     fp_min_road_rms_m: float = 5e-5      # road texture in the band needed (smooth road: ~0)
     tr_highpass_hz: float = 6.0          # du high-pass for the kink fit (suppresses the body band)
     tr_before_m: float = 1.5             # kink-fit interval beyond the search range, off-bridge side
-    tr_after_m: float = 0.8              # ... on-bridge side
-    tr_degree: int = 4                   # smooth nuisance polynomial degree
-    tr_order: int = 4                    # one-sided (filtered) powers s^1..s^order
+    tr_after_m: float = 0.5              # ... on-bridge side
+    tr_degree: int = 2                   # smooth nuisance polynomial degree
+    tr_order: int = 3                    # one-sided (filtered) powers s^1..s^order
     tr_search_fp_m: float = 0.4          # kink search half-width around a fingerprint guess
-    tr_search_coarse_m: float = 0.8      # ... around a bridge-signal (du correlation) guess
-    tr_min_sharpness: float = 0.02       # residual rise 5 cm off the optimum
-    tr_slope_ratio: tuple[float, float] = (0.33, 3.0)   # |c1 / c1_ref| admissible
-    span_tol_m: float = 0.15             # |fitted span - reference span| (plus 0.3 % of span)
+    tr_search_coarse_m: float = 1.0      # ... around a bridge-signal (du correlation) guess
+    tr_min_sharpness: float = 0.005
+    tr_single_min_sharpness: float = 0.02  # one end only: its kink must be this well resolved
+    act_gap_m: float = 0.05              # activity test: du rms over [gap, len] m each side of an end
+    act_len_m: float = 4.0
+    act_min_ratio: float = 1.5           # bridge side / road side
+    tr_rival_m: float = 0.25             # a rival kink pair is one farther than this
+    tr_min_margin: float = 1.0           # (rival - best) joint residual, percent of the best      # residual rise 5 cm off the optimum
+    tr_slope_ratio: tuple[float, float] = (0.2, 4.0)    # |c1 / c1_ref| admissible
+    span_tol_m: float = 0.08             # |fitted span - reference span| (plus 0.3 % of span)
     fp_transient_tol_m: float = 0.3      # transient must agree with an accepted fingerprint
-    env_lo_cpm: float = 1.0              # coarse alignment: log-energy envelope of du in this band
-    env_hi_cpm: float = 8.0
+    env_lo_hz: float = 20.0              # coarse alignment: log-energy envelope of du in this band
+    env_hi_hz: float = 100.0             # (temporal: the bridge and axle responses scale with speed)
     env_smooth_m: float = 1.0
     env_margin_m: float = 8.0            # reference envelope used over the span +- this
-    env_min_peak: float = 0.5
+    env_min_peak: float = 0.4
 
 
 def _params(config: AlignConfig) -> AlignParams:
@@ -95,7 +102,9 @@ class _Signals:
     x0_m: float
     step_m: float
     profile: np.ndarray     # (u1 + u2) / 2, fingerprint high-pass
-    du_tr: np.ndarray       # u1 - u2, transient high-pass
+    du_env: np.ndarray      # u1 - u2, zero-phase high-pass (coarse envelope)
+    du_entry: np.ndarray    # u1 - u2, causal high-pass (the road before the entry stays clean)
+    du_exit: np.ndarray     # u1 - u2, anti-causal high-pass (clean after the exit)
     speed_mps: float
     tr_highpass_cpm: float
 
@@ -130,14 +139,14 @@ def _signals(window: DistanceWindow, wheelbase_m: float, vehicle: VehicleParams,
         ts = ts.copy()
         for i in np.flatnonzero(dts <= 0):
             ts[i + 1] = ts[i] + 1e-6
-    x0, u1, u2 = wheel_inputs_from_window(window.x0_m, window.step_m, f, r, ts, wheelbase_m,
-                                          vehicle, p.fp_highpass_hz)
-    _, t1, t2 = wheel_inputs_from_window(window.x0_m, window.step_m, f, r, ts, wheelbase_m,
-                                         vehicle, p.tr_highpass_hz)
+    filters = ((p.fp_highpass_hz, "zero"), (p.tr_highpass_hz, "zero"),
+               (p.tr_highpass_hz, "causal"), (p.tr_highpass_hz, "anticausal"))
+    x0, out = wheel_inputs_multi(window.x0_m, window.step_m, f, r, ts, wheelbase_m, vehicle, filters)
+    (u1, u2), (z1, z2), (c1, c2), (a1, a2) = out
     sp = np.asarray(window.speed_mps, float)
     sp = sp[np.isfinite(sp)]
     v = float(np.median(sp)) if sp.size else float(window.step_m * (len(window) - 1) / max(ts[-1], 1e-9))
-    return _Signals(x0, window.step_m, 0.5 * (u1 + u2), t1 - t2, v,
+    return _Signals(x0, window.step_m, 0.5 * (u1 + u2), z1 - z2, c1 - c2, a1 - a2, v,
                     p.tr_highpass_hz / max(v, 0.1))
 
 
@@ -157,15 +166,24 @@ def _reference_signals(reference, wheelbase_m: float, vehicle: VehicleParams,
     sig = _signals(reference.window, wheelbase_m, vehicle, p)
     fits = {}
     for side, x in (("entry", reference.entry_m), ("exit", reference.exit_m)):
-        fits[side] = onset_fit(sig.du_tr, sig.x0_m, sig.step_m, x, side,
-                               highpass_cpm=sig.tr_highpass_cpm, search_m=0.15,
-                               before_m=p.tr_before_m, after_m=p.tr_after_m,
-                               order=p.tr_order, degree=p.tr_degree)
+        fits[side] = _kink(sig, side, x, 0.1, p)
     with _CACHE_LOCK:
         _CACHE[key] = (reference, sig, fits)
         while len(_CACHE) > 64:
             _CACHE.popitem(last=False)
     return sig, fits
+
+
+def _kink(sig: _Signals, side: str, guess_m: float, search_m: float, p: AlignParams,
+          profile: bool = False):
+    kind = "causal" if side == "entry" else "anticausal"
+    du = sig.du_entry if side == "entry" else sig.du_exit
+    prof = kink_profile(du, sig.x0_m, sig.step_m, guess_m, side, highpass_cpm=sig.tr_highpass_cpm,
+                        highpass_kind=kind, search_m=search_m, before_m=p.tr_before_m,
+                        after_m=p.tr_after_m, order=p.tr_order, degree=p.tr_degree)
+    if profile or prof is None:
+        return prof
+    return fit_from_profile(prof, prof.best())
 
 
 def _edge_weight(n: int, edge: int) -> np.ndarray:
@@ -215,9 +233,10 @@ def _road_rms(sig: _Signals, reference, shift: float, p: AlignParams) -> float:
     return float(np.sqrt(np.mean(b[m] ** 2)))
 
 
-def _log_envelope(du: np.ndarray, step_m: float, p: AlignParams) -> np.ndarray:
+def _log_envelope(du: np.ndarray, step_m: float, speed_mps: float, p: AlignParams) -> np.ndarray:
     """Smoothed log-energy of band-passed du: high on the bridge, the noise floor elsewhere."""
-    b = bandpass(du, step_m, p.env_lo_cpm, p.env_hi_cpm)
+    v = max(speed_mps, 0.5)
+    b = bandpass(du, step_m, p.env_lo_hz / v, min(p.env_hi_hz / v, 0.4 / step_m))
     k = max(1, int(round(p.env_smooth_m / step_m)))
     e = np.convolve(b * b, np.ones(k) / k, mode="same")
     floor = max(float(np.median(e)) * 1e-3, 1e-30)
@@ -232,11 +251,129 @@ def _coarse_envelope(test: _Signals, ref: _Signals, reference, prior: float, sea
     rmask = (~_span_mask(rx, reference.entry_m, reference.exit_m, p.env_margin_m)).astype(float)
     edge = int(round(p.fp_edge_m / test.step_m))
     tmask = _edge_weight(len(test.x), edge)
-    return fingerprint_shift(_log_envelope(test.du_tr, test.step_m, p), test.x0_m,
-                             _log_envelope(ref.du_tr, ref.step_m, p), ref.x0_m, test.step_m,
+    return fingerprint_shift(_log_envelope(test.du_env, test.step_m, test.speed_mps, p), test.x0_m,
+                             _log_envelope(ref.du_env, ref.step_m, ref.speed_mps, p), ref.x0_m, test.step_m,
                              test_mask=tmask, ref_mask=rmask, lo_cpm=0.004, hi_cpm=2.0,
                              search=(prior - search, prior + search),
                              min_overlap_m=reference.span_m, exclusion_m=10.0)
+
+
+def _expected_sign(side: str, ref_fit: OnsetFit | None, p: AlignParams) -> tuple[float, float]:
+    """(sign, |c1| of the reference or 0): entry kinks rise (+), exit kinks fall (-) in du."""
+    sign = 1.0 if side == "entry" else -1.0
+    if ref_fit is not None and ref_fit.slope_jump * sign > 0 and ref_fit.sharpness >= p.tr_min_sharpness:
+        return sign, abs(ref_fit.slope_jump)
+    return sign, 0.0
+
+
+def _activity_ratio(sig: _Signals, end_m: float, side: str, p: AlignParams) -> float:
+    """RMS of du on the bridge side of an end over that on the road side (each detrended).
+
+    Off the bridge du is only sensor noise; on it, the bridge's deflection difference. A true
+    end has an active bridge side and a quiet road side; a guess inside or beyond a bridge does
+    not. The causal (entry) / anti-causal (exit) du keeps the road side free of bridge signal."""
+    x = sig.x
+    du = sig.du_entry if side == "entry" else sig.du_exit
+    w0, w1 = p.act_gap_m, p.act_len_m
+    after = (x > end_m + w0) & (x < end_m + w1)
+    before = (x < end_m - w0) & (x > end_m - w1)
+    inner, outer = (after, before) if side == "entry" else (before, after)
+    if np.count_nonzero(inner) < 10 or np.count_nonzero(outer) < 10:
+        return 0.0
+
+    def rms(m):
+        xs, ys = x[m] - end_m, du[m]
+        c = np.polyfit(xs, ys, 1)
+        return float(np.sqrt(np.mean((ys - np.polyval(c, xs)) ** 2)))
+
+    return rms(inner) / max(rms(outer), 1e-300)
+
+
+def _single_end(profs: dict, adm: dict, span: float, p: AlignParams, details: dict):
+    """Best-resolved single kink; the other end from the reference span."""
+    best = None
+    for side, prof in profs.items():
+        j = prof.best(adm[side])
+        f = fit_from_profile(prof, j)
+        if j in (0, len(prof.rss) - 1):
+            continue
+        if best is None or f.sharpness > best[1].sharpness:
+            best = (side, f)
+    if best is None:
+        return None, "best kink at the edge of the search range"
+    side, f = best
+    details.update({f"tr_{side}_m": f.position_m, f"tr_{side}_slope": f.slope_jump,
+                    f"tr_{side}_sharpness": f.sharpness, "tr_single_end": side})
+    if not (f.sharpness >= p.tr_single_min_sharpness):
+        return None, f"{side}: single kink not resolved (sharpness {f.sharpness:.3f})"
+    other = "exit" if side == "entry" else "entry"
+    dx = span if side == "entry" else -span
+    g = OnsetFit(f.position_m + dx, float("nan"), float("nan"), f.sharpness, f.sigma_m, f.rms)
+    return {side: f, other: g}, ""
+
+
+def _joint_kinks(test: _Signals, reference, ref_fits: dict, guess: float, search: float,
+                 span: float, p: AlignParams, details: dict):
+    """Entry and exit kinks chosen together: each side's residual profile (chi-square scaled)
+    is summed over pairs whose spacing matches the reference span, among candidates whose
+    slope jump has the physical sign (and the reference's size within ``tr_slope_ratio``)."""
+    profs, adm, why = {}, {}, {}
+    for side, xr in (("entry", reference.entry_m), ("exit", reference.exit_m)):
+        prof = _kink(test, side, xr + guess, search, p, profile=True)
+        if prof is None:
+            why[side] = "kink-fit interval leaves the window"
+            continue
+        sign, mag = _expected_sign(side, ref_fits.get(side), p)
+        ok = prof.slope * sign > 0
+        if mag > 0:
+            ratio = np.abs(prof.slope) / mag
+            ok &= (ratio >= p.tr_slope_ratio[0]) & (ratio <= p.tr_slope_ratio[1])
+        if not ok.any():
+            why[side] = f"no kink of the bridge's sign and size near x={xr + guess:.2f} m"
+            continue
+        profs[side], adm[side] = prof, ok
+    if len(profs) < 2:
+        # one end only (an exit kink can vanish when the free vibration cancels it):
+        # the other end follows from the reference span
+        if not profs:
+            return None, "; ".join(f"{k}: {v}" for k, v in why.items())
+        return _single_end(profs, adm, span, p, details)
+    pe, px = profs["entry"], profs["exit"]
+    ce = pe.rss / (np.min(pe.rss) / pe.dof)
+    cx = px.rss / (np.min(px.rss) / px.dof)
+    ce = np.where(adm["entry"], ce, np.inf)
+    cx = np.where(adm["exit"], cx, np.inf)
+    tol = p.span_tol_m + 0.003 * span
+    joint = np.full(len(ce), np.inf)
+    pair = np.full(len(ce), -1)
+    for i in np.flatnonzero(np.isfinite(ce)):
+        lo = np.searchsorted(px.x_m, pe.x_m[i] + span - tol - 1e-9)
+        hi = np.searchsorted(px.x_m, pe.x_m[i] + span + tol + 1e-9)
+        if hi <= lo:
+            continue
+        j = lo + int(np.argmin(cx[lo:hi]))
+        joint[i], pair[i] = ce[i] + cx[j], j
+    if not np.any(np.isfinite(joint)):
+        details["tr_pair"] = "none spaced like the reference span"
+        return _single_end(profs, adm, span, p, details)
+    i = int(np.argmin(joint))
+    j = int(pair[i])
+    far = np.abs(pe.x_m - pe.x_m[i]) > p.tr_rival_m
+    rival = float(np.min(joint[far])) if np.any(far) else np.inf
+    # chi-square units overstate independence (du is coloured): scale by the samples per metre
+    margin = (rival - joint[i]) / max(pe.dof, 1) * 100.0
+    fe, fx = fit_from_profile(pe, i), fit_from_profile(px, j)
+    for side, f in (("entry", fe), ("exit", fx)):
+        details.update({f"tr_{side}_m": f.position_m, f"tr_{side}_slope": f.slope_jump,
+                        f"tr_{side}_sharpness": f.sharpness, f"tr_{side}_sigma_m": f.sigma_m})
+    details["tr_span_m"] = fx.position_m - fe.position_m
+    details["tr_margin"] = margin
+    at_edge = i in (0, len(joint) - 1) or j in (0, len(cx) - 1)
+    if at_edge:
+        return None, "best kink pair at the edge of the search range"
+    if not (margin >= p.tr_min_margin):
+        return None, f"kink pair not unique (margin {margin:.2f} < {p.tr_min_margin})"
+    return {"entry": fe, "exit": fx}, ""
 
 
 def _check_fit(fit: OnsetFit | None, ref_fit: OnsetFit | None, p: AlignParams) -> str:
@@ -286,6 +423,13 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
                  and fp.clarity >= p.fp_min_clarity and road_rms >= p.fp_min_road_rms_m)
     if fp is not None:
         details.update(fp_shift_m=fp.shift_m, fp_peak=fp.peak, fp_rival=fp.rival, fp_ok=fp_ok)
+    co = _coarse_envelope(test, ref, reference, prior, search, p)
+    co_ok = bool(math.isfinite(co.shift_m) and co.peak >= p.env_min_peak)
+    details.update(env_shift_m=co.shift_m, env_peak=co.peak, env_rival=co.rival, env_ok=co_ok)
+    if fp_ok and co_ok and abs(fp.shift_m - co.shift_m) > p.fp_env_tol_m:
+        fp_ok = False
+        details["fp_ok"] = False
+        details["fp_rejected"] = f"fingerprint shift {fp.shift_m:.2f} m disagrees with the bridge signal's {co.shift_m:.2f} m"
     if method == "fingerprint":
         if not fp_ok:
             return Alignment(False, method="fingerprint", details=details,
@@ -293,9 +437,6 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
         return _result(reference, fp.shift_m, reference.entry_m + fp.shift_m,
                        reference.exit_m + fp.shift_m, _fp_score(fp, p), "fingerprint", details)
 
-    co = _coarse_envelope(test, ref, reference, prior, search, p)
-    co_ok = bool(math.isfinite(co.shift_m) and co.peak >= p.env_min_peak)
-    details.update(env_shift_m=co.shift_m, env_peak=co.peak, env_rival=co.rival, env_ok=co_ok)
     if fp_ok:
         guess, srch = fp.shift_m, p.tr_search_fp_m
     elif co_ok:
@@ -305,36 +446,22 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
             f"envelope peak {co.peak:.2f} < {p.env_min_peak}")
         return Alignment(False, method=method, details=details, reason=why)
 
-    fits = {}
-    errs = {}
-    for side, xr in (("entry", reference.entry_m), ("exit", reference.exit_m)):
-        f = onset_fit(test.du_tr, test.x0_m, test.step_m, xr + guess, side,
-                      highpass_cpm=test.tr_highpass_cpm, search_m=srch,
-                      before_m=p.tr_before_m, after_m=p.tr_after_m,
-                      order=p.tr_order, degree=p.tr_degree)
-        fits[side] = f
-        errs[side] = _check_fit(f, ref_fits.get(side), p)
-        if f is not None:
-            details.update({f"tr_{side}_m": f.position_m, f"tr_{side}_slope": f.slope_jump,
-                            f"tr_{side}_sharpness": f.sharpness, f"tr_{side}_sigma_m": f.sigma_m})
-    tr_ok = not errs["entry"] and not errs["exit"]
-    reason = ""
+    fits, reason = _joint_kinks(test, reference, ref_fits, guess, srch, span, p, details)
+    tr_ok = fits is not None
     if tr_ok:
-        fspan = fits["exit"].position_m - fits["entry"].position_m
-        details["tr_span_m"] = fspan
-        tol = p.span_tol_m + 0.003 * span
-        if abs(fspan - span) > tol:
+        acts = {side: _activity_ratio(test, f.position_m, side, p) for side, f in fits.items()}
+        details.update(act_entry=acts["entry"], act_exit=acts["exit"])
+        weak = [f"{k} {v:.1f}" for k, v in acts.items() if not (v >= p.act_min_ratio)]
+        if weak:
             tr_ok = False
-            reason = f"fitted span {fspan:.3f} m vs reference {span:.3f} m"
-        elif fp_ok:
-            dev = max(abs(fits["entry"].position_m - (reference.entry_m + fp.shift_m)),
-                      abs(fits["exit"].position_m - (reference.exit_m + fp.shift_m)))
-            details["tr_fp_dev_m"] = dev
-            if dev > p.fp_transient_tol_m:
-                tr_ok = False
-                reason = f"kink fit {dev:.2f} m from the fingerprint"
-    else:
-        reason = "; ".join(f"{k}: {v}" for k, v in errs.items() if v)
+            reason = "no bridge activity on the bridge side of the fitted end(s) (" + ", ".join(weak) + ")"
+    if tr_ok and fp_ok:
+        dev = max(abs(fits["entry"].position_m - (reference.entry_m + fp.shift_m)),
+                  abs(fits["exit"].position_m - (reference.exit_m + fp.shift_m)))
+        details["tr_fp_dev_m"] = dev
+        if dev > p.fp_transient_tol_m:
+            tr_ok = False
+            reason = f"kink fit {dev:.2f} m from the fingerprint"
     details["tr_ok"] = tr_ok
     if tr_ok:
         e, x = fits["entry"].position_m, fits["exit"].position_m

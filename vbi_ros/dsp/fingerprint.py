@@ -65,10 +65,28 @@ def axle_transfer(v: VehicleParams, omega_rps: np.ndarray) -> np.ndarray:
     return -(w ** 2)[:, None, None] * X[:, 2:4, :]
 
 
-def highpass_gain(ncyc: np.ndarray, cutoff_cpm: float) -> np.ndarray:
-    """Zero-phase 4th-order high-pass gain ``r / (1 + r)``, ``r = (n / n_c)^4``."""
-    r = (np.asarray(ncyc, float) / cutoff_cpm) ** 4
-    return r / (1.0 + r)
+_BUTTER4 = (1.0, 2.6131259297527532, 3.4142135623730949, 2.6131259297527532, 1.0)
+
+
+def highpass_gain(ncyc: np.ndarray, cutoff_cpm: float, kind: str = "zero") -> np.ndarray:
+    """4th-order high-pass response at frequencies ``ncyc`` (>= 0, any unit, same as cutoff).
+
+    ``kind="zero"``: zero-phase ``r / (1 + r)``, ``r = (n / n_c)^4`` (real). ``"causal"``: the
+    Butterworth high-pass ``s^4 / B_4(s)``, ``s = i n / n_c``, whose output at x depends only on
+    inputs at <= x (numpy's FFT sign convention); ``"anticausal"``: its mirror (inputs >= x).
+    A causal filter keeps the road before a bridge entry free of the bridge's signal.
+    """
+    q = np.asarray(ncyc, float) / cutoff_cpm
+    if kind == "zero":
+        r = q ** 4
+        return r / (1.0 + r)
+    if kind not in ("causal", "anticausal"):
+        raise ValueError(f"highpass kind must be zero, causal or anticausal, got {kind!r}")
+    sgn = 1.0 if kind == "causal" else -1.0
+    s_ = 1j * sgn * q
+    b = _BUTTER4
+    den = (((b[0] * s_ + b[1]) * s_ + b[2]) * s_ + b[3]) * s_ + b[4]
+    return s_ ** 4 / den
 
 
 def _next_fast_len(n: int) -> int:
@@ -243,8 +261,14 @@ def wheel_inputs_on_grid(front_mps2: np.ndarray, rear_shifted_mps2: np.ndarray, 
 
 
 def _deconvolve_time(a1: np.ndarray, a2: np.ndarray, dt_s: float, vehicle: VehicleParams,
-                     highpass_hz: float) -> tuple[np.ndarray, np.ndarray]:
+                     highpass_hz: float, kind: str = "zero") -> tuple[np.ndarray, np.ndarray]:
     """MIMO inversion of H(w) on a uniform time grid (reflection-padded, high-passed)."""
+    return _deconvolve_time_multi(a1, a2, dt_s, vehicle, ((highpass_hz, kind),))[0]
+
+
+def _deconvolve_time_multi(a1: np.ndarray, a2: np.ndarray, dt_s: float, vehicle: VehicleParams,
+                           filters) -> list[tuple[np.ndarray, np.ndarray]]:
+    """MIMO inversion of H(w) on a uniform time grid, one output pair per high-pass."""
     a = np.vstack([a1, a2])
     n = a.shape[1]
     pad = min(n - 1, max(n // 2, 1))
@@ -257,20 +281,33 @@ def _deconvolve_time(a1: np.ndarray, a2: np.ndarray, dt_s: float, vehicle: Vehic
     good = f_hz > 0
     H = axle_transfer(vehicle, 2.0 * np.pi * f_hz[good])
     U[:, good] = np.einsum("kij,jk->ik", np.linalg.inv(H), spec[:, good])
-    U *= highpass_gain(f_hz, highpass_hz)
-    u = np.fft.irfft(U, nfft, axis=1)[:, pad:pad + n]
-    return u[0], u[1]
+    res = []
+    for hz, kind in filters:
+        u = np.fft.irfft(U * highpass_gain(f_hz, hz, kind), nfft, axis=1)[:, pad:pad + n]
+        res.append((u[0], u[1]))
+    return res
 
 
 def wheel_inputs_from_window(x0_m: float, step_m: float, front_mps2: np.ndarray,
                              rear_shifted_mps2: np.ndarray, stamp_s: np.ndarray, wheelbase_m: float,
                              vehicle: VehicleParams = VehicleParams(), highpass_hz: float = 0.5,
-                             ) -> tuple[float, np.ndarray, np.ndarray]:
-    """Wheel inputs (x0', u_1(x), u_2(x)) on the subtraction grid, each at its own axle's
+                             highpass_kind: str = "zero") -> tuple[float, np.ndarray, np.ndarray]:
+    """Single-filter form of :func:`wheel_inputs_multi`."""
+    x0, out = wheel_inputs_multi(x0_m, step_m, front_mps2, rear_shifted_mps2, stamp_s, wheelbase_m,
+                                 vehicle, ((highpass_hz, highpass_kind),))
+    return x0, out[0][0], out[0][1]
+
+
+def wheel_inputs_multi(x0_m: float, step_m: float, front_mps2: np.ndarray,
+                       rear_shifted_mps2: np.ndarray, stamp_s: np.ndarray, wheelbase_m: float,
+                       vehicle: VehicleParams, filters: tuple[tuple[float, str], ...],
+                       ) -> tuple[float, list[tuple[np.ndarray, np.ndarray]]]:
+    """Wheel inputs (x0', [(u_1(x), u_2(x)) per high-pass]) on the subtraction grid, each at its own axle's
     position, for ANY speed profile: the half-car is time-invariant, not distance-invariant, so
     both accelerations are put on a uniform time grid (front at the time it was at x, rear at
     the time the FRONT was at x + wheelbase... i.e. ``a_2(t) = S2(x_f(t) - L)``), inverted
-    through H(w) (Eqs. 1-4) with a zero-phase 4th-order high-pass at ``highpass_hz``, and
+    through H(w) (Eqs. 1-4) once, high-passed by each ``(cutoff_hz, kind)`` of ``filters``
+    (see :func:`highpass_gain`), and
     mapped back to distance. ``stamp_s[i]`` is the time the front axle was at grid point i
     (strictly increasing). The result covers [x0 + L, x_end - L] (one wheelbase lost each side).
     """
@@ -297,8 +334,8 @@ def wheel_inputs_from_window(x0_m: float, step_m: float, front_mps2: np.ndarray,
     from scipy.interpolate import CubicSpline
     a1 = CubicSpline(x, s1)(xf)
     a2 = CubicSpline(x, s2)(xf - wheelbase_m)      # rear was at xf - L at time t
-    u1t, u2t = _deconvolve_time(a1, a2, dt, vehicle, highpass_hz)
     xo = x[k:n - k]                                 # common own-position grid
-    u1 = np.interp(xo, xf, u1t)
-    u2 = np.interp(xo, xf - wheelbase_m, u2t)
-    return float(xo[0]), u1, u2
+    out = []
+    for u1t, u2t in _deconvolve_time_multi(a1, a2, dt, vehicle, filters):
+        out.append((np.interp(xo, xf, u1t), np.interp(xo, xf - wheelbase_m, u2t)))
+    return float(xo[0]), out

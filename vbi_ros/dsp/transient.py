@@ -52,7 +52,8 @@ class OnsetFit:
 
 
 @lru_cache(maxsize=64)
-def _templates(side: str, order: int, half_n: int, step_m: float, cutoff_cpm: float | None) -> np.ndarray:
+def _templates(side: str, order: int, half_n: int, step_m: float, cutoff_cpm: float | None,
+               kind: str = "zero") -> np.ndarray:
     """Filtered one-sided powers, shape (order, 2*half_n+1), kink at index half_n."""
     s = (np.arange(-half_n, half_n + 1) * step_m)
     ss = s if side == "entry" else -s
@@ -64,24 +65,60 @@ def _templates(side: str, order: int, half_n: int, step_m: float, cutoff_cpm: fl
     for q in range(1, order + 1):
         t = np.where(ss > 0, ss ** q, 0.0) * w
         if cutoff_cpm is not None and cutoff_cpm > 0:
-            nfft = 2 * len(t)
+            nfft = 4 * len(t)
             spec = np.fft.rfft(t, nfft)
-            spec *= highpass_gain(np.fft.rfftfreq(nfft, d=step_m), cutoff_cpm)
+            spec *= highpass_gain(np.fft.rfftfreq(nfft, d=step_m), cutoff_cpm, kind)
             t = np.fft.irfft(spec, nfft)[:len(s)]
         out[q - 1] = t
     return out
 
 
-def onset_fit(du: np.ndarray, x0_m: float, step_m: float, guess_m: float, side: str = "entry", *,
-              highpass_cpm: float | None = None, search_m: float = 0.6, before_m: float = 1.5,
-              after_m: float = 1.0, order: int = 3, degree: int = 2) -> OnsetFit | None:
-    """Fit the kink of ``du`` (uniform grid from ``x0_m``, high-passed at ``highpass_cpm``)
-    within ``guess_m +- search_m``. The data interval is fixed for all candidates:
-    ``before_m`` beyond the search range on the off-bridge side, ``after_m`` on the bridge side.
-    Returns None when the interval leaves the data.
+@dataclass(frozen=True)
+class KinkProfile:
+    """Residual profile of the kink fit over candidate positions (one fixed data interval).
+
+    ``x_m`` candidates, ``rss`` residual sum of squares, ``slope`` the fitted c_1 at each,
+    ``dof`` residual degrees of freedom (so ``rss / (min(rss)/dof)`` is chi-square like).
     """
+
+    x_m: np.ndarray
+    rss: np.ndarray
+    slope: np.ndarray
+    dof: int
+    step_m: float
+
+    def best(self, admissible: np.ndarray | None = None) -> int:
+        r = self.rss if admissible is None else np.where(admissible, self.rss, np.inf)
+        return int(np.argmin(r))
+
+    def refine(self, j: int) -> float:
+        """Sub-sample position by a parabola through the three points around index j."""
+        r = self.rss
+        frac = 0.0
+        if 0 < j < len(r) - 1:
+            den = r[j - 1] - 2 * r[j] + r[j + 1]
+            if den > 0:
+                frac = float(np.clip(0.5 * (r[j - 1] - r[j + 1]) / den, -0.5, 0.5))
+        return float(self.x_m[j] + frac * self.step_m)
+
+    def sharpness(self, j: int, dist_m: float = 0.05) -> float:
+        """Relative residual rise ``dist_m`` away from candidate j (0 at the search edge)."""
+        if j in (0, len(self.rss) - 1):
+            return 0.0
+        d = max(1, int(round(dist_m / self.step_m)))
+        near = [self.rss[i] for i in (j - d, j + d) if 0 <= i < len(self.rss)]
+        return float(min(near) / max(self.rss[j], 1e-300) - 1.0) if near else 0.0
+
+
+def kink_profile(du: np.ndarray, x0_m: float, step_m: float, guess_m: float, side: str = "entry", *,
+                 highpass_cpm: float | None = None, highpass_kind: str = "zero",
+                 search_m: float = 0.6, before_m: float = 1.5, after_m: float = 1.0, order: int = 3,
+                 degree: int = 2) -> KinkProfile | None:
+    """Residual of the filtered-kink model for every candidate within ``guess_m +- search_m``
+    on one fixed interval: ``before_m`` beyond the search range on the off-bridge side,
+    ``after_m`` on the bridge side. None when the interval leaves the data."""
     if side not in ("entry", "exit"):
-        raise ValueError(f"onset_fit: side must be 'entry' or 'exit', got {side!r}")
+        raise ValueError(f"kink_profile: side must be 'entry' or 'exit', got {side!r}")
     du = np.asarray(du, float)
     n = len(du)
     ks = int(round(search_m / step_m))
@@ -90,46 +127,48 @@ def onset_fit(du: np.ndarray, x0_m: float, step_m: float, guess_m: float, side: 
     na = int(round(after_m / step_m))
     lo_ext, hi_ext = (nb, na) if side == "entry" else (na, nb)
     i0, i1 = kg - ks - lo_ext, kg + ks + hi_ext
-    if i0 < 0 or i1 >= n:
+    if i0 < 0 or i1 >= n or ks < 2:
         return None
     idx = np.arange(i0, i1 + 1)
     y = du[idx]
     half_n = (i1 - i0) + 1 + int(round(4.0 / step_m))
-    tmpl = _templates(side, order, half_n, float(step_m), highpass_cpm)
+    tmpl = _templates(side, order, half_n, float(step_m), highpass_cpm, highpass_kind)
     sc = (idx - kg) * step_m / max(search_m + max(before_m, after_m), 1e-9)
     P = np.column_stack([sc ** p for p in range(degree + 1)])
     cands = np.arange(kg - ks, kg + ks + 1)
     rss = np.empty(len(cands))
+    slope = np.empty(len(cands))
     for j, k in enumerate(cands):
-        T = tmpl[:, half_n + (idx - k)].T
-        A = np.hstack([P, T])
+        A = np.hstack([P, tmpl[:, half_n + (idx - k)].T])
         coef, *_ = np.linalg.lstsq(A, y, rcond=None)
         r = y - A @ coef
         rss[j] = float(r @ r)
-    j = int(np.argmin(rss))
-    frac = 0.0
-    if 0 < j < len(rss) - 1:
-        den = rss[j - 1] - 2 * rss[j] + rss[j + 1]
-        if den > 0:
-            frac = float(np.clip(0.5 * (rss[j - 1] - rss[j + 1]) / den, -0.5, 0.5))
-    k = cands[j]
-    T = tmpl[:, half_n + (idx - k)].T
-    A = np.hstack([P, T])
-    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-    r = y - A @ coef
-    dof = max(len(y) - A.shape[1], 1)
-    sig2 = float(r @ r) / dof
-    cov = sig2 * np.linalg.pinv(A.T @ A)
-    ic = degree + 1
-    c1 = float(coef[ic])
-    t_stat = abs(c1) / max(float(np.sqrt(max(cov[ic, ic], 0.0))), 1e-300)
-    d5 = int(round(0.05 / step_m))
-    near = [rss[i] for i in (j - d5, j + d5) if 0 <= i < len(rss)]
-    sharp = (min(near) / max(rss[j], 1e-300) - 1.0) if near else 0.0
+        slope[j] = float(coef[degree + 1])
+    return KinkProfile(x0_m + cands * step_m, rss, slope, max(len(y) - P.shape[1] - order, 1), step_m)
+
+
+def onset_fit(du: np.ndarray, x0_m: float, step_m: float, guess_m: float, side: str = "entry", *,
+              highpass_cpm: float | None = None, highpass_kind: str = "zero",
+              search_m: float = 0.6, before_m: float = 1.5, after_m: float = 1.0, order: int = 3,
+              degree: int = 2) -> OnsetFit | None:
+    """Best kink of ``du`` within ``guess_m +- search_m`` (see :func:`kink_profile`)."""
+    prof = kink_profile(du, x0_m, step_m, guess_m, side, highpass_cpm=highpass_cpm,
+                        highpass_kind=highpass_kind, search_m=search_m, before_m=before_m,
+                        after_m=after_m, order=order, degree=degree)
+    if prof is None:
+        return None
+    return fit_from_profile(prof, int(prof.best()))
+
+
+def fit_from_profile(prof: KinkProfile, j: int) -> OnsetFit:
+    """The :class:`OnsetFit` at candidate j of a profile."""
+    sig2 = float(prof.rss[j]) / prof.dof
+    r = prof.rss
     curv = 0.0
-    if 0 < j < len(rss) - 1:
-        curv = (rss[j - 1] - 2 * rss[j] + rss[j + 1]) / (step_m ** 2) / max(sig2, 1e-300)
+    if 0 < j < len(r) - 1:
+        curv = (r[j - 1] - 2 * r[j] + r[j + 1]) / (prof.step_m ** 2) / max(sig2, 1e-300)
     sigma = float(np.sqrt(2.0 / curv)) if curv > 0 else float("inf")
-    at_edge = j in (0, len(rss) - 1)
-    return OnsetFit(float(x0_m + (k + frac) * step_m), c1, float(t_stat),
-                    float(sharp) if not at_edge else 0.0, sigma, float(np.sqrt(sig2)))
+    # t-statistic of the slope jump from the chi-square rise when it is forced to zero is not
+    # available from the profile; use the residual rise 5 cm away as the resolution measure
+    return OnsetFit(prof.refine(j), float(prof.slope[j]), float("nan"), prof.sharpness(j),
+                    sigma, float(np.sqrt(sig2)))
