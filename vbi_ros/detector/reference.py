@@ -98,6 +98,9 @@ class ReferenceSignature:
             f"sampling      {m.get('fs_hz', float('nan')):.1f} Hz, wheelbase {m.get('wheelbase_m')} m",
             f"created       {m.get('created_utc', '?')} from {m.get('source_bag', '?')}",
         ]
+        if isinstance(m.get("odometer_scale_error_est"), (int, float)):
+            lines.append(f"odometer      scale error {100 * m['odometer_scale_error_est']:+.3f} % (from the "
+                         f"front/rear lag)")
         return "\n".join(lines)
 
 
