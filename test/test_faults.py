@@ -36,7 +36,7 @@ def world():
     test_s = scenario_from_dict(_pass(11, bridges=b, road_seed=101, speed=12.0, start_m=-200.0,
                                       end_m=130.0, gps={"offset_m": -9.0}))
     cfg = DetectorConfig()
-    refs = build_references(simulate(ref_s), cfg, ref_s.vehicle)
+    refs = build_references(simulate(ref_s), cfg)
     drive = simulate(test_s)
     return drive, refs, cfg
 
@@ -127,41 +127,44 @@ def test_stuck_at_sensor_on_the_bridge_gives_no_wrong_event(world):
     assert_never_wrong(drive, ev, det)
 
 
-@pytest.mark.xfail(strict=True, reason="detector (vbi_ros/dsp/subtraction.py, SpatialPipeline) has no "
-                   "stuck-at detection: a constant run of identical IMU values is consumed as data and "
-                   "no diagnostics counter reports it")
 def test_stuck_at_sensor_is_counted(world):
-    drive, _, _ = world
-    ev, det = run(world, _stuck(drive, 8.0, 1.5))
+    """With stuck-at detection on (``stuck_samples``), the run is dropped and counted."""
+    drive, _, cfg = world
+    ev, det = run(world, _stuck(drive, 8.0, 1.5), config=dataclasses.replace(cfg, stuck_samples=20))
     d = det.diagnostics()
-    assert any("stuck" in k and v for k, v in d.items()), sorted(d)
-
-
-def _saturated(drive, limit_mps2: float):
-    """Accelerometer range exceeded: specific force clipped to g +- limit (both axles)."""
-    s = streams_copy(drive)
-    for topic in (TOPIC_FRONT, TOPIC_REAR):
-        a = s[topic][1]["acc_z_mps2"]
-        np.clip(a, G - limit_mps2, G + limit_mps2, out=a)
-    return s
-
-
-def test_saturated_samples_give_no_wrong_event(world):
-    drive, _, _ = world
-    acc = np.abs(drive.imu.acc_front_mps2)
-    limit = float(np.percentile(acc, 97))      # 3 % of samples clipped
-    ev, det = run(world, _saturated(drive, limit))
+    assert d["front_stuck_dropped"] >= 1400 and d["rear_stuck_dropped"] == 0, d
     assert_never_wrong(drive, ev, det)
 
 
-@pytest.mark.xfail(strict=True, reason="detector (vbi_ros/dsp/subtraction.py, SpatialPipeline) does not "
-                   "detect saturation (runs of samples at the same extreme value); no diagnostics counter")
-def test_saturated_samples_are_counted(world):
+def _saturated(drive):
+    """Accelerometer range exceeded: specific force clipped to +- range, the range set so that
+    ~3 % of the samples saturate (both axles)."""
+    s = streams_copy(drive)
+    rng_mps2 = float(np.percentile(np.abs(s[TOPIC_FRONT][1]["acc_z_mps2"]), 97))
+    for topic in (TOPIC_FRONT, TOPIC_REAR):
+        a = s[topic][1]["acc_z_mps2"]
+        np.clip(a, -rng_mps2, rng_mps2, out=a)
+    return s, rng_mps2
+
+
+def test_saturated_samples_give_no_wrong_event(world):
+    """Without the sensor range configured, clipped samples are data: still no wrong event."""
     drive, _, _ = world
-    limit = float(np.percentile(np.abs(drive.imu.acc_front_mps2), 97))
-    ev, det = run(world, _saturated(drive, limit))
+    s, _ = _saturated(drive)
+    ev, det = run(world, s)
+    assert_never_wrong(drive, ev, det)
+
+
+def test_saturated_samples_are_counted(world):
+    """With the sensor range configured (``saturation_mps2``), readings at it are dropped, counted."""
+    drive, _, cfg = world
+    s, rng_mps2 = _saturated(drive)
+    n_sat = int(np.count_nonzero(np.abs(s[TOPIC_FRONT][1]["acc_z_mps2"]) >= rng_mps2))
+    ev, det = run(world, s, config=dataclasses.replace(cfg, saturation_mps2=rng_mps2))
     d = det.diagnostics()
-    assert any(("satur" in k or "clip" in k) and v for k, v in d.items()), sorted(d)
+    assert d["front_saturated_dropped"] == n_sat > 0, d
+    assert d["rear_saturated_dropped"] > 0, d
+    assert_never_wrong(drive, ev, det)
 
 
 def test_duplicated_messages_are_counted_and_harmless(world):
@@ -295,33 +298,19 @@ def _wheelbase_config(cfg, wheelbase_m):
                                                            d2_m=wheelbase_m / 2))
 
 
-@pytest.mark.xfail(strict=True, reason="vbi_ros/detector/core.py Detector.__init__ checks only the grid "
-                   "step of a reference; a reference recorded with wheelbase 3.75 m (meta['wheelbase_m']) "
-                   "is accepted by a detector configured for 4.5 m")
 def test_reference_for_another_wheelbase_is_refused(world):
+    """(Before the refusal, this pass produced a wrong entry/exit pair 17.1 m off.)"""
     drive, refs, cfg = world
     assert refs[0].meta["wheelbase_m"] == pytest.approx(3.75)
-    with pytest.raises((UserError, ValueError)) as exc:
+    with pytest.raises(UserError) as exc:
         Detector(refs, _wheelbase_config(cfg, 4.5))
-    assert "wheelbase" in str(exc.value)
+    msg = str(exc.value)
+    assert "wheelbase" in msg and "3.75" in msg and "4.5" in msg and refs[0].bridge_id in msg
 
 
-@pytest.mark.xfail(strict=True, reason="with a 3.75 m-wheelbase reference and a 4.5 m detector the "
-                   "alignment (vbi_ros/dsp/align.py, road fingerprint) locks 17.1 m off and the detector "
-                   "emits a wrong entry/exit pair (score above min_score); fixed by refusing the reference")
-def test_reference_for_another_wheelbase_never_gives_a_wrong_event(world):
-    """Until it is refused: the pass on the other vehicle's grid must not produce a wrong event."""
-    drive, refs, cfg = world
-    ev, det = run(world, config=_wheelbase_config(cfg, 4.5))
-    assert_never_wrong(drive, ev, det)
-
-
-@pytest.mark.xfail(strict=True, reason="vbi_ros/detector/core.py Detector.__init__ ignores the reference's "
-                   "meta['vehicle'] (the VehicleParams of the recording vehicle): a reference of a vehicle "
-                   "with 40 % heavier axles is accepted silently")
 def test_reference_for_another_vehicle_is_refused(world):
     drive, refs, cfg = world
     other = VehicleParams(axle_mass_front_kg=1540.0, axle_mass_rear_kg=1540.0)
-    with pytest.raises((UserError, ValueError)) as exc:
+    with pytest.raises(UserError) as exc:
         Detector(refs, dataclasses.replace(cfg, vehicle=other, vehicle_id="bus-2"))
-    assert "vehicle" in str(exc.value)
+    assert "vehicle" in str(exc.value) and "axle_mass_front_kg" in str(exc.value)

@@ -81,8 +81,9 @@ class Equaliser:
 
 
 def _tri(k: int) -> np.ndarray:
+    """Hat of half-width k samples, unit sum (a coefficient is the gain of its knot)."""
     j = np.arange(-k + 1, k)
-    return 1.0 - np.abs(j) / float(k)
+    return (1.0 - np.abs(j) / float(k)) / float(k)
 
 
 def _shift(a: np.ndarray, s: int) -> np.ndarray:

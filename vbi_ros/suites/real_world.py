@@ -114,7 +114,11 @@ def surveyed_ends_odom(drive: Drive) -> dict[str, tuple[float, float]]:
 
 def build_references(drive: Drive, config: DetectorConfig,
                      vehicle: VehicleParams | None = None) -> list[ReferenceSignature]:
-    """Surveyed references of every bridge of a reference pass (the detector engineer's helpers)."""
+    """Surveyed references of every bridge of a reference pass (the detector engineer's helpers).
+
+    ``vehicle``: the parameters recorded in the reference's metadata (default the detector's
+    ``config.vehicle``, i.e. what the operator believes the vehicle is, which is what a reference
+    built on the vehicle records; the detector refuses a reference of another vehicle)."""
     gp = gridded_batches(drive_batches(drive), config, where="reference pass")
     meta = {"fs_hz": float(drive.fs_hz), "wheelbase_m": float(drive.wheelbase_m),
             "vehicle": dataclasses.asdict(vehicle or config.vehicle), "source_bag": "simulated"}
@@ -435,7 +439,7 @@ def run_case(scenario: SuiteScenario | str, seed: int) -> CaseResult:
     refs: list[ReferenceSignature] = []
     for rd in (case.reference if isinstance(case.reference, list) else [case.reference]):
         rs = scenario_from_dict(rd)
-        refs += build_references(simulate(rs), cfg, rs.vehicle)
+        refs += build_references(simulate(rs), cfg)
     ts = scenario_from_dict(case.test)
     drive = simulate(ts)
     log = logging.getLogger(f"vbi_ros.suite.{sc.name}.{seed}")
