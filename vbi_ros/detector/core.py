@@ -491,17 +491,19 @@ class Detector:
         c = self.config
         step = win.step_m
         pre = win.slice_m(win.x0_m, pred - c.search_m - 2.0)
-        if len(pre) < 1000:
-            return win, float("nan"), 1.0
-        resid, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, step)
-        self.last_wheelbase_residual_m = resid
-        if not (c.correct_wheelbase_lag and math.isfinite(resid) and peak >= 0.8 and abs(resid) >= step / 2):
+        resid, peak = float("nan"), 0.0
+        if len(pre) >= 1000:
+            resid, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, step)
+            self.last_wheelbase_residual_m = resid
+        clear = c.correct_wheelbase_lag and math.isfinite(resid) and peak >= 0.8
+        if not c.correct_wheelbase_lag:
             return win, resid, 1.0
-        x = win.x_m
-        win = DistanceWindow(win.x0_m, step, win.front_mps2, np.interp(x - resid, x, win.rear_mps2),
-                             win.speed_mps, win.stamp_ns)
-        self.counts["wheelbase_lag_corrected"] += 1
-        e_live = -resid / c.wheelbase_m
+        if clear and abs(resid) >= step / 2:
+            x = win.x_m
+            win = DistanceWindow(win.x0_m, step, win.front_mps2, np.interp(x - resid, x, win.rear_mps2),
+                                 win.speed_mps, win.stamp_ns)
+            self.counts["wheelbase_lag_corrected"] += 1
+        e_live = -resid / c.wheelbase_m if clear else 0.0
         e_ref = ref.meta.get("odometer_scale_error_est", 0.0)
         e_ref = float(e_ref) if isinstance(e_ref, (int, float)) and math.isfinite(e_ref) else 0.0
         return win, resid, (1.0 + e_live) / (1.0 + e_ref)

@@ -193,8 +193,8 @@ def make_reference(grid: DistanceWindow, gps_odom_m, gps_lat, gps_lon, *, bridge
     pre = grid.slice_m(entry_m - search_m - context_m - 100.0, entry_m - 2.0)
     scale_est = None
     if len(pre) >= 1000:
-        r, _ = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, grid.step_m)
-        if np.isfinite(r):
+        r, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, grid.step_m)
+        if np.isfinite(r) and peak >= 0.8:
             scale_est = float(-r / wheelbase)
     on = (w.x_m >= entry_m) & (w.x_m <= exit_m)
     speed = float(np.mean(w.speed_mps[on]))
