@@ -44,9 +44,10 @@ def run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="vbi-ros fleet: %(name)s: %(message)s")
+    import distributed  # noqa: F401 - its import configures its loggers; quieten them after
+    logging.getLogger("distributed").setLevel(logging.INFO if args.verbose else logging.ERROR)
     if not args.verbose:  # rejected passes are counted in the per-bag diagnostics instead
         logging.getLogger("vbi_ros.detector").setLevel(logging.ERROR)
-        logging.getLogger("distributed").setLevel(logging.ERROR)
     detector: dict = {}
     if args.detector_config:
         import yaml

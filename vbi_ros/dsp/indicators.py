@@ -44,7 +44,8 @@ class IndicatorConfig:
     so the peak is the bridge's own (excess) content. ``first_peak_rel``: the *first* bridge
     frequency is the lowest local maximum of the band spectrum reaching this fraction of the
     band's largest (a stronger higher mode, e.g. mode 2 at 4 f_1 excited by a rough road, does
-    not hide mode 1); 1.0 = plain argmax.
+    not hide mode 1) and the largest within one main-lobe width (1/duration for one pass,
+    ``combined_lobe_hz`` for the fleet average), so a side lobe is not taken; 1.0 = argmax.
     """
 
     f_min_hz: float = 1.0
@@ -61,6 +62,7 @@ class IndicatorConfig:
     min_duration_s: float = 0.5
     min_valid_fraction: float = 0.9
     first_peak_rel: float = 0.3
+    combined_lobe_hz: float = 0.25
     include_spectrum: bool = True
     spectrum_digits: int = 4
 
@@ -106,12 +108,13 @@ def _band_mask(f_hz: np.ndarray, config: IndicatorConfig) -> np.ndarray:
 
 
 def refine_peak(f_hz: np.ndarray, power: np.ndarray, mask: np.ndarray | None = None,
-                first_rel: float = 1.0) -> tuple[float, int]:
+                first_rel: float = 1.0, lobe_hz: float = 0.0) -> tuple[float, int]:
     """Frequency of the peak of ``power`` (within ``mask``), refined by a parabola through the
     log-power at the peak bin and its neighbours (exact for a Gaussian lobe). Returns (f, index).
 
     With ``first_rel < 1`` the peak is the lowest-frequency local maximum whose power is at
-    least ``first_rel`` times the largest in the mask (the first mode, not the strongest)."""
+    least ``first_rel`` times the largest in the mask (the first mode, not the strongest) and
+    the largest within +-``lobe_hz`` (a side lobe of a stronger peak does not count)."""
     p = np.asarray(power, dtype=float)
     candidates = np.flatnonzero(mask) if mask is not None else np.arange(len(p))
     if len(candidates) == 0 or not np.any(p[candidates] > 0):
@@ -128,6 +131,10 @@ def refine_peak(f_hz: np.ndarray, power: np.ndarray, mask: np.ndarray | None = N
         edge[1:] |= inside[1:] & ~inside[:-1]
         edge[:-1] |= inside[:-1] & ~inside[1:]
         local &= ~edge
+        w = int(round(lobe_hz / (f_hz[1] - f_hz[0]))) if lobe_hz > 0 and len(f_hz) > 1 else 0
+        if w > 0:
+            from scipy.ndimage import maximum_filter1d
+            local &= p >= maximum_filter1d(np.where(inside, p, 0.0), 2 * w + 1, mode="constant")
         if np.any(local):
             k = int(np.flatnonzero(local)[0])
     if 0 < k < len(p) - 1 and p[k - 1] > 0 and p[k + 1] > 0:
@@ -229,7 +236,7 @@ def bridge_indicators(window: DistanceWindow, entry_m: float, exit_m: float,
             energy = np.maximum(raw_energy - p_off * duration, 0.0)
     band = energy[mask]
     band_energy = float(2.0 * band.sum() * df)  # one-sided: both signs of f
-    f_peak, k = refine_peak(f, energy, mask, config.first_peak_rel)
+    f_peak, k = refine_peak(f, energy, mask, config.first_peak_rel, lobe_hz=1.0 / duration)
     out = dict(base)
     out.update({
         "raw_band_energy": raw_band_energy,
@@ -339,6 +346,6 @@ def combine_spectra(indicators: Iterable[Mapping], config: IndicatorConfig = Ind
     if n == 0 or total_w <= 0:
         return CombinedSpectrum(ok=False, reason="no pass with a spectrum")
     dens = acc / total_w
-    f_peak, _ = refine_peak(grid, dens, _band_mask(grid, config), config.first_peak_rel)
+    f_peak, _ = refine_peak(grid, dens, _band_mask(grid, config), config.first_peak_rel, lobe_hz=config.combined_lobe_hz)
     return CombinedSpectrum(ok=bool(np.isfinite(f_peak)), frequency_hz=f_peak, n_passes=n,
                             f_hz=grid, density=dens)

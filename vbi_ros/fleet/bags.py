@@ -47,6 +47,30 @@ def _bag_from_path(p: Path) -> BagRef | None:
     return None
 
 
+def _walk(top: Path) -> list[BagRef]:
+    """Bags below ``top`` (following symbolic links, each real directory once)."""
+    out: list[BagRef] = []
+    seen: set[str] = set()
+    for dirpath, dirnames, filenames in os.walk(top, followlinks=True):
+        real = os.path.realpath(dirpath)
+        if real in seen:
+            dirnames[:] = []
+            continue
+        seen.add(real)
+        dirnames.sort()
+        d = Path(dirpath)
+        if "metadata.yaml" in filenames:
+            b = _bag_from_path(d)
+            if b is not None:
+                out.append(b)
+                dirnames[:] = []  # a bag directory holds no further bags
+                continue
+        for name in sorted(filenames):
+            if name.endswith(".mcap"):
+                out.append(BagRef(str(d / name), (str(d / name),), Path(name).stem))
+    return out
+
+
 def discover_bags(patterns: list[str]) -> list[BagRef]:
     """Expand ``BAG_DIR_OR_GLOB...`` into bags, sorted by path, duplicates removed.
 
@@ -65,16 +89,9 @@ def discover_bags(patterns: list[str]) -> list[BagRef]:
                 hits += 1
                 continue
             if p.is_dir():
-                for meta in sorted(p.rglob("metadata.yaml")):
-                    b = _bag_from_path(meta.parent)
-                    if b is not None:
-                        found.setdefault(os.path.abspath(b.path), b)
-                        hits += 1
-                for mc in sorted(p.rglob("*.mcap")):
-                    if not (mc.parent / "metadata.yaml").is_file():
-                        b = _bag_from_path(mc)
-                        found.setdefault(os.path.abspath(b.path), b)
-                        hits += 1
+                for b in _walk(p):
+                    found.setdefault(os.path.abspath(b.path), b)
+                    hits += 1
         if hits == 0:
             raise UserError(f"no bag (rosbag2 directory or .mcap) found at {pattern!r}")
     return [found[k] for k in sorted(found)]
@@ -148,7 +165,7 @@ def vehicle_id_for(bag: BagRef, mode: str) -> str | None:
     the rosbag2 metadata, else ``vehicle_id`` in the vbi_ros custom data's ``metadata`` (bags
     written by ``vbi-ros simulate``/``record``); None when absent (the caller decides)."""
     if mode == "dirname":
-        return Path(bag.path).resolve().parent.name or None
+        return Path(os.path.abspath(bag.path)).parent.name or None  # as named, symlinks kept
     if mode == "metadata":
         custom = _custom_data(bag)
         vid = custom.get("vehicle_id")
