@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -26,7 +26,7 @@ class TopicTrack:
     topic: str                      # bag name, e.g. "/vehicle/front_axle/imu"
     type_name: str
     stamp_ns: np.ndarray            # int64, original header stamps
-    payloads: list[bytes]
+    payloads: "Sequence[bytes]"     # list, or a lazy encoder (sim_node.source.LazyRows)
 
 
 @dataclass

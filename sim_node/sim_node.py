@@ -41,7 +41,11 @@ from vbi_ros.ros.topics import CLOCK_TOPIC, TRUTH, by_bag_name, msg_class  # noq
 from .playlist import Playlist, restamp  # noqa: E402
 from .source import Overrides, load_source  # noqa: E402
 
-_DEPTHS = {"imu": qos.IMU_DEPTH, "odom": qos.ODOM_DEPTH, "truth": qos.ODOM_DEPTH, "gps": qos.GPS_DEPTH}
+# Publisher (writer) history: deeper than the subscribers' queues, so that a catch-up burst after the
+# process was starved of CPU never overwrites samples the middleware has not sent yet.
+_DEPTHS = {"imu": 5 * qos.IMU_DEPTH, "odom": 5 * qos.ODOM_DEPTH, "truth": 5 * qos.ODOM_DEPTH,
+           "gps": 5 * qos.GPS_DEPTH}
+MAX_BURST = 300   # messages published back to back before yielding to the middleware threads
 
 
 @dataclass
@@ -101,6 +105,8 @@ class SimNode(Node):
                                                                 "subscribers before playing", P.PARAMETER_INTEGER))
         self.declare_parameter("wait_timeout_s", 20.0, _desc("give up waiting for subscribers after, s",
                                                              P.PARAMETER_DOUBLE))
+        self.declare_parameter("settle_s", 1.0, _desc("after the subscribers appear, wait this long for all "
+                                                      "their endpoints to match, s", P.PARAMETER_DOUBLE))
         self.declare_parameter("linger_s", 0.5, _desc("stay alive after the last message, s", P.PARAMETER_DOUBLE))
         self.declare_parameter("stats_file", "", _desc("write playback statistics (JSON) here at exit",
                                                        P.PARAMETER_STRING))
@@ -130,6 +136,7 @@ class SimNode(Node):
         self.wait_for_subscribers = int(g("wait_for_subscribers"))
         self.wait_timeout_s = float(g("wait_timeout_s"))
         self.linger_s = float(g("linger_s"))
+        self.settle_s = float(g("settle_s"))
 
         self._pubs = []
         for track in playlist.tracks:
@@ -160,7 +167,7 @@ class SimNode(Node):
         deadline = time.monotonic() + self.wait_timeout_s
         while rclpy.ok() and time.monotonic() < deadline:
             if self._front.get_subscription_count() >= self.wait_for_subscribers:
-                time.sleep(0.3)  # let the remaining endpoints of the subscriber(s) match too
+                time.sleep(self.settle_s)  # let the remaining endpoints of the subscriber(s) match too
                 return True
             time.sleep(0.05)
         self.get_logger().warn(f"only {self._front.get_subscription_count()} subscriber(s) after "
@@ -202,7 +209,7 @@ class SimNode(Node):
             t = now()
             if rate > 0:
                 due_rel_ns = int((t - wall0) * rate * 1e9)
-                stop = int(np.searchsorted(rel_ns, due_rel_ns, side="right"))
+                stop = min(int(np.searchsorted(rel_ns, due_rel_ns, side="right")), i + MAX_BURST)
                 if stop <= i:
                     next_wall = wall0 + rel_ns[i] / 1e9 / rate
                     time.sleep(min(max(next_wall - t, 0.0), self.batch_period_s))
@@ -216,8 +223,11 @@ class SimNode(Node):
             if rate > 0:
                 due = wall0 + rel_ns[i:stop] / 1e9 / rate
                 self.delays.add(now() - due)
+            behind = rate > 0 and stop < n and rel_ns[stop] <= due_rel_ns
             i = stop
-            if rate > 0 and i < n:
+            if behind:
+                time.sleep(0.0005)     # catching up: yield briefly, then the next burst
+            elif rate > 0 and i < n:
                 time.sleep(self.batch_period_s)
 
     def _publish_range(self, start: int, stop: int, t0_ns: int) -> None:

@@ -56,15 +56,36 @@ def simulate_drive(scenario_path: str | Path, overrides: Overrides):
     return simulate(load_scenario(scenario_path, overrides=overrides.nested()))
 
 
+class LazyRows:
+    """Serialized messages of one topic, encoded chunk by chunk on demand (sequential playback)."""
+
+    def __init__(self, rows, n: int, chunk: int = 4096) -> None:
+        self._rows, self._n, self._chunk = rows, int(n), int(chunk)
+        self._k0, self._cache = -1, None
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, i: int) -> bytes:
+        k0 = (int(i) // self._chunk) * self._chunk
+        if k0 != self._k0:
+            self._cache = np.ascontiguousarray(self._rows(k0, min(k0 + self._chunk, self._n)))
+            self._k0 = k0
+        return self._cache[int(i) - k0].tobytes()
+
+
 def playlist_from_drive(drive) -> Playlist:
     """Serialize a ``Drive`` with the bag writer's numpy CDR encoder (no bag file needed)."""
     from vbi_ros.bag.writer import CONTRACT_TOPICS, encode_drive
 
     tracks = []
     for topic, (stamps, rows) in encode_drive(drive).items():
-        rows = np.ascontiguousarray(rows)
-        tracks.append(TopicTrack(topic, CONTRACT_TOPICS[topic], np.asarray(stamps, np.int64),
-                                 [r.tobytes() for r in rows]))
+        stamps = np.asarray(stamps, np.int64)
+        if callable(rows):          # lazy encoder rows(i0, i1) -> uint8[n, size]
+            payloads = LazyRows(rows, stamps.size)
+        else:
+            payloads = [r.tobytes() for r in np.ascontiguousarray(rows)]
+        tracks.append(TopicTrack(topic, CONTRACT_TOPICS[topic], stamps, payloads))
     return merge_tracks(tracks)
 
 

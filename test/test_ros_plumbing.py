@@ -80,6 +80,7 @@ def test_every_sample_arrives_exactly(ros_session, namespace, remap):
     cli = ["--ros-args", "-r", "gps/fix:=gnss/fix"] if remap else None
     node = ros_session.add(DetectorNode(detector_factory=lambda: fake, context=ros_session.context,
                                         namespace=namespace, cli_args=cli))
+    node.start_worker()
     diags = []
     probe = ros_session.add(__import__("rclpy").create_node("probe", context=ros_session.context))
     probe.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)

@@ -19,6 +19,7 @@ import dataclasses
 import json
 import math
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -89,6 +90,9 @@ class DetectorNode(Node):
         self.declare_parameter("events_depth", qos.EVENTS_DEPTH, _desc("bridge_events history kept for "
                                                                       "late subscribers", P.PARAMETER_INTEGER))
         self.declare_parameter("process_period_s", 0.02, _desc("decode + detect period, s", P.PARAMETER_DOUBLE))
+        self.declare_parameter("max_pending_messages", 200_000, _desc("messages waiting for the worker per "
+                                                                      "topic before new ones are dropped (counted)",
+                                                                      P.PARAMETER_INTEGER))
         self.declare_parameter("diagnostics_period_s", 1.0, _desc("/diagnostics period, s", P.PARAMETER_DOUBLE))
         self.declare_parameter("flush_after_silence_s", 2.0, _desc("no input for this long = end of the drive: "
                                                                    "flush the core (0 = never), s",
@@ -137,8 +141,12 @@ class DetectorNode(Node):
         self.latencies_s: list[float] = []
         self._diag_period = float(g("diagnostics_period_s"))
         self._diag_t = time.monotonic()
-        self.create_timer(float(g("process_period_s")), self.process)
-        self.create_timer(self._diag_period, self.publish_diagnostics)
+        self._process_period = float(g("process_period_s"))
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._worker: threading.Thread | None = None
+        self.overflow_dropped = 0
+        self._max_pending = int(g("max_pending_messages"))
         self.get_logger().info(f"listening on {', '.join(s.topic_name for s in self._subs.values())}; "
                                f"events on {self.events_pub.topic_name}")
 
@@ -172,10 +180,7 @@ class DetectorNode(Node):
 
     def _make_callback(self, name: str):
         def callback(raw: bytes) -> None:
-            if self._first_arrival is None:
-                self._first_arrival = time.monotonic()
-            pending = self._pending[name]
-            pending.append(raw)
+            got_all = [raw]
             sub = self._subs[name]
             take = sub.handle.take_message
             with sub.handle:
@@ -183,13 +188,55 @@ class DetectorNode(Node):
                     got = take(sub.msg_type, True)
                     if got is None:
                         break
-                    pending.append(got[0])
+                    got_all.append(got[0])
+            with self._lock:
+                if self._first_arrival is None:
+                    self._first_arrival = time.monotonic()
+                pending = self._pending[name]
+                if len(pending) + len(got_all) > self._max_pending:
+                    self.overflow_dropped += len(got_all)
+                    return
+                pending.extend(got_all)
         return callback
+
+    # -- worker thread --------------------------------------------------------------------------
+    def start_worker(self) -> None:
+        """Decode/detect/publish in a thread of its own, so the executor only drains DDS queues
+        and a slow alignment never leaves samples waiting in the (bounded) reader history."""
+        self._stop.clear()
+        self._worker = threading.Thread(target=self._work, name="detector-worker", daemon=True)
+        self._worker.start()
+
+    def destroy_node(self) -> None:
+        self.stop_worker()
+        super().destroy_node()
+
+    def stop_worker(self) -> None:
+        self._stop.set()
+        if self._worker is not None:
+            self._worker.join(timeout=10.0)
+            self._worker = None
+
+    def _work(self) -> None:
+        next_diag = time.monotonic() + self._diag_period
+        while not self._stop.wait(self._process_period):
+            try:
+                self.process()
+                if time.monotonic() >= next_diag:
+                    next_diag += self._diag_period
+                    self.publish_diagnostics()
+            except Exception as exc:  # a bug in a pass must not kill the node: log, drop, go on
+                import traceback
+                self.get_logger().error(f"processing failed ({type(exc).__name__}: {exc}); dropping the pass\n"
+                                        + traceback.format_exc())
+                self._drop_pass(f"processing error {type(exc).__name__}")
 
     # -- processing -------------------------------------------------------------------------------
     def process(self) -> None:
         """Decode what arrived, check for breaks, feed the core, publish its events."""
-        if not any(self._pending.values()):
+        with self._lock:
+            idle = not any(self._pending.values())
+        if idle:
             if (self._fed_since_flush and self.flush_after_silence_s > 0
                     and time.monotonic() - self._last_input_mono > self.flush_after_silence_s):
                 self._fed_since_flush = False
@@ -201,11 +248,14 @@ class DetectorNode(Node):
             return
         self._last_input_mono = time.monotonic()
         self._fed_since_flush = True
-        arrival = self._first_arrival
-        self._first_arrival = None
+        with self._lock:
+            arrival = self._first_arrival
+            self._first_arrival = None
+            taken = {name: self._pending[name] for name in _STREAMS}
+            self._pending = {name: [] for name in _STREAMS}
         batches = {}
         for name in _STREAMS:
-            raw, self._pending[name] = self._pending[name], []
+            raw = taken[name]
             # the callbacks hold the old list object: rebind them to the new one
             batches[name] = decode_batch(_STREAMS[name].kind, raw) if raw else None
         # breaks: the earliest of any stream decides; every stream restarts clean
@@ -281,7 +331,7 @@ class DetectorNode(Node):
                 out[f"{name}.{k}"] = v
         out.update({"references_loaded": self.references_loaded, "events_published": self.events_published,
                     "passes_dropped": self.passes_dropped, "last_break_reason": self.last_break_reason,
-                    "decode_rejected": self.decode_rejected, "last_score": self.last_score,
+                    "decode_rejected": self.decode_rejected, "overflow_dropped": self.overflow_dropped, "last_score": self.last_score,
                     "last_event_latency_s": self.last_latency_s,
                     "last_event_stamp_latency_s": self.last_stamp_latency_s})
         try:
@@ -379,8 +429,10 @@ def main(args: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spinner = spin_in_thread(executor)
+        node.start_worker()
         while not stop.is_set() and rclpy.ok() and spinner.is_alive():
             stop.wait(0.2)
+        node.stop_worker()
         if stop.is_set() and rclpy.ok():
             executor.shutdown(timeout_sec=2.0)   # the spin thread returns; nothing runs concurrently now
             spinner.join(timeout=2.0)

@@ -91,6 +91,7 @@ def isolated_env(domain_id: int, base: dict[str, str] | None = None) -> dict[str
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"   # node logs reach their file as they happen
     return env
 
 

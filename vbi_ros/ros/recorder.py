@@ -7,6 +7,7 @@ like a simulated drive.
 """
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 from rclpy.node import Node
@@ -17,7 +18,9 @@ from vbi_ros.ros import qos
 from vbi_ros.ros.topics import ALL_TOPICS, by_bag_name, msg_class
 from sim_node.playlist import header_stamp_ns
 
-_DEPTHS = {"imu": qos.IMU_DEPTH, "odom": qos.ODOM_DEPTH, "truth": qos.ODOM_DEPTH, "gps": qos.GPS_DEPTH}
+# a recorder has no latency budget: deep queues (5 s at 1 kHz) ride out a starved moment
+_DEPTHS = {"imu": 5 * qos.IMU_DEPTH, "odom": 5 * qos.ODOM_DEPTH, "truth": 5 * qos.ODOM_DEPTH,
+           "gps": 5 * qos.GPS_DEPTH}
 
 
 def default_topics() -> list[str]:
@@ -44,6 +47,12 @@ class Recorder(Node):
             raise BagError(f"compression must be 'zstd' or 'none', got {compression!r}")
         self._writer.open()
         self._closed = False
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stopping = threading.Event()
+        self._pending: list = []
+        self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
+        self._thread.start()
         store = get_typestore()
         self.counts: dict[str, int] = {}
         self._subs = []
@@ -63,25 +72,44 @@ class Recorder(Node):
             self._subs.append(sub)
 
     def _make_callback(self, holder: list, conn, topic: str):
-        write = self._writer.write
-
         def callback(raw: bytes) -> None:
-            if self._closed:
-                return
+            got_all = [raw]
             sub = holder[0]
-            n = 0
-            msg = raw
             with sub.handle:
-                while msg is not None:
-                    write(conn, header_stamp_ns(msg), msg)
-                    n += 1
+                while True:
                     got = sub.handle.take_message(sub.msg_type, True)
-                    msg = got[0] if got is not None else None
-            self.counts[topic] += n
+                    if got is None:
+                        break
+                    got_all.append(got[0])
+            with self._lock:
+                self._pending.append((conn, topic, got_all))
+            self._wake.set()
         return callback
 
+    def _write_loop(self) -> None:
+        """Writer thread: the executor only drains the DDS queues, the (slower) bag writing happens
+        here, so a busy moment never leaves samples to overflow the bounded reader history."""
+        while True:
+            self._wake.wait(0.05)
+            self._wake.clear()
+            with self._lock:
+                batch, self._pending = self._pending, []
+            for conn, topic, msgs in batch:
+                write = self._writer.write
+                for msg in msgs:
+                    write(conn, header_stamp_ns(msg), msg)
+                self.counts[topic] += len(msgs)
+            if self._stopping.is_set():
+                with self._lock:
+                    if not self._pending:
+                        return
+
     def close(self) -> dict[str, int]:
+        """Write what is still pending and close the bag (idempotent)."""
         if not self._closed:
             self._closed = True
+            self._stopping.set()
+            self._wake.set()
+            self._thread.join()
             self._writer.close()
         return dict(self.counts)

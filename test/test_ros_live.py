@@ -1,0 +1,178 @@
+"""The live system over real DDS, each test on its own ROS_DOMAIN_ID: sim_node and detector_node as
+processes, the real detection core, a simulated one-bridge drive on an
+ISO class A road.
+
+* live events == ``detect_bag`` on the bag recorded from the same live run (same bridges and ends,
+  stamps within one sample) and both near the simulation's truth; SIGINT ends the node with 0;
+* the detector survives sim_node being killed (SIGKILL) mid-bridge and restarted: the broken pass
+  is dropped with a logged reason, the next pass gives its entry and exit.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ros_helpers import ros_session, wait_until  # noqa: F401
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+REF_YAML = """
+name: live-ref
+seed: 2
+start_m: -80.0
+end_m: 110.0
+bridges: [{bridge_id: T1, span_m: 30.0, start_chainage_m: 0.0}]
+road: {type: iso, class: A, seed: 3}
+speed: 10.0
+sensors: {imu: {noise_pct: null, sigma_mps2: 0.01}}
+"""
+DRIVE_YAML = """
+name: live-drive
+seed: 9
+start_m: -50.0
+end_m: 90.0
+bridges: [{bridge_id: T1, span_m: 30.0, start_chainage_m: 0.0}]
+road: {type: iso, class: A, seed: 3}
+speed: 14.0
+sensors: {imu: {noise_pct: null, sigma_mps2: 0.01}, gps: {offset_m: 6.0}}
+"""
+SAMPLE_NS = 1_000_000   # one IMU sample at 1 kHz
+
+
+@pytest.fixture(scope="module")
+def drive_files(tmp_path_factory):
+    pytest.importorskip("vbi_ros.detector.core")
+    from vbi_ros.ros.sample import make_references
+    d = tmp_path_factory.mktemp("live")
+    (d / "ref.yaml").write_text(REF_YAML)
+    (d / "drive.yaml").write_text(DRIVE_YAML)
+    make_references(d / "refs", d / "ref.yaml")
+    return d
+
+
+class EventSink:
+    def __init__(self, session, namespace=""):
+        from nav_msgs.msg import Odometry
+        from std_msgs.msg import String
+
+        from vbi_ros.ros import qos
+        from vbi_ros.ros.msg_codec import decode_batch
+        import rclpy
+        self.events, self.truth_t, self.truth_x = [], [], []
+        node = session.add(rclpy.create_node("sink", namespace=namespace, context=session.context))
+        node.create_subscription(String, "bridge_events", lambda m: self.events.append(json.loads(m.data)),
+                                 qos.events_qos())
+
+        def on_truth(raw):
+            dec = decode_batch("truth", [raw])
+            self.truth_t.append(int(dec.stamp_ns[0]))
+            self.truth_x.append(float(dec.values["distance_m"][0]))
+        node.create_subscription(Odometry, "ground_truth/odom", on_truth, qos.sensor_qos(200), raw=True)
+
+    def chainage(self):
+        return self.truth_x[-1] if self.truth_x else -1e9
+
+
+def _detector(session, refs: Path, log: Path, flush_after_silence_s: float = 1.0):
+    from vbi_ros.ros import procs
+    cmd = procs.node_command("detector_node", params={"references": [str(refs)],
+                                                      "flush_after_silence_s": flush_after_silence_s})
+    return procs.start(cmd, session.env, log)
+
+
+def _sim(session, scenario: Path, log: Path, subscribers: int, **params):
+    from vbi_ros.ros import procs
+    p = {"scenario": str(scenario), "mode": "fast", "rate": 3.0, "wait_for_subscribers": subscribers}
+    p.update(params)
+    return procs.start(procs.node_command("sim_node", params=p), session.env, log)
+
+
+def _truth_error(drive, ev):
+    x = np.interp((ev["stamp_ns"] - drive.t0_ns) / 1e9, drive.truth.t_s, drive.truth.chainage_m)
+    return x - (0.0 if ev["event"] == "entry" else 30.0)
+
+
+def test_live_events_equal_detect_on_recorded_bag(ros_session, drive_files, tmp_path):
+    from vbi_ros.detector.offline import detect_bag
+    from vbi_ros.detector.reference import load_library
+    from vbi_ros.ros import procs
+    from vbi_ros.scenario import load_scenario
+    from vbi_ros.simulate import simulate
+
+    sink = EventSink(ros_session)
+    ros_session.spin()
+    det = _detector(ros_session, drive_files / "refs", tmp_path / "det.log")
+    # `vbi-ros record` in its own process, like a user would run it next to the live graph
+    rec = procs.start([sys.executable, "-m", "vbi_ros.cli", "record", "-o", str(tmp_path / "recorded"),
+                       "--idle-stop", "1.5", "--quiet"], ros_session.env, tmp_path / "rec.log")
+    time.sleep(2.0)   # let both finish starting up: on one shared core their start-up starves the others
+    try:
+        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim.log", subscribers=2)
+        assert sim.wait(timeout=60) == 0, (tmp_path / "sim.log").read_text()[-2000:]
+        assert rec.wait(timeout=20) == 0, (tmp_path / "rec.log").read_text()[-2000:]
+        assert wait_until(lambda: len(sink.events) >= 2, 8.0), (tmp_path / "det.log").read_text()[-3000:]
+    finally:
+        rc = procs.stop(det)
+        procs.stop(rec)
+    assert rc == 0, "detector_node did not exit 0 on SIGINT"
+    from vbi_ros.bag.reader import bag_info
+    counts = {t: info.count for t, info in bag_info(tmp_path / "recorded").topics.items()}
+    assert counts["/vehicle/front_axle/imu"] == counts["/vehicle/rear_axle/imu"] > 0
+    offline = [json.loads(e.to_json()) for e in detect_bag(tmp_path / "recorded", load_library([drive_files / "refs"]))]
+    live = sink.events
+    assert [(e["bridge_id"], e["event"]) for e in live] == [(e["bridge_id"], e["event"]) for e in offline] \
+        == [("T1", "entry"), ("T1", "exit")]
+    for a, b in zip(live, offline):
+        assert abs(a["stamp_ns"] - b["stamp_ns"]) <= SAMPLE_NS, (a, b)
+        assert abs(a["odom_m"] - b["odom_m"]) < 0.02
+    drive = simulate(load_scenario(drive_files / "drive.yaml"))
+    n_imu = drive.imu.t_s.size
+    assert counts["/vehicle/front_axle/imu"] == n_imu, "the recorder lost samples: the comparison would be moot"
+    for ev in live:
+        assert abs(_truth_error(drive, ev)) < 0.3, ev
+
+
+def test_detector_survives_sim_node_kill_and_restart_mid_bridge(ros_session, drive_files, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
+
+    from vbi_ros.ros import procs
+    from vbi_ros.scenario import load_scenario
+    from vbi_ros.simulate import simulate
+
+    sink = EventSink(ros_session)
+    diags = []
+    probe = ros_session.add(rclpy.create_node("diag_probe", context=ros_session.context))
+    probe.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    ros_session.spin()
+    det_log = tmp_path / "det.log"
+    # a long silence would end the pass as "end of drive" (flush); here the restart must be caught
+    # by the stamps jumping back (fast mode replays the same stamps)
+    det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=30.0)
+    try:
+        first = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.5)
+        assert wait_until(lambda: sink.chainage() >= 15.0, 40.0), "first pass never reached mid-bridge"
+        first.send_signal(signal.SIGKILL)
+        first.wait(timeout=5)
+        second = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim2.log", subscribers=1, rate=3.0)
+        assert second.wait(timeout=60) == 0
+        assert wait_until(lambda: len(sink.events) >= 2, 15.0), det_log.read_text()[-3000:]
+        time.sleep(1.2)
+        dropped = [s for d in diags for s in d.status for kv in s.values
+                   if kv.key == "passes_dropped" and int(kv.value) >= 1]
+    finally:
+        rc = procs.stop(det)
+    assert rc == 0
+    log = det_log.read_text()
+    assert "input break" in log and "jumped back" in log and "dropping the pass" in log, log[-3000:]
+    assert dropped, "diagnostics never reported the dropped pass"
+    assert [(e["bridge_id"], e["event"]) for e in sink.events] == [("T1", "entry"), ("T1", "exit")]
+    drive = simulate(load_scenario(drive_files / "drive.yaml"))
+    for ev in sink.events:
+        assert abs(_truth_error(drive, ev)) < 0.3, ev
