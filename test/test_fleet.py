@@ -89,6 +89,12 @@ def test_discovery_hash_and_vehicle_ids(tmp_path):
     assert bag.path == str(rb) and bag.trip == "run1"
     assert vehicle_id_for(bag, "metadata") == "bus-42"
     assert vehicle_id_for(bag, "dirname") == "dirs"
+    # fleet storage by links: bags found through symlinked directories, named as linked
+    (tmp_path / "links" / "bus-99").mkdir(parents=True)
+    os.symlink(rb, tmp_path / "links" / "bus-99" / "monday")
+    linked = discover_bags([str(tmp_path / "links")])
+    assert [b.trip for b in linked] == ["monday"] and vehicle_id_for(linked[0], "dirname") == "bus-99"
+    assert content_hash(linked[0]) == content_hash(bag)
 
 
 def test_fleet_run_outputs_failures_and_rerun(tmp_path):
