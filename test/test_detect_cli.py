@@ -41,14 +41,17 @@ def test_reference_build_and_info(smooth_ref, capsys):
     assert "P30" in capsys.readouterr().out
 
 
-def test_reference_build_estimated_ends_baseline(drives, tmp_path):
-    """Without surveyed ends: the estimate (paper's max/min rule as baseline) lands near them."""
+@pytest.mark.parametrize("name", ["smooth_ref_v10_X1", "roadA2D_ref_v10"])
+def test_reference_build_estimated_ends(drives, tmp_path, name):
+    """Without surveyed ends the signal gives them (align.estimate_ends, else the paper's max/min
+    rule, which is ~0.26 m late on the smooth drive): at least as good as that baseline."""
     out = tmp_path / "est.npz"
-    assert main(["reference", "build", str(drives / "smooth_ref_v10_X1"), "-o", str(out),
-                 "--bridge-id", "P30"]) == 0
+    assert main(["reference", "build", str(drives / name), "-o", str(out), "--bridge-id", "P30"]) == 0
     r = load_reference(out)
+    tr = json.loads((drives / f"{name}.truth.json").read_text())
     assert r.ends_source.startswith("estimated:")
-    assert abs(r.entry_m - 40.0) < 0.5 and abs(r.exit_m - 70.0) < 0.5
+    assert abs(r.entry_m - tr["entry_odom_m"]) < 0.3 and abs(r.exit_m - tr["exit_odom_m"]) < 0.3, \
+        (r.ends_source, r.entry_m, r.exit_m)
 
 
 def test_detect_writes_schema_json_lines(drives, smooth_ref, tmp_path):
