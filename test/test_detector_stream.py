@@ -545,3 +545,19 @@ def test_odometer_scale_error_is_estimated_from_the_wheelbase_lag(syn_ref):
     d0 = make_drive(speed_mps=12.0, seed=19, start_c=900.0)
     _, det0 = run(d0, [syn_ref])
     assert abs(det0.diagnostics()["odometer_scale_error_est"]) < 0.001
+
+
+def test_road_crossing_under_the_bridge_gives_no_event(syn_ref):
+    """GPS track perpendicular to the bridge (a road passing under it): no pass is aligned."""
+    d = make_drive(speed_mps=12.0, seed=20, start_c=940.0, end_c=1100.0)
+    out = []
+    for b in d.batches:
+        if b.topic == TOPIC_GPS:
+            c = np.interp(b.stamp_ns, d.t_ns, d.chainage_m)
+            lat, lon = chainage_to_latlon(np.full(c.size, 1015.0), LAT0, LON0)   # mid-bridge ...
+            lat = lat + np.rad2deg((c - 1015.0) / 6378137.0)                     # ... heading north
+            b = _Batch(b.topic, b.kind, b.stamp_ns, {"latitude_deg": lat, "longitude_deg": lon})
+        out.append(b)
+    ev, det = run(_Holder(out), [syn_ref])
+    diag = det.diagnostics()
+    assert ev == [] and diag["passes_rejected"] == 1 and "does not follow" in diag["last_reason"]
