@@ -404,12 +404,12 @@ class Detector:
         odom = np.asarray(p.odom)
         if odom.size >= 3 and np.ptp(odom) > 10.0:
             slope = np.polyfit(odom, np.asarray(p.along), 1)[0]
+            if abs(slope) < 0.5:   # along-track barely advances with the odometer: another road
+                return self._reject(p, f"GPS track does not follow the bridge (along-track advances "
+                                       f"{slope:.2f} m per odometer metre)")
             if slope < 0:
                 return self._reject(p, "vehicle crosses the bridge in the opposite direction to the "
                                        "reference")
-            if slope < 0.5:   # along-track barely advances with the odometer: another road
-                return self._reject(p, f"GPS track does not follow the bridge (along-track advances "
-                                       f"{slope:.2f} m per odometer metre)")
         win = self._fill_or_trim_gaps(win, pred, ref.span_m)
         if isinstance(win, str):
             self.counts["passes_rejected_gap"] += 1
