@@ -61,8 +61,10 @@ class AlignParams:
     fp_min_peak: float = 0.5             # accepted fingerprint: normalised peak ...
     fp_min_clarity: float = 1.4          # ... and peak / best rival beyond 1.5 m
     fp_env_tol_m: float = 3.0            # ... and within this of the bridge-signal coarse shift
+    env_veto_peak: float = 0.7           # ... when that envelope correlation is at least this
     fp_edge_m: float = 8.0               # window edges down-weighted (deconvolution start-up)
     fp_span_margin_m: float = 3.0        # bridge span +- this masked out of the road fingerprint
+    fp_min_span_energy: float = 1.4      # fingerprint alone: du on the span / du on the road
     fp_min_road_rms_m: float = 5e-5      # road texture in the band needed (smooth road: ~0)
     tr_highpass_hz: float = 6.0          # du high-pass for the kink fit (suppresses the body band)
     tr_before_m: float = 1.5             # kink-fit interval beyond the search range, off-bridge side
@@ -77,7 +79,7 @@ class AlignParams:
     act_len_m: float = 4.0
     act_min_ratio: float = 1.5           # bridge side / road side
     tr_rival_m: float = 0.25             # a rival kink pair is one farther than this
-    tr_min_margin: float = 1.0           # (rival - best) joint residual, percent of the best      # residual rise 5 cm off the optimum
+    tr_min_margin: float = float("-inf")  # (rival - best) joint residual, % of best (off: not discriminating)      # residual rise 5 cm off the optimum
     tr_slope_ratio: tuple[float, float] = (0.2, 4.0)    # |c1 / c1_ref| admissible
     span_tol_m: float = 0.08             # |fitted span - reference span| (plus 0.3 % of span)
     fp_transient_tol_m: float = 0.3      # transient must agree with an accepted fingerprint
@@ -289,6 +291,20 @@ def _activity_ratio(sig: _Signals, end_m: float, side: str, p: AlignParams) -> f
     return rms(inner) / max(rms(outer), 1e-300)
 
 
+def span_energy_ratio(sig: _Signals, entry_m: float, exit_m: float, margin_m: float = 3.0,
+                      band_hz: tuple[float, float] = (6.0, 30.0)) -> float:
+    """RMS of du (zero-phase high-pass) on the span over that on the road around it: about 1
+    where no bridge is, well above 1 on a bridge (the road cancels in du, the bridge does not)."""
+    x = sig.x
+    on = (x > entry_m + 1.0) & (x < exit_m - 1.0)
+    off = ((x < entry_m - margin_m) | (x > exit_m + margin_m)) & (x > x[0] + 10.0) & (x < x[-1] - 10.0)
+    if np.count_nonzero(on) < 50 or np.count_nonzero(off) < 50:
+        return float("nan")
+    v = max(sig.speed_mps, 0.5)
+    d = bandpass(sig.du_env, sig.step_m, band_hz[0] / v, min(band_hz[1] / v, 0.4 / sig.step_m))
+    return float(np.sqrt(np.mean(d[on] ** 2) / max(np.mean(d[off] ** 2), 1e-300)))
+
+
 def _single_end(profs: dict, adm: dict, span: float, p: AlignParams, details: dict):
     """Best-resolved single kink; the other end from the reference span."""
     best = None
@@ -426,7 +442,7 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
     co = _coarse_envelope(test, ref, reference, prior, search, p)
     co_ok = bool(math.isfinite(co.shift_m) and co.peak >= p.env_min_peak)
     details.update(env_shift_m=co.shift_m, env_peak=co.peak, env_rival=co.rival, env_ok=co_ok)
-    if fp_ok and co_ok and abs(fp.shift_m - co.shift_m) > p.fp_env_tol_m:
+    if fp_ok and co.peak >= p.env_veto_peak and abs(fp.shift_m - co.shift_m) > p.fp_env_tol_m:
         fp_ok = False
         details["fp_ok"] = False
         details["fp_rejected"] = f"fingerprint shift {fp.shift_m:.2f} m disagrees with the bridge signal's {co.shift_m:.2f} m"
@@ -476,6 +492,12 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
         return _result(reference, shift, e, x, score, name, details)
     if fp_ok and method == "auto":
         details["transient_rejected"] = reason
+        ser = span_energy_ratio(test, reference.entry_m + fp.shift_m, reference.exit_m + fp.shift_m)
+        details["span_energy_ratio"] = ser
+        if not (ser >= p.fp_min_span_energy):
+            return Alignment(False, method="fingerprint", details=details,
+                             reason=f"road fingerprint matches but no bridge signal on the span "
+                                    f"(du energy ratio {ser:.2f} < {p.fp_min_span_energy}); transient: {reason}")
         return _result(reference, fp.shift_m, reference.entry_m + fp.shift_m,
                        reference.exit_m + fp.shift_m, _fp_score(fp, p), "fingerprint", details)
     return Alignment(False, method="transient", details=details,
@@ -537,3 +559,10 @@ def paper_xcorr_align(reference, window: DistanceWindow, config: AlignConfig = A
     denom = float(np.sqrt(np.sum(t * t) * np.sum(r * r))) or 1.0
     return Alignment(True, reference.entry_m + shift, reference.exit_m + shift, shift,
                      float(np.clip(cc[k] / denom, 0, 1)), "paper", "")
+
+
+def estimate_ends(window: DistanceWindow, config: AlignConfig = AlignConfig(), span_m: float | None = None):
+    """Bridge ends from one pass without a survey; see :func:`vbi_ros.dsp.ends.estimate_ends`."""
+    from vbi_ros.dsp.ends import estimate_ends as _estimate
+
+    return _estimate(window, config, span_m)
