@@ -40,7 +40,7 @@ def bridge_figures(b: dict) -> list[tuple[str, str]]:
     figs: list[tuple[str, str]] = []
     passes = sorted(b.get("passes", []), key=lambda p: p["stamp_ns"])
     if passes:
-        fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+        fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), gridspec_kw={"wspace": 0.45})
         have_truth = any(p.get("entry_truth_chainage_m") is not None for p in passes)
         panels = [("along_m", "from each pass's GPS (m)")]
         if have_truth:
@@ -67,7 +67,7 @@ def bridge_figures(b: dict) -> list[tuple[str, str]]:
     fpass = [(p["stamp_ns"], p["peak_frequency_hz"], p.get("band_energy")) for p in passes
              if p.get("peak_frequency_hz") is not None]
     if fpass:
-        fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(14, 3.6))
+        fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(14, 3.6), gridspec_kw={"wspace": 0.45})
         ax1.plot(_dates([t for t, _, _ in fpass]), [f for _, f, _ in fpass], "o", ms=4, label="per pass")
         bins = [x for x in ind.get("bins", []) if x.get("frequency_hz") is not None]
         if bins:
