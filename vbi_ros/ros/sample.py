@@ -52,23 +52,22 @@ def surveyed_ends_odom(drive) -> dict[str, tuple[float, float]]:
     return out
 
 
-def build_references(bag: Path, drive, out_dir: Path, config=None) -> list[Path]:
-    """References for every bridge of a reference-pass bag, ends surveyed from the drive's truth."""
-    from vbi_ros.detector.config import DetectorConfig
-    from vbi_ros.detector.offline import gridded_pass
-    from vbi_ros.detector.reference import make_reference, save_reference
+def build_references(bag: Path, drive, out_dir: Path) -> list[Path]:
+    """References for every bridge of a reference-pass bag, ends surveyed from the drive's truth.
 
-    config = config or DetectorConfig()
-    gp = gridded_pass(bag, config)
+    Exactly ``vbi-ros reference build BAG -o REF --bridge-id ID --entry-odom M --exit-odom M``.
+    """
+    from vbi_ros.cli import main as cli_main
+
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for bridge_id, (entry_m, exit_m) in surveyed_ends_odom(drive).items():
-        ref = make_reference(gp.grid, gp.gps_odom_m, gp.gps_lat, gp.gps_lon, bridge_id=bridge_id,
-                             entry_m=entry_m, exit_m=exit_m, ends_source="surveyed",
-                             search_m=config.search_m, context_m=config.context_m,
-                             meta={"fs_hz": gp.fs_hz, "wheelbase_m": config.wheelbase_m,
-                                   "source_bag": bag.name, "speed_mps": float(np.mean(drive.truth.speed_mps))})
-        paths.append(save_reference(ref, out_dir / f"{bridge_id}.npz"))
+        out = out_dir / f"{bridge_id}.npz"
+        rc = cli_main(["reference", "build", str(bag), "-o", str(out), "--bridge-id", bridge_id,
+                       "--entry-odom", repr(entry_m), "--exit-odom", repr(exit_m)])
+        if rc != 0:
+            raise UserError(f"building the reference of {bridge_id} from {bag} failed (exit {rc})")
+        paths.append(out)
     return paths
 
 
