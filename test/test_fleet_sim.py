@@ -100,3 +100,47 @@ def test_indicator_from_captured_window_matches_whole_pass(tmp_path):
                 assert ea["indicator"]["peak_frequency_hz"] == pytest.approx(eb["indicator"]["peak_frequency_hz"], abs=0.05)
                 assert ea["indicator"]["raw_band_energy"] == pytest.approx(eb["indicator"]["raw_band_energy"], rel=1e-6)
     assert found >= 2
+
+
+@pytest.mark.slow
+def test_killed_cli_run_then_rerun_equals_a_clean_run(tmp_path):
+    """`vbi-ros fleet` on real bags, SIGKILLed after a few bags, then rerun: the merged events
+    are exactly those of an uninterrupted run (nothing lost, nothing duplicated)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    make_fleet(tmp_path, FleetSpec(n_bags=10, n_vehicles=2, seed=8))
+    repo = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(repo))
+
+    def cmd(out):
+        return [sys.executable, "-m", "vbi_ros.cli", "fleet", str(tmp_path / "bags"), "--references",
+                str(tmp_path / "references"), "-o", str(out), "--quiet"]
+
+    clean = tmp_path / "clean"
+    subprocess.run(cmd(clean), env=env, check=True, timeout=300, capture_output=True)
+    out = tmp_path / "out"
+    p = subprocess.Popen(cmd(out), env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and p.poll() is None:
+        if (out / "bags").is_dir() and len(list((out / "bags").glob("*.done"))) >= 3:
+            break
+        time.sleep(0.02)
+    assert p.poll() is None, "the run finished before it could be killed"
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(10)
+    n_done = len(list((out / "bags").glob("*.done")))
+    assert 3 <= n_done < 10
+    r = subprocess.run(cmd(out), env=env, timeout=300, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["processed"] == 10 - n_done
+    key = lambda r: r["event_id"]  # noqa: E731
+    a = sorted(pq.read_table(clean / "events.parquet").to_pylist(), key=key)
+    b = sorted(pq.read_table(out / "events.parquet").to_pylist(), key=key)
+    assert len(a) == len(b) > 0 and len({r["event_id"] for r in b}) == len(b)
+    assert [(r["event_id"], r["stamp_ns"], r["bag_hash"]) for r in a] == [(r["event_id"], r["stamp_ns"], r["bag_hash"]) for r in b]
