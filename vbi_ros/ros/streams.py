@@ -8,7 +8,7 @@ silence in the stamps — so the node can drop the broken pass and start clean.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,7 +34,6 @@ class StreamMonitor:
     period_ns: float | None = None
     _window_count: int = 0
     rate_hz: float = 0.0
-    _periods: list[float] = field(default_factory=list)
 
     def find_break(self, stamp_ns: np.ndarray, distance_m: np.ndarray | None, rules: BreakRules
                    ) -> tuple[int, str] | None:
@@ -77,7 +76,10 @@ class StreamMonitor:
         if values is not None:
             self.nan += int(np.count_nonzero(~np.isfinite(values)))
         seq = stamp_ns if self.last_stamp_ns is None else np.concatenate(([self.last_stamp_ns], stamp_ns))
-        d = np.diff(seq)
+        # against the newest stamp so far: not newer = out of order / duplicate; newer by k periods =
+        # k - 1 samples missing (a late sample that fills a hole was already counted as missing)
+        newest = np.maximum.accumulate(seq)[:-1]
+        d = seq[1:] - newest
         self.out_of_order += int(np.count_nonzero(d <= 0))
         fwd = d[d > 0]
         if fwd.size:

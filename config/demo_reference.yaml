@@ -1,0 +1,1 @@
+../vbi_ros/config/demo_reference.yaml
