@@ -218,7 +218,9 @@ def summarise(results: list[CellResult]) -> dict[str, dict]:
             e = np.array([abs(getattr(r, f"{end}_err_m")) if r.detected else np.inf for r in rs])
             fin = e[np.isfinite(e)]
             s[f"{end}_max"] = float(np.max(e)) if e.size else float("nan")
-            s[f"{end}_p95"] = float(np.percentile(e, 95)) if e.size else float("nan")
+            big = np.where(np.isfinite(e), e, 1e12)      # a miss counts as an infinite error
+            p95 = float(np.percentile(big, 95, method="higher")) if e.size else float("nan")
+            s[f"{end}_p95"] = float("inf") if p95 >= 1e12 else p95
             s[f"{end}_rms"] = float(np.sqrt(np.mean(fin ** 2))) if fin.size else float("nan")
         stat, lim = TARGETS[case]
         if stat == "false":

@@ -60,7 +60,7 @@ class AlignParams:
     fp_hi_cpm: float = 1.0
     fp_min_peak: float = 0.5             # accepted fingerprint: normalised peak ...
     fp_min_clarity: float = 1.4          # ... and peak / best rival beyond 1.5 m
-    fp_env_tol_m: float = 3.0            # ... and within this of the bridge-signal coarse shift
+    fp_env_tol_m: float = 1.5            # ... and within this of the bridge-signal coarse shift
     env_veto_peak: float = 0.7           # ... when that envelope correlation is at least this
     fp_edge_m: float = 8.0               # window edges down-weighted (deconvolution start-up)
     fp_span_margin_m: float = 3.0        # bridge span +- this masked out of the road fingerprint
@@ -453,31 +453,44 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
         return _result(reference, fp.shift_m, reference.entry_m + fp.shift_m,
                        reference.exit_m + fp.shift_m, _fp_score(fp, p), "fingerprint", details)
 
+    guesses = []
     if fp_ok:
-        guess, srch = fp.shift_m, p.tr_search_fp_m
-    elif co_ok:
-        guess, srch = co.shift_m, p.tr_search_coarse_m
-    else:
+        guesses.append(("fingerprint", fp.shift_m, p.tr_search_fp_m))
+    if co_ok and not (fp_ok and abs(co.shift_m - fp.shift_m) <= 0.5 * p.tr_search_coarse_m):
+        guesses.append(("envelope", co.shift_m, p.tr_search_coarse_m))
+    if not guesses:
         why = "no convincing alignment: " + _fp_reason(fp, p, road_rms) + "; bridge signal " + (
             f"envelope peak {co.peak:.2f} < {p.env_min_peak}")
         return Alignment(False, method=method, details=details, reason=why)
 
-    fits, reason = _joint_kinks(test, reference, ref_fits, guess, srch, span, p, details)
-    tr_ok = fits is not None
-    if tr_ok:
-        acts = {side: _activity_ratio(test, f.position_m, side, p) for side, f in fits.items()}
-        details.update(act_entry=acts["entry"], act_exit=acts["exit"])
-        weak = [f"{k} {v:.1f}" for k, v in acts.items() if not (v >= p.act_min_ratio)]
-        if weak:
-            tr_ok = False
-            reason = "no bridge activity on the bridge side of the fitted end(s) (" + ", ".join(weak) + ")"
-    if tr_ok and fp_ok:
-        dev = max(abs(fits["entry"].position_m - (reference.entry_m + fp.shift_m)),
-                  abs(fits["exit"].position_m - (reference.exit_m + fp.shift_m)))
-        details["tr_fp_dev_m"] = dev
-        if dev > p.fp_transient_tol_m:
-            tr_ok = False
-            reason = f"kink fit {dev:.2f} m from the fingerprint"
+    tr_ok, fits, reasons = False, None, []
+    for source, guess, srch in guesses:
+        d: dict = {}
+        fits, reason = _joint_kinks(test, reference, ref_fits, guess, srch, span, p, d)
+        if fits is not None:
+            acts = {side: _activity_ratio(test, f.position_m, side, p) for side, f in fits.items()}
+            d.update(act_entry=acts["entry"], act_exit=acts["exit"])
+            weak = [f"{k} {v:.1f}" for k, v in acts.items() if not (v >= p.act_min_ratio)]
+            if weak:
+                fits = None
+                reason = "no bridge activity on the bridge side of the fitted end(s) (" + ", ".join(weak) + ")"
+        details.update(d)
+        if fits is None:
+            reasons.append(f"around the {source} shift: {reason}")
+            continue
+        details["tr_guess"] = source
+        if fp_ok:
+            dev = max(abs(fits["entry"].position_m - (reference.entry_m + fp.shift_m)),
+                      abs(fits["exit"].position_m - (reference.exit_m + fp.shift_m)))
+            details["tr_fp_dev_m"] = dev
+            if dev > p.fp_transient_tol_m:
+                # the bridge itself contradicts the road fingerprint: the road has changed
+                fp_ok = False
+                details["fp_ok"] = False
+                details["fp_rejected"] = f"bridge kinks {dev:.2f} m from the fingerprint's ends"
+        tr_ok = True
+        break
+    reason = "; ".join(reasons)
     details["tr_ok"] = tr_ok
     if tr_ok:
         e, x = fits["entry"].position_m, fits["exit"].position_m
