@@ -40,28 +40,28 @@ class Recorder(Node):
         if self.path.exists():
             raise BagError(f"{self.path}: exists already")
         topics = topics or default_topics()
+        specs = []
+        for name in topics:    # validate everything before anything is created on disk
+            try:
+                specs.append((name, by_bag_name(name)))
+            except KeyError:
+                raise BagError(f"--topics: {name} is not a contract topic "
+                               f"({', '.join(s.name for s in ALL_TOPICS)})") from None
+        if compression not in (None, "none", "zstd"):
+            raise BagError(f"compression must be 'zstd' or 'none', got {compression!r}")
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         if compression == "zstd":
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-        elif compression not in (None, "none"):
-            raise BagError(f"compression must be 'zstd' or 'none', got {compression!r}")
         self._writer.open()
         self._closed = False
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stopping = threading.Event()
         self._pending: list = []
-        self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
-        self._thread.start()
         store = get_typestore()
         self.counts: dict[str, int] = {}
         self._subs = []
-        for name in topics:
-            try:
-                spec = by_bag_name(name)
-            except KeyError:
-                raise BagError(f"--topics: {name} is not a contract topic "
-                               f"({', '.join(s.name for s in ALL_TOPICS)})") from None
+        for name, spec in specs:
             topic = self.resolve_topic_name(name)   # namespace applied, as the bag will name it
             conn = self._writer.add_connection(topic, spec.type_name, typestore=store)
             self.counts[topic] = 0
@@ -70,6 +70,8 @@ class Recorder(Node):
                                            qos.sensor_qos(_DEPTHS[spec.kind]), raw=True)
             holder.append(sub)
             self._subs.append(sub)
+        self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
+        self._thread.start()
 
     def _make_callback(self, holder: list, conn, topic: str):
         def callback(raw: bytes) -> None:
