@@ -55,7 +55,8 @@ METHODS = ("auto", "transient", "fingerprint", "paper")
 class AlignParams:
     """Tuning of the hybrid (override any field through ``AlignConfig.extra``)."""
 
-    fp_highpass_hz: float = 0.3          # wheel-input high-pass for the road fingerprint
+    fp_highpass_hz: float = 3.0          # wheel-input high-pass for the road fingerprint (above the
+                                         # body anti-resonance, where the inversion is least exact)
     fp_lo_cpm: float = 0.1               # fingerprint band (cycles/m)
     fp_hi_cpm: float = 1.0
     fp_min_peak: float = 0.5             # accepted fingerprint: normalised peak ...
@@ -64,7 +65,7 @@ class AlignParams:
     env_veto_peak: float = 0.7           # ... when that envelope correlation is at least this
     fp_edge_m: float = 8.0               # window edges down-weighted (deconvolution start-up)
     fp_span_margin_m: float = 3.0        # bridge span +- this masked out of the road fingerprint
-    fp_min_span_energy: float = 1.4      # fingerprint alone: du on the span / du on the road
+    fp_min_span_energy: float = 1.25     # fingerprint alone: du on the span / du on the road
     fp_min_road_rms_m: float = 5e-5      # road texture in the band needed (smooth road: ~0)
     tr_highpass_hz: float = 6.0          # du high-pass for the kink fit (suppresses the body band)
     tr_before_m: float = 1.5             # kink-fit interval beyond the search range, off-bridge side
