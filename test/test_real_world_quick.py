@@ -130,3 +130,14 @@ def test_discovery_ignores_potholes_and_joints_on_a_smooth_stretch():
     from vbi_ros.detector.offline import gridded_batches
     grid = gridded_batches(rw.drive_batches(drive), DetectorConfig()).grid
     assert discover(grid, DiscoveryConfig()) == []
+
+
+def test_bus_stop_minute_keeps_buffers_bounded():
+    """A 60 s stop at a bus stop: counted as standing time, the ring never exceeds its capacity,
+    and nothing piles up while standing (60 000 collapsed IMU samples per axle)."""
+    r = rw.run_case("bus_stop", 0)
+    d = r.diagnostics
+    assert d["standing_still_s"] == pytest.approx(60.0, abs=2.0), d
+    assert d["buffer_samples"] <= d["buffer_capacity"], d
+    assert d["pending_samples"] < 2000, d
+    assert d["front_collapsed"] >= 55_000, d
