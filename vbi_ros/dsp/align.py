@@ -63,6 +63,8 @@ class AlignParams:
     fp_min_clarity: float = 1.4          # ... and peak / best rival beyond 1.5 m
     fp_env_tol_m: float = 1.5            # ... and within this of the bridge-signal coarse shift
     env_veto_peak: float = 0.7           # ... when that envelope correlation is at least this
+    fp_strong_peak: float = 0.85         # a strong fingerprint (same road, same path) is never
+    fp_strong_clarity: float = 2.0       # overruled by the bridge signal, only refined by it
     fp_edge_m: float = 8.0               # window edges down-weighted (deconvolution start-up)
     fp_span_margin_m: float = 3.0        # bridge span +- this masked out of the road fingerprint
     fp_min_span_energy: float = 1.25     # fingerprint alone: du on the span / du on the road
@@ -108,6 +110,7 @@ class _Signals:
     du_env: np.ndarray      # u1 - u2, zero-phase high-pass (coarse envelope)
     du_entry: np.ndarray    # u1 - u2, causal high-pass (the road before the entry stays clean)
     du_exit: np.ndarray     # u1 - u2, anti-causal high-pass (clean after the exit)
+    speed_x: np.ndarray     # speed when the front axle was at each grid point
     speed_mps: float
     tr_highpass_cpm: float
 
@@ -149,7 +152,11 @@ def _signals(window: DistanceWindow, wheelbase_m: float, vehicle: VehicleParams,
     sp = np.asarray(window.speed_mps, float)
     sp = sp[np.isfinite(sp)]
     v = float(np.median(sp)) if sp.size else float(window.step_m * (len(window) - 1) / max(ts[-1], 1e-9))
-    return _Signals(x0, window.step_m, 0.5 * (u1 + u2), z1 - z2, c1 - c2, a1 - a2, v,
+    xs = x0 + window.step_m * np.arange(len(u1))
+    spx = np.asarray(window.speed_mps, float)
+    okv = np.isfinite(spx)
+    speed_x = (np.interp(xs, window.x_m[okv], spx[okv]) if okv.sum() >= 2 else np.full(len(xs), v))
+    return _Signals(x0, window.step_m, 0.5 * (u1 + u2), z1 - z2, c1 - c2, a1 - a2, speed_x, v,
                     p.tr_highpass_hz / max(v, 0.1))
 
 
@@ -181,7 +188,10 @@ def _kink(sig: _Signals, side: str, guess_m: float, search_m: float, p: AlignPar
           profile: bool = False):
     kind = "causal" if side == "entry" else "anticausal"
     du = sig.du_entry if side == "entry" else sig.du_exit
-    prof = kink_profile(du, sig.x0_m, sig.step_m, guess_m, side, highpass_cpm=sig.tr_highpass_cpm,
+    # the high-pass acted in time: in distance its cutoff is f_c / (local speed)
+    vloc = float(np.interp(guess_m, sig.x, sig.speed_x))
+    hp_cpm = p.tr_highpass_hz / max(vloc, 0.1)
+    prof = kink_profile(du, sig.x0_m, sig.step_m, guess_m, side, highpass_cpm=hp_cpm,
                         highpass_kind=kind, search_m=search_m, before_m=p.tr_before_m,
                         after_m=p.tr_after_m, order=p.tr_order, degree=p.tr_degree)
     if profile or prof is None:
@@ -443,7 +453,10 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
     co = _coarse_envelope(test, ref, reference, prior, search, p)
     co_ok = bool(math.isfinite(co.shift_m) and co.peak >= p.env_min_peak)
     details.update(env_shift_m=co.shift_m, env_peak=co.peak, env_rival=co.rival, env_ok=co_ok)
-    if fp_ok and co.peak >= p.env_veto_peak and abs(fp.shift_m - co.shift_m) > p.fp_env_tol_m:
+    fp_strong = bool(fp_ok and fp.peak >= p.fp_strong_peak and fp.clarity >= p.fp_strong_clarity)
+    details["fp_strong"] = fp_strong
+    if (fp_ok and not fp_strong and co.peak >= p.env_veto_peak
+            and abs(fp.shift_m - co.shift_m) > p.fp_env_tol_m):
         fp_ok = False
         details["fp_ok"] = False
         details["fp_rejected"] = f"fingerprint shift {fp.shift_m:.2f} m disagrees with the bridge signal's {co.shift_m:.2f} m"
@@ -457,7 +470,7 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
     guesses = []
     if fp_ok:
         guesses.append(("fingerprint", fp.shift_m, p.tr_search_fp_m))
-    if co_ok and not (fp_ok and abs(co.shift_m - fp.shift_m) <= 0.5 * p.tr_search_coarse_m):
+    if co_ok and not fp_strong and not (fp_ok and abs(co.shift_m - fp.shift_m) <= 0.5 * p.tr_search_coarse_m):
         guesses.append(("envelope", co.shift_m, p.tr_search_coarse_m))
     if not guesses:
         why = "no convincing alignment: " + _fp_reason(fp, p, road_rms) + "; bridge signal " + (
