@@ -158,6 +158,7 @@ class SimNode(Node):
         self.published = 0
         self.passes_done = 0
         self._first_pub_wall: float | None = None
+        self._cpu0 = time.process_time()
         self._last_pub_wall = 0.0
 
     # -- playback -----------------------------------------------------------------------------------
@@ -183,6 +184,7 @@ class SimNode(Node):
         else:
             t0 = pl.t_first_ns
         rep = 0
+        self._cpu0 = time.process_time()
         while rclpy.ok() and (self.repeat == 0 or rep < self.repeat):
             self._play_pass(t0, rel)
             if not rclpy.ok():
@@ -255,7 +257,7 @@ class SimNode(Node):
         sim_s = (self.passes_done * self.playlist.duration_ns + max(self.passes_done - 1, 0) * self.gap_ns) / 1e9
         wall_s = (self._last_pub_wall - self._first_pub_wall) if self._first_pub_wall is not None else 0.0
         stats = {"mode": self.mode, "rate": self.rate, "published": self.published, "passes": self.passes_done,
-                 "wall_s": wall_s, "sim_s": sim_s, "real_time_factor": sim_s / wall_s if wall_s > 0 else math.nan,
+                 "wall_s": wall_s, "sim_s": sim_s, "play_cpu_s": time.process_time() - self._cpu0, "real_time_factor": sim_s / wall_s if wall_s > 0 else math.nan,
                  "stamp_to_publish_delay": self.delays.summary()}
         if self.stats_file:
             Path(self.stats_file).write_text(json.dumps(stats, indent=1))

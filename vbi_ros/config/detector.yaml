@@ -17,7 +17,7 @@
     odom_queue_depth: 200
     gps_queue_depth: 50
     events_depth: 100          # bridge_events kept for late subscribers (transient local)
-    process_period_s: 0.02     # decode + detect period
+    process_period_s: 0.05     # decode + detect period (latency +<= 50 ms, fewer core calls)
     diagnostics_period_s: 1.0
     flush_after_silence_s: 3.0 # no input this long = end of drive: flush the core
     break_backjump_s: 0.5      # stamps going back more than this: drop the pass, restart

@@ -89,7 +89,10 @@ class DetectorNode(Node):
                                                                       P.PARAMETER_INTEGER))
         self.declare_parameter("events_depth", qos.EVENTS_DEPTH, _desc("bridge_events history kept for "
                                                                       "late subscribers", P.PARAMETER_INTEGER))
-        self.declare_parameter("process_period_s", 0.02, _desc("decode + detect period, s", P.PARAMETER_DOUBLE))
+        self.declare_parameter("process_period_s", 0.05, _desc("decode + detect period, s", P.PARAMETER_DOUBLE))
+        self.declare_parameter("input_mode", "poll", _desc("poll: the worker takes bursts from the middleware "
+                                                           "queues; callback: executor callbacks drain them",
+                                                           P.PARAMETER_STRING))
         self.declare_parameter("max_pending_messages", 200_000, _desc("messages waiting for the worker per "
                                                                       "topic before new ones are dropped (counted)",
                                                                       P.PARAMETER_INTEGER))
@@ -124,8 +127,20 @@ class DetectorNode(Node):
         self._subs = {}
         depths = {"front": g("imu_queue_depth"), "rear": g("imu_queue_depth"), "odom": g("odom_queue_depth"),
                   "gps": g("gps_queue_depth")}
+        self.input_mode = str(g("input_mode"))
+        if self.input_mode not in ("poll", "callback"):
+            raise UserError(f"detector_node parameter input_mode must be 'poll' or 'callback', got {self.input_mode!r}")
+        self._data_node = None
+        if self.input_mode == "poll":
+            # the input subscriptions live on a helper node that no executor spins: the worker takes
+            # whole bursts straight from the middleware queues, so no executor wakes per message
+            self._data_node = rclpy.create_node(f"{self.get_name()}_input", namespace=self.get_namespace(),
+                                                context=self.context, start_parameter_services=False,
+                                                enable_rosout=False)
         for name, spec in _STREAMS.items():
-            self._subs[name] = self.create_subscription(msg_class(spec.type_name), spec.name,
+            topic = self.resolve_topic_name(spec.name)      # this node's remaps and namespace
+            host = self._data_node if self._data_node is not None else self
+            self._subs[name] = host.create_subscription(msg_class(spec.type_name), topic,
                                                         self._make_callback(name),
                                                         qos.sensor_qos(int(depths[name])), raw=True)
         self.events_pub = self.create_publisher(String, EVENTS_TOPIC, qos.events_qos(int(g("events_depth"))))
@@ -139,6 +154,7 @@ class DetectorNode(Node):
         self.last_latency_s = math.nan        # publication - arrival of the data that completed the window
         self.last_stamp_latency_s = math.nan  # publication - stamp of the newest sample fed (real time)
         self.latencies_s: list[float] = []
+        self.last_compute_s = math.nan
         self._diag_period = float(g("diagnostics_period_s"))
         self._diag_t = time.monotonic()
         self._process_period = float(g("process_period_s"))
@@ -189,15 +205,18 @@ class DetectorNode(Node):
                     if got is None:
                         break
                     got_all.append(got[0])
-            with self._lock:
-                if self._first_arrival is None:
-                    self._first_arrival = time.monotonic()
-                pending = self._pending[name]
-                if len(pending) + len(got_all) > self._max_pending:
-                    self.overflow_dropped += len(got_all)
-                    return
-                pending.extend(got_all)
+            self._append(name, got_all)
         return callback
+
+    def _append(self, name: str, msgs: list[bytes]) -> None:
+        with self._lock:
+            if self._first_arrival is None:
+                self._first_arrival = time.monotonic()
+            pending = self._pending[name]
+            if len(pending) + len(msgs) > self._max_pending:
+                self.overflow_dropped += len(msgs)
+                return
+            pending.extend(msgs)
 
     # -- worker thread --------------------------------------------------------------------------
     def start_worker(self) -> None:
@@ -209,7 +228,24 @@ class DetectorNode(Node):
 
     def destroy_node(self) -> None:
         self.stop_worker()
+        if self._data_node is not None:
+            self._data_node.destroy_node()
+            self._data_node = None
         super().destroy_node()
+
+    def poll_inputs(self) -> None:
+        """Take everything waiting in the input subscriptions' queues (poll mode)."""
+        for name, sub in self._subs.items():
+            got_all = []
+            take = sub.handle.take_message
+            with sub.handle:
+                while True:
+                    got = take(sub.msg_type, True)
+                    if got is None:
+                        break
+                    got_all.append(got[0])
+            if got_all:
+                self._append(name, got_all)
 
     def stop_worker(self) -> None:
         self._stop.set()
@@ -221,6 +257,8 @@ class DetectorNode(Node):
         next_diag = time.monotonic() + self._diag_period
         while not self._stop.wait(self._process_period):
             try:
+                if self._data_node is not None:
+                    self.poll_inputs()
                 self.process()
                 if time.monotonic() >= next_diag:
                     next_diag += self._diag_period
@@ -272,6 +310,7 @@ class DetectorNode(Node):
                     dec.stamp_ns = dec.stamp_ns[j:]
                     dec.values = {k: v[j:] for k, v in dec.values.items()}
         events = []
+        t_compute = time.monotonic()
         for name in ("odom", "gps", "front", "rear"):
             dec = batches[name]
             if dec is None or len(dec) == 0:
@@ -292,6 +331,7 @@ class DetectorNode(Node):
                 mon.account(dec.stamp_ns, lat)
                 events += self.detector.feed_gps(dec.stamp_ns, lat, lon)
             self.newest_stamp_ns = max(self.newest_stamp_ns, int(dec.stamp_ns.max()))
+        self.last_compute_s = time.monotonic() - t_compute
         for event in events:
             self._publish_event(event, arrival)
 
@@ -310,11 +350,14 @@ class DetectorNode(Node):
         self.events_published += 1
         self.last_latency_s = (now_mono - arrival) if arrival is not None else math.nan
         self.last_stamp_latency_s = (now_wall - self.newest_stamp_ns) / 1e9
-        self.latencies_s.append(self.last_latency_s)
+        if len(self.latencies_s) < 10_000:
+            self.latencies_s.append(self.last_latency_s)
         score = getattr(event, "score", None)
         if score is not None:
             self.last_score = float(score)
         self.get_logger().info(f"event: {line}")
+        self.get_logger().info(f"event latency {self.last_latency_s:.3f} s (arrival of the data that completed "
+                               f"the window -> publication; detection compute {self.last_compute_s:.3f} s)")
 
     def finish(self) -> list:
         """End of input (shutdown): flush the core and publish what it still had."""
@@ -332,7 +375,7 @@ class DetectorNode(Node):
         out.update({"references_loaded": self.references_loaded, "events_published": self.events_published,
                     "passes_dropped": self.passes_dropped, "last_break_reason": self.last_break_reason,
                     "decode_rejected": self.decode_rejected, "overflow_dropped": self.overflow_dropped, "last_score": self.last_score,
-                    "last_event_latency_s": self.last_latency_s,
+                    "last_event_latency_s": self.last_latency_s, "last_event_compute_s": self.last_compute_s,
                     "last_event_stamp_latency_s": self.last_stamp_latency_s})
         try:
             core_diag = self.detector.diagnostics()
@@ -436,6 +479,8 @@ def main(args: list[str] | None = None) -> int:
         if stop.is_set() and rclpy.ok():
             executor.shutdown(timeout_sec=2.0)   # the spin thread returns; nothing runs concurrently now
             spinner.join(timeout=2.0)
+            if node._data_node is not None:
+                node.poll_inputs()
             node.process()
             if node.finish():
                 time.sleep(0.3)                  # let reliable subscribers fetch the last events
