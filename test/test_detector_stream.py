@@ -561,3 +561,40 @@ def test_road_crossing_under_the_bridge_gives_no_event(syn_ref):
     ev, det = run(_Holder(out), [syn_ref])
     diag = det.diagnostics()
     assert ev == [] and diag["passes_rejected"] == 1 and "does not follow" in diag["last_reason"]
+
+
+def test_exit_event_carries_the_on_bridge_indicator(syn_ref):
+    """The exit event's indicator is computed over the aligned on-bridge stretch: the synthetic
+    on-bridge pattern sin(pi x / L) sin(2 pi x / 2.3 m) at 13 m/s peaks at 13 / 2.3 = 5.65 Hz."""
+    d = make_drive(speed_mps=13.0, gps_offset_m=8.0, seed=2, start_c=945.0)
+    ev, det = run(d, [syn_ref])
+    assert [e.event for e in ev] == ["entry", "exit"], det.diagnostics()
+    assert ev[0].indicator is None
+    ind = ev[1].indicator
+    assert ind["ok"], ind
+    assert ind["entry_m"] == pytest.approx(ev[0].odom_m) and ind["exit_m"] == pytest.approx(ev[1].odom_m)
+    assert ind["peak_frequency_hz"] == pytest.approx(13.0 / 2.3, abs=0.3)
+    assert ind["duration_s"] == pytest.approx(30.0 / 13.0, rel=0.02)
+    # the vehicle's own modes are excluded by default
+    assert ind["exclude_hz"] and all(lo < hi for lo, hi in ind["exclude_hz"])
+    # JSON: the indicator travels on the exit line only, and round-trips
+    lines = [e.to_json() for e in ev]
+    assert "indicator" not in json.loads(lines[0]) and json.loads(lines[1])["indicator"]["ok"]
+    back = BridgeEvent.from_json(lines[1])
+    assert back.indicator["peak_frequency_hz"] == pytest.approx(ind["peak_frequency_hz"])
+    assert BridgeEvent.from_json(lines[0]).indicator is None
+
+
+def test_event_json_indicator_nan_null_and_bad_type():
+    kw = dict(bridge_id="B", event="exit", stamp_ns=5, odom_m=1.0, latitude=1.0, longitude=2.0,
+              score=0.9, method="m", gps_offset_m=0.0)
+    e = BridgeEvent(**kw, indicator={"ok": False, "peak_frequency_hz": float("nan"), "x": [1.0, float("inf")]})
+    d = json.loads(e.to_json())
+    assert d["indicator"] == {"ok": False, "peak_frequency_hz": None, "x": [1.0, None]}
+    line = BridgeEvent(**kw).to_json()
+    assert "indicator" not in json.loads(line)
+    assert BridgeEvent.from_json(line.replace("}", ', "indicator": null}')).indicator is None
+    with pytest.raises(ValueError, match="indicator"):
+        BridgeEvent.from_json(line.replace("}", ', "indicator": 3}'))
+    with pytest.raises(ValueError, match="indicator"):
+        BridgeEvent(**kw, indicator=[1, 2])

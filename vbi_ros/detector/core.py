@@ -35,6 +35,7 @@ import numpy as np
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.events import BridgeEvent
 from vbi_ros.detector.reference import ReferenceSignature, fill_short_gaps
+from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators, vehicle_exclusion_bands
 from vbi_ros.dsp.subtraction import DistanceRing, JoinedChunk, SpatialPipeline, wheelbase_residual_m
 from vbi_ros.dsp.window import AlignConfig, Alignment, DistanceWindow
 from vbi_ros.errors import ReferenceFileError
@@ -158,8 +159,10 @@ class Detector:
     """Streaming detector; see the module docstring. API as in DESIGN.md."""
 
     def __init__(self, references: list[ReferenceSignature], config: DetectorConfig | None = None,
-                 logger=None, align=None) -> None:
-        """``align``: an ``align_window``-compatible callable (default: vbi_ros.dsp.align)."""
+                 logger=None, align=None, indicator: IndicatorConfig | None = None) -> None:
+        """``align``: an ``align_window``-compatible callable (default: vbi_ros.dsp.align).
+        ``indicator``: the exit event's bridge-indicator settings (default: IndicatorConfig with
+        the bands of this vehicle's own modes excluded)."""
         self.config = config = config or DetectorConfig()
         config.validate()
         # any object with info/warning/error(msg, *args) (logging.Logger, the ROS node's adapter)
@@ -172,6 +175,11 @@ class Detector:
             _check_compatible(r, config)
         self.references = refs
         self._align = align if align is not None else _align_function()
+        if indicator is None:
+            from vbi_ros.physics.vehicle import vehicle_frequencies_hz
+            indicator = IndicatorConfig(exclude_hz=vehicle_exclusion_bands(vehicle_frequencies_hz(config.vehicle)))
+        indicator.validate()
+        self.indicator_config = indicator
         self.counts = collections.Counter()
         self.last_score = float("nan")
         self.last_reason = ""
@@ -446,6 +454,7 @@ class Detector:
             return self._reject(p, f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window")
         pass_id = str(uuid.uuid5(_PASS_NS, f"{c.vehicle_id}/{ref.bridge_id}/{p.first_stamp_ns}"))
         offset = float(al.entry_m - pred)
+        indicator = self._indicator(win, al, ref.bridge_id)
         out = []
         for kind, x, lat, lon in (("entry", al.entry_m, ref.entry_lat, ref.entry_lon),
                                   ("exit", al.exit_m, ref.exit_lat, ref.exit_lon)):
@@ -453,13 +462,24 @@ class Detector:
                 bridge_id=ref.bridge_id, event=kind, stamp_ns=win.stamp_at(float(x)), odom_m=float(x),
                 latitude=lat, longitude=lon, score=float(al.score), method=al.method,
                 gps_offset_m=offset, vehicle_id=c.vehicle_id, speed_mps=win.speed_at(float(x)),
-                ends_source=ref.ends_source, pass_id=pass_id))
+                ends_source=ref.ends_source, pass_id=pass_id,
+                indicator=indicator if kind == "exit" else None))
         self.counts["passes_detected"] += 1
         self.counts["events"] += 2
         self.last_reason = "ok"
         self.log.info("bridge %s: entry at %.3f m, exit at %.3f m (score %.2f, %s, GPS offset %+.2f m)",
                       ref.bridge_id, al.entry_m, al.exit_m, al.score, al.method, offset)
         return out
+
+    def _indicator(self, win: DistanceWindow, al: Alignment, bridge_id: str) -> dict:
+        """Bridge indicators of the exit event over the aligned on-bridge stretch of the live
+        window (front-axle odometer metres), :func:`vbi_ros.dsp.indicators.bridge_indicators`."""
+        try:
+            return bridge_indicators(win, float(al.entry_m), float(al.exit_m), self.indicator_config)
+        except Exception as exc:  # never lose the events over the indicator
+            self.counts["indicator_errors"] += 1
+            self.log.error("indicator of bridge %s failed: %s", bridge_id, traceback.format_exc(limit=4))
+            return {"ok": False, "reason": f"indicator failed: {type(exc).__name__}: {exc}"}
 
     def _fill_or_trim_gaps(self, win: DistanceWindow, pred: float, span_m: float):
         """Fill NaN runs <= max_window_gap_m; a longer one inside [pred - search, pred + span +

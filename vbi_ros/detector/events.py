@@ -7,7 +7,9 @@ Schema ``vbi_ros/bridge_event/1`` (one JSON object per line)::
      "latitude": float, "longitude": float (the reference's surveyed coordinates of that end),
      "score": float in [0, 1], "method": str, "gps_offset_m": float (true minus GPS-predicted
      position along the road), "event_id": str (uuid5 of vehicle/bridge/end/stamp),
-     "vehicle_id": str, "speed_mps": float, "ends_source": str, "pass_id": str}
+     "vehicle_id": str, "speed_mps": float, "ends_source": str, "pass_id": str,
+     "indicator": {...} (exit events only, when computed: ``vbi_ros.dsp.indicators.bridge_indicators``
+     on the aligned on-bridge stretch; the key is omitted when absent, null is read as absent)}
 """
 from __future__ import annotations
 
@@ -15,6 +17,8 @@ import json
 import math
 import uuid
 from dataclasses import asdict, dataclass, fields
+
+import numpy as np
 
 SCHEMA = "vbi_ros/bridge_event/1"
 _NAMESPACE = uuid.UUID("6f1c1d2e-6a0b-5b8e-9a57-7662692d726f")
@@ -42,10 +46,13 @@ class BridgeEvent:
     pass_id: str = ""
     event_id: str = ""
     schema: str = SCHEMA
+    indicator: dict | None = None
 
     def __post_init__(self) -> None:
         if self.event not in ("entry", "exit"):
             raise ValueError(f"BridgeEvent.event must be 'entry' or 'exit', got {self.event!r}")
+        if self.indicator is not None and not isinstance(self.indicator, dict):
+            raise ValueError(f"BridgeEvent.indicator must be a dict or None, got {type(self.indicator).__name__}")
         if not self.event_id:
             object.__setattr__(self, "event_id",
                                event_uuid(self.vehicle_id, self.bridge_id, self.event, self.stamp_ns))
@@ -56,6 +63,10 @@ class BridgeEvent:
         for k, v in d.items():
             if isinstance(v, float) and not math.isfinite(v):
                 d[k] = None                  # JSON has no NaN
+        if d["indicator"] is None:
+            del d["indicator"]
+        else:
+            d["indicator"] = _json_safe(d["indicator"])
         return d
 
     def to_json(self) -> str:
@@ -63,8 +74,8 @@ class BridgeEvent:
         d = self.to_dict()
         order = ["schema", "bridge_id", "event", "stamp_ns", "odom_m", "latitude", "longitude",
                  "score", "method", "gps_offset_m", "event_id", "vehicle_id", "speed_mps",
-                 "ends_source", "pass_id"]
-        return json.dumps({k: d[k] for k in order}, separators=(", ", ": "), allow_nan=False)
+                 "ends_source", "pass_id", "indicator"]
+        return json.dumps({k: d[k] for k in order if k in d}, separators=(", ", ": "), allow_nan=False)
 
     @classmethod
     def from_json(cls, line: str) -> "BridgeEvent":
@@ -87,7 +98,25 @@ class BridgeEvent:
             if k in kw:
                 kw[k] = float("nan") if kw[k] is None else float(kw[k])
         kw["stamp_ns"] = int(kw["stamp_ns"])
+        if kw.get("indicator") is not None and not isinstance(kw["indicator"], dict):
+            raise ValueError(f"bridge event indicator must be an object or null, got "
+                             f"{type(kw['indicator']).__name__}")
         return cls(**kw)
+
+
+def _json_safe(v):
+    """Nested copy with non-finite floats as None and numpy scalars as Python numbers."""
+    if isinstance(v, dict):
+        return {str(k): _json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json_safe(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _json_safe(v.tolist())
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
 
 
 def write_jsonl(events, stream) -> int:

@@ -6,24 +6,24 @@
 * ``options["detector"]``: flat DetectorConfig overrides (``DetectorConfig.from_dict``)
 * ``options["vehicle_id"]``: vehicle id for the detector's event ids (set per bag by the runner)
 * ``options["indicator"]``: IndicatorConfig overrides
-* ``options["capture_windows"]`` (default True): take the indicator's window from the detector's
-  alignment call (False: from ``gridded_pass`` of the whole bag, a second pass over the bag)
+* ``options["capture_windows"]`` (default True): keep the indicator the detector attached to
+  each exit event (computed on the very window it aligned); False: recompute it from
+  ``gridded_pass`` of the whole bag (a second pass over the bag; a cross-check)
 * ``options["with_truth"]`` (default True): if the bag carries ``/ground_truth/odom`` (simulated
   drives), add ``truth_chainage_m`` (true front-axle chainage at the event's stamp) to each
   event and the bag's true bridge ends to ``info`` -- for evaluation only; the detector never
   sees it.
 
-The indicator is computed on the very DistanceWindow the detector aligned (captured around the
-detector's alignment call), over the aligned on-bridge stretch, and attached to the exit
-event as ``indicator`` (:func:`vbi_ros.dsp.indicators.bridge_indicators`); if an event already
-carries one (a detector that computes it itself), that is kept; if no window was captured,
-the detector's ``gridded_pass`` of the whole bag is used between the pass's entry and exit.
+The detector computes the indicator itself (``Detector(..., indicator=IndicatorConfig)``,
+:func:`vbi_ros.dsp.indicators.bridge_indicators` over the aligned on-bridge stretch) and
+attaches it to the exit event as ``indicator``; with ``capture_windows=False``, or for an exit
+event without one, the detector's ``gridded_pass`` of the whole bag is used between the pass's
+entry and exit.
 """
 from __future__ import annotations
 
 import functools
 import math
-from typing import Any
 
 import numpy as np
 
@@ -61,40 +61,26 @@ def process_bag(bag_path: str, options: dict) -> dict:
     if options.get("vehicle_id"):
         det_opts.setdefault("vehicle_id", str(options["vehicle_id"]))
     config = DetectorConfig.from_dict(det_opts)
-    det = Detector(refs, config)
-
-    captured: list[tuple[str, Any, Any]] = []
-    align = getattr(det, "_align", None)
-    if callable(align) and options.get("capture_windows", True):
-        def _capture(ref, window, acfg):
-            al = align(ref, window, acfg)
-            captured.append((ref.bridge_id, window, al))
-            return al
-        det._align = _capture
+    icfg = indicator_config(options, config.vehicle)
+    det = Detector(refs, config, indicator=icfg)
 
     events = [e.to_dict() for e in detect_bag(bag_path, refs, config, detector=det)]
-    icfg = indicator_config(options, config.vehicle)
+    own = bool(options.get("capture_windows", True))
     whole_pass = None
     n_fallback = 0
     for i, ev in enumerate(events):
-        if ev.get("event") != "exit" or isinstance(ev.get("indicator"), dict):
+        if ev.get("event") != "exit" or (own and isinstance(ev.get("indicator"), dict)):
             continue
-        for bridge_id, window, al in reversed(captured):
-            if bridge_id == ev["bridge_id"] and al.ok and math.isclose(al.exit_m, ev["odom_m"], abs_tol=1e-6):
-                ev["indicator"] = bridge_indicators(window, float(al.entry_m), float(al.exit_m), icfg)
-                break
-        else:
-            # no captured window (a detector without the hook): the detector's own gridding of
-            # the whole bag, over the stretch between this pass's entry and exit events
-            entry = next((e for e in reversed(events[:i]) if e.get("event") == "entry"
-                          and e.get("bridge_id") == ev["bridge_id"]), None)
-            if entry is None:
-                continue
-            if whole_pass is None:
-                from vbi_ros.detector.offline import gridded_pass
-                whole_pass = gridded_pass(bag_path, config).grid
-            ev["indicator"] = bridge_indicators(whole_pass, float(entry["odom_m"]), float(ev["odom_m"]), icfg)
-            n_fallback += 1
+        # the detector's own gridding of the whole bag, between this pass's entry and exit
+        entry = next((e for e in reversed(events[:i]) if e.get("event") == "entry"
+                      and e.get("bridge_id") == ev["bridge_id"]), None)
+        if entry is None:
+            continue
+        if whole_pass is None:
+            from vbi_ros.detector.offline import gridded_pass
+            whole_pass = gridded_pass(bag_path, config).grid
+        ev["indicator"] = bridge_indicators(whole_pass, float(entry["odom_m"]), float(ev["odom_m"]), icfg)
+        n_fallback += 1
 
     info = bag_info(bag_path)
     n_imu = sum(t.count for name, t in info.topics.items() if t.kind == "imu")
