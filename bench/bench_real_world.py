@@ -33,17 +33,19 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="the hardest scenarios only, 5 seeds")
     p.add_argument("--verbose", action="store_true", help="one line per seed")
     p.add_argument("--out", default=str(ROOT / "bench" / "results_real_world.md"))
-    p.add_argument("--no-extras", action="store_true", help="skip equalisation and discovery figures")
+    p.add_argument("--no-extras", action="store_true", help="skip the equalisation and discovery figures")
     a = p.parse_args(argv)
     seeds = a.seeds if a.seeds is not None else (5 if a.quick else 20)
     names = a.scenarios.split(",") if a.scenarios else None
     t0 = time.perf_counter()
     prog = (lambda s: print("  " + s, flush=True)) if a.verbose else None
     out = []
+    allres = []
     for name in (names or [n for n, s in rw.SCENARIOS.items() if s.quick or not a.quick]):
-        res = rw.run_suite([name], seeds, progress=prog)
+        res = rw.run_suite([name], seeds, progress=prog, extras=not a.no_extras)
         s = res[0][0]
         out.append(s)
+        allres += res
         v = s.meets()
         print(f"{s.scenario:18s} P95 {s.p95_entry_m:.3f}/{s.p95_exit_m:.3f} m  max {s.max_entry_m:.3f}/"
               f"{s.max_exit_m:.3f} m  detected {s.detected}/{s.bridges}  false {s.false_events}  "
@@ -51,9 +53,7 @@ def main(argv=None) -> int:
         for reason, n in s.top_reasons:
             print(f"{'':18s}   missed x{n}: {reason}", flush=True)
     table = rw.markdown_table(out)
-    extras = ""
-    if not a.no_extras:
-        extras = _extras(seeds, prog)
+    extras = rw.equalisation_table(allres) + "\n" + rw.discovery_table(allres)
     total = time.perf_counter() - t0
     md = (f"# Real-world drives suite (issue 6)\n\n"
           f"`python bench/bench_real_world.py --seeds {seeds}"
@@ -68,20 +68,6 @@ def main(argv=None) -> int:
     Path(a.out).write_text(md, encoding="utf-8")
     print(f"wrote {a.out} ({total:.0f} s)")
     return 0
-
-
-def _extras(seeds: int, prog) -> str:
-    """Equalisation cancellation and discovery figures (modules of this suite)."""
-    parts = []
-    try:
-        from vbi_ros.suites.real_world import discovery_figures, equalisation_figures
-    except ImportError as exc:
-        return f"(extras not available: {exc})\n"
-    parts.append(equalisation_figures(seeds))
-    parts.append(discovery_figures(max(2, seeds // 4)))
-    for s in parts:
-        print(s, flush=True)
-    return "\n".join(parts)
 
 
 if __name__ == "__main__":

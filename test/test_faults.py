@@ -120,12 +120,9 @@ def _stuck(drive, chainage_m: float, seconds: float):
     return s
 
 
-@pytest.mark.xfail(strict=True, reason="default DetectorConfig.stuck_samples = 0 keeps the stuck run as "
-                   "data, and vbi_ros/dsp/align.py (74a609c) then accepts a transient kink fit 4.2 m off with "
-                   "negative sharpness (-0.011 / -0.036) at score 0.50, guided by the du envelope's 4.1 m-off "
-                   "coarse shift (fingerprint peak 0.61 / rival 0.44 rejected): entry/exit +4.19/+4.36 m")
 def test_stuck_at_sensor_on_the_bridge_gives_no_wrong_event(world):
-    """Front accelerometer stuck at one value for 1.5 s while on the bridge (default config)."""
+    """Front accelerometer stuck at one value for 1.5 s while on the bridge (default config; gave
+    a +4.19/+4.36 m event with align.py 74a609c, fixed in 736aef5)."""
     drive, _, _ = world
     ev, det = run(world, _stuck(drive, 8.0, 1.5))
     assert_never_wrong(drive, ev, det)
@@ -239,7 +236,10 @@ def test_clock_jump_backwards_is_counted_and_never_wrong(world):
         t[t >= t_jump] -= back
     ev, det = run(world, s)
     d = det.diagnostics()
-    assert d["front_out_of_order_dropped"] > 0 and d["odom_out_of_order_dropped"] > 0, d
+    # counted either as a stream break (the detector restarts on the new clock) or as dropped
+    # out-of-order samples until the stamps pass the old maximum
+    assert d.get("stream_breaks", 0) > 0 or (d["front_out_of_order_dropped"] > 0
+                                             and d["odom_out_of_order_dropped"] > 0), d
     err = assert_never_wrong(drive, ev, det, stamp_shift_ns=back)
     assert set(err) in (set(), {"entry", "exit"})
 

@@ -36,13 +36,9 @@ def test_hard_scenarios_meet_the_end_error_target(name, seeds):
     assert detected >= len(seeds) - 1 >= 0 and detected >= 1, (name, detected)
 
 
-@pytest.mark.xfail(strict=True, reason="vbi_ros/dsp/align.py (74a609c): under braking 20->8 m/s on the "
-                   "bridge the du log-energy envelope shift is 3-15 m off (reference at a constant 10 m/s), "
-                   "the correct road fingerprint (peak ~0.95, rival ~0.35, shift 0.00 m) is rejected as "
-                   "'disagrees with the bridge signal', and a transient kink fit (negative sharpness) is "
-                   "accepted: seeds 2 and 3 give entry/exit +3.25/+3.34 m and +4.60/+4.78 m")
 def test_braking_on_the_bridge_never_gives_a_wrong_event():
-    """Braking 20 -> 8 m/s on the bridge: no event may be more than 1 m off."""
+    """Braking 20 -> 8 m/s on the bridge: no event may be more than 1 m off (seeds 2 and 3 gave
+    +3.25 and +4.60 m with align.py 74a609c; fixed in 736aef5)."""
     for seed in (2, 3):
         r = rw.run_case("braking", seed)
         assert r.false_events == 0, (seed, [b.reason for b in r.bridges])

@@ -10,8 +10,8 @@ robust floor (the median of the energy over a long running window ``floor_m``):
     r(x) = 10 log10( E_W[D_lp^2](x) / median_{floor}(E_W) )
 
 Stretches with r > ``threshold_db`` for at least ``min_length_m`` are candidates (merged
-across gaps shorter than ``merge_m``); each gives an approximate entry/exit (the stretch's
-ends, widened back by half the averaging window) to seed a reference (``vbi-ros reference
+across gaps shorter than ``merge_m``); each gives an approximate entry/exit (the stretch
+widened while r > ``edge_db``, then narrowed by half the averaging window) to seed a reference (``vbi-ros reference
 build --near-odom``). Potholes and joints are seen by both axles and cancel in D; what remains
 of them is a short (< 1 m) burst that ``min_length_m`` rejects.
 
@@ -31,9 +31,13 @@ from vbi_ros.dsp.window import DistanceWindow
 @dataclass(frozen=True)
 class DiscoveryConfig:
     band_hi_cpm: float = 2.0       # D low-passed to this (cycles/m)
+    highpass_hz: float = 0.0       # and high-passed at this temporal frequency (x median speed ->
+                                   #   cycles/m): removes the body bounce/pitch (1-2 Hz) that long
+                                   #   road waves leave in D; 0 = off
     window_m: float = 4.0          # energy averaging length
     floor_m: float = 400.0         # running-median floor length
-    threshold_db: float = 10.0     # r above this ...
+    threshold_db: float = 16.0     # r above this ...
+    edge_db: float = 6.0           # (a candidate's ends: where r falls back below this)
     min_length_m: float = 6.0      # ... for at least this long
     merge_m: float = 6.0           # candidates closer than this are one
     decimate_m: float = 0.1        # statistic computed on this grid
@@ -62,12 +66,16 @@ class Candidate:
         return self.end_m - self.start_m
 
 
-def _energy(a: np.ndarray, bad: np.ndarray, step_m: float, q: int, config: DiscoveryConfig) -> np.ndarray:
-    """Low-passed energy averaged over ``window_m`` on the decimated grid (NaN where unknown)."""
+def _energy(a: np.ndarray, bad: np.ndarray, step_m: float, q: int, config: DiscoveryConfig,
+            lo_cpm: float = 0.0) -> np.ndarray:
+    """Band-passed energy averaged over ``window_m`` on the decimated grid (NaN where unknown)."""
     x = np.where(bad, 0.0, a)
     fs = 1.0 / step_m
     hi = min(config.band_hi_cpm, 0.45 * fs / q)
-    sos = signal.butter(4, hi, btype="low", fs=fs, output="sos")
+    if 0.0 < lo_cpm < 0.8 * hi:
+        sos = signal.butter(4, [lo_cpm, hi], btype="band", fs=fs, output="sos")
+    else:
+        sos = signal.butter(4, hi, btype="low", fs=fs, output="sos")
     lp = signal.sosfiltfilt(sos, x) if x.size > 30 else x
     e = lp[::q] ** 2
     valid = ~bad[::q]
@@ -78,7 +86,8 @@ def _energy(a: np.ndarray, bad: np.ndarray, step_m: float, q: int, config: Disco
 
 
 def energy_ratio_db(d: np.ndarray, step_m: float, config: DiscoveryConfig = DiscoveryConfig(),
-                    front: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+                    front: np.ndarray | None = None, speed_mps: float | None = None
+                    ) -> tuple[np.ndarray, float]:
     """r(x) on a grid of ``config.decimate_m`` (and that step). NaN in ``d`` count as no energy
     and are excluded from the floor. With ``front`` (S1), the energy of D is first divided by
     ``1 + E[S1]/median E[S1]`` so that a rough stretch of road (a patch, where the imperfect
@@ -88,9 +97,10 @@ def energy_ratio_db(d: np.ndarray, step_m: float, config: DiscoveryConfig = Disc
     q = max(1, int(round(config.decimate_m / step_m)))
     bad = ~np.isfinite(d)
     step_q = step_m * q
-    ew = _energy(d, bad, step_m, q, config)
+    lo = config.highpass_hz / speed_mps if (config.highpass_hz > 0 and speed_mps) else 0.0
+    ew = _energy(d, bad, step_m, q, config, lo)
     if front is not None:
-        es = _energy(np.asarray(front, float), bad | ~np.isfinite(front), step_m, q, config)
+        es = _energy(np.asarray(front, float), bad | ~np.isfinite(front), step_m, q, config, lo)
         ref = np.nanmedian(es) if np.isfinite(es).any() else 1.0
         ew = ew / (1.0 + np.nan_to_num(es, nan=ref) / max(ref, 1e-300))
     nf = max(3, int(round(config.floor_m / step_q)) | 1)
@@ -107,7 +117,11 @@ def discover(window: DistanceWindow, config: DiscoveryConfig = DiscoveryConfig()
     d = window.subtraction if subtraction is None else np.asarray(subtraction, float)
     if d.size != len(window):
         raise ValueError(f"subtraction has {d.size} samples, the window {len(window)}")
-    r, sq = energy_ratio_db(d, window.step_m, config, front=window.front_mps2 if config.road_normalise else None)
+    sp = np.asarray(window.speed_mps, float)
+    sp = sp[np.isfinite(sp) & (sp > 0.5)]
+    speed = float(np.median(sp)) if sp.size else None
+    r, sq = energy_ratio_db(d, window.step_m, config, front=window.front_mps2 if config.road_normalise else None,
+                            speed_mps=speed)
     on = np.nan_to_num(r, nan=-np.inf) > config.threshold_db
     edges = np.diff(np.concatenate(([0], on.astype(np.int8), [0])))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
@@ -120,9 +134,14 @@ def discover(window: DistanceWindow, config: DiscoveryConfig = DiscoveryConfig()
             runs.append([a, b])
     half = 0.5 * config.window_m
     out = []
+    low = np.nan_to_num(r, nan=-np.inf) > min(config.edge_db, config.threshold_db)
     for a, b in runs:
         if (b - a) * sq < config.min_length_m:
             continue
+        while a > 0 and low[a - 1]:          # hysteresis: widen to the lower edge level
+            a -= 1
+        while b < low.size and low[b]:
+            b += 1
         seg = r[a:b]
         seg = seg[np.isfinite(seg)]
         x0 = window.x0_m + a * sq + half

@@ -155,6 +155,7 @@ class SuiteScenario:
     target_p95_m: float | None = 0.30     # None: no end-error target (bridge-free road)
     bridge_free: bool = False
     quick: bool = False                   # part of --quick
+    equalise: bool = False                # also measure the axle-equalisation road cancellation
 
 
 def _bridge(bid="B1", span=30.0, start=0.0, damping=0.015, f1_hz=None, m=3000.0, ei=1.56e10,
@@ -362,14 +363,15 @@ def _s(name, desc, build, target=0.30, **kw) -> tuple[str, SuiteScenario]:
 
 
 SCENARIOS: dict[str, SuiteScenario] = dict([
-    _s("baseline", "one 30 m bridge, class A road, test 10-16 m/s, GPS +-15 m", _baseline, quick=True),
+    _s("baseline", "one 30 m bridge, class A road, test 10-16 m/s, GPS +-15 m", _baseline, quick=True,
+       equalise=True),
     _s("braking", "braking 20 -> 8 m/s on the bridge (-4.5 m/s^2)", _braking, quick=True),
     _s("accelerating", "accelerating 8 -> 20 m/s on the bridge (+3 m/s^2)", _accelerating),
     _s("stop_and_go", "two stops and a creep inside the window before the bridge", _stop_and_go),
     _s("bus_stop", "60 s stop 40 m before the bridge, accelerating over it", _bus_stop, quick=True),
     _s("odometer_2pct", "odometer scale error +-2 % (test pass only)", _odometer, quick=True),
     _s("mismatched_axles", "rear axle mass and tyre stiffness 20-45 % off; detector told Table I",
-       _axles, quick=True),
+       _axles, quick=True, equalise=True),
     _s("gps_offset_40m", "GPS offset anywhere in +-40 m (search_m 45)", _gps_offset),
     _s("gps_degraded", "1 Hz GPS, 1-2 s lag, 10 s dropout, 5 s +-15 m multipath jump", _gps_degraded,
        quick=True),
@@ -414,6 +416,9 @@ class CaseResult:
     diagnostics: dict
     seconds: float
     rejections: list[str] = field(default_factory=list)
+    false_detail: list[str] = field(default_factory=list)   # "bridge/event method score (error)"
+    discovery: dict = field(default_factory=dict)            # see discovery_scores
+    equalisation: dict = field(default_factory=dict)         # see equalisation_row
 
 
 class _ListHandler(logging.Handler):
@@ -430,8 +435,11 @@ def case_for(scenario: SuiteScenario, seed: int) -> Case:
     return scenario.build(rng, int(seed))
 
 
-def run_case(scenario: SuiteScenario | str, seed: int) -> CaseResult:
-    """Simulate both passes of one seed, build the references, detect, score against truth."""
+def run_case(scenario: SuiteScenario | str, seed: int, *, extras: bool = False) -> CaseResult:
+    """Simulate both passes of one seed, build the references, detect, score against truth.
+
+    ``extras``: also run bridge discovery (no reference) on the test pass and, for scenarios
+    flagged ``equalise``, measure the axle-equalisation road cancellation."""
     sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
     t0 = time.perf_counter()
     case = case_for(sc, seed)
@@ -452,16 +460,19 @@ def run_case(scenario: SuiteScenario | str, seed: int) -> CaseResult:
     sites = {b.bridge_id: b for b in drive.bridges}
     by_bridge: dict[str, dict] = {}
     false_events = 0
+    false_detail: list[str] = []
     for e in events:
         site = sites.get(e.bridge_id)
         if site is None:
             false_events += 1
+            false_detail.append(f"{e.bridge_id}/{e.event} {e.method} {e.score:.2f} (no bridge)")
             continue
         end = site.entry_chainage_m if e.event == "entry" else site.exit_chainage_m
         err = float(true_chainage_at(drive, e.stamp_ns)) - end
         slot = by_bridge.setdefault(e.bridge_id, {})
         if e.event in slot or abs(err) > WRONG_EVENT_M:
             false_events += 1          # a second event for the same end, or far from it
+            false_detail.append(f"{e.bridge_id}/{e.event} {e.method} {e.score:.2f} ({err:+.2f} m)")
             if e.event in slot:
                 continue
         slot[e.event] = err
@@ -479,8 +490,17 @@ def run_case(scenario: SuiteScenario | str, seed: int) -> CaseResult:
                                  s.get("method", ""), s.get("score", float("nan")), why))
     length_km = (float(drive.truth.chainage_m[-1]) - float(drive.truth.chainage_m[0])) / 1000.0
     free_km = length_km if not drive.bridges else 0.0
+    disc, eqr = {}, {}
+    if extras:
+        grid = gridded_batches(drive_batches(drive), cfg, where="test pass").grid
+        disc = discovery_scores_grid(drive, grid)
+        if sc.equalise:
+            eqr = equalisation_row_grid(drive, grid)
+            disc_eq = discovery_scores_grid(drive, grid, equalised=True)
+            disc.update({f"eq_{k}": v for k, v in disc_eq.items()})
     return CaseResult(sc.name, int(seed), results, false_events, free_km, det.diagnostics(),
-                      time.perf_counter() - t0, [m for m in handler.messages if "no event" in m])
+                      time.perf_counter() - t0, [m for m in handler.messages if "no event" in m],
+                      false_detail, disc, eqr)
 
 
 @dataclass
@@ -550,6 +570,7 @@ def summarise(scenario: SuiteScenario, results: list[CaseResult], min_target_spa
 
 
 def run_suite(names: Iterable[str] | None = None, seeds: int = 20, *, quick: bool = False,
+              extras: bool = False,
               progress: Callable[[str], None] | None = None) -> list[tuple[Summary, list[CaseResult]]]:
     """Run scenarios (default all; ``quick``: the --quick subset) over seeds 0..seeds-1."""
     if names is None:
@@ -561,13 +582,14 @@ def run_suite(names: Iterable[str] | None = None, seeds: int = 20, *, quick: boo
         sc = SCENARIOS[name]
         results = []
         for seed in range(seeds):
-            r = run_case(sc, seed)
+            r = run_case(sc, seed, extras=extras)
             results.append(r)
             if progress:
                 bad = [f"{b.bridge_id}:{b.reason[:60]}" for b in r.bridges if not b.detected]
                 errs = " ".join(f"{b.bridge_id} {b.entry_err_m:+.3f}/{b.exit_err_m:+.3f}"
                                 for b in r.bridges if b.detected)
-                progress(f"{name} seed {seed}: {errs} false={r.false_events} {bad} ({r.seconds:.1f} s)")
+                fd = f" {r.false_detail}" if r.false_detail else ""
+                progress(f"{name} seed {seed}: {errs} false={r.false_events}{fd} {bad} ({r.seconds:.1f} s)")
         out.append((summarise(sc, results), results))
     return out
 
@@ -604,45 +626,41 @@ def _test_grid(name: str, seed: int, config: DetectorConfig | None = None):
     return drive, grid
 
 
-def equalisation_row(seed: int) -> dict:
-    """Road cancellation off the bridge on one mismatched-axles test pass: plain D vs equalised.
+def equalisation_row_grid(drive: Drive, grid) -> dict:
+    """Road cancellation off the (first) bridge of a gridded test pass: plain D vs equalised.
 
     Fit on odometer [entry - 110, entry - 30] m, measured on [entry - 28, entry - 6] m and
     [exit + 10, exit + 60] m (not used for the fit)."""
     from vbi_ros.dsp.equalise import cancellation_db, equalise_window
-    drive, grid = _test_grid("mismatched_axles", seed)
-    (entry, exit_), = surveyed_ends_odom(drive).values()
+    entry, exit_ = next(iter(surveyed_ends_odom(drive).values()))
     eq, w = equalise_window(grid, entry - 110.0, entry - 30.0, wheelbase_m=drive.wheelbase_m)
     x = grid.x_m
     ev = ((x >= entry - 28.0) & (x <= entry - 6.0)) | ((x >= exit_ + 10.0) & (x <= exit_ + 60.0))
     veh = drive.metadata["scenario"]["vehicle"]
-    return {"seed": seed, "mass_ratio": veh["axle_mass_rear_kg"] / veh["axle_mass_front_kg"],
+    return {"mass_ratio": veh["axle_mass_rear_kg"] / veh["axle_mass_front_kg"],
             "tyre_ratio": veh["tyre_stiffness_rear_npm"] / veh["tyre_stiffness_front_npm"],
             "raw_db": cancellation_db(grid.front_mps2, grid.rear_mps2, ev),
             "eq_db": cancellation_db(grid.front_mps2, w.rear_mps2, ev),
             "speed_mps": float(np.nanmedian(grid.speed_mps))}
 
 
-def equalisation_figures(seeds: int = 20) -> str:
-    rows = [equalisation_row(s) for s in range(seeds)]
-    raw = np.array([r["raw_db"] for r in rows])
-    eq = np.array([r["eq_db"] for r in rows])
-    ok = int(np.sum(eq >= 20.0))
-    return ("## Axle equalisation (vbi_ros.dsp.equalise), mismatched axles\n\n"
-            "Road cancellation off the bridge, 10 log10(P(S1) / P(S1 - X)), X = S2 (plain) or H S2 "
-            "(equalised, fitted on 80 m before the bridge, measured on other off-bridge stretches); "
-            f"rear/front axle mass and tyre stiffness ratios 0.69-1.45, {seeds} seeds.\n\n"
-            "| | min | median | max | seeds ≥ 20 dB |\n|---|---|---|---|---|\n"
-            f"| plain D (dB) | {raw.min():.1f} | {np.median(raw):.1f} | {raw.max():.1f} | "
-            f"{int(np.sum(raw >= 20))}/{seeds} |\n"
-            f"| equalised (dB) | {eq.min():.1f} | {np.median(eq):.1f} | {eq.max():.1f} | {ok}/{seeds} |\n")
-
-
-def discovery_scores(name: str, seed: int, config=None) -> dict:
-    """Candidates of :func:`vbi_ros.dsp.discovery.discover` on one test pass vs its bridges."""
-    from vbi_ros.dsp.discovery import DiscoveryConfig, discover
+def equalisation_row(seed: int, name: str = "mismatched_axles") -> dict:
     drive, grid = _test_grid(name, seed)
-    cands = discover(grid, config or DiscoveryConfig())
+    return {"seed": seed, **equalisation_row_grid(drive, grid)}
+
+
+def discovery_scores_grid(drive: Drive, grid, config=None, equalised: bool = False) -> dict:
+    """Candidates of :func:`vbi_ros.dsp.discovery.discover` on one gridded pass vs its bridges.
+
+    ``equalised``: discover on S1 - H S2 with H fitted on the first 20-100 m of the pass (which
+    the suite's passes start off any bridge)."""
+    from vbi_ros.dsp.discovery import DiscoveryConfig, discover
+    sub = None
+    if equalised:
+        from vbi_ros.dsp.equalise import equalise_window
+        _, w = equalise_window(grid, grid.x0_m + 20.0, grid.x0_m + 100.0, wheelbase_m=drive.wheelbase_m)
+        sub = w.subtraction
+    cands = discover(grid, config or DiscoveryConfig(), subtraction=sub)
     ends = surveyed_ends_odom(drive)
     used = set()
     found, loc = 0, []
@@ -657,20 +675,60 @@ def discovery_scores(name: str, seed: int, config=None) -> dict:
             "entry_loc_m": loc}
 
 
-def discovery_figures(seeds: int = 5) -> str:
-    lines = ["## Bridge discovery without a reference (vbi_ros.dsp.discovery)\n",
-             "Energy of D low-passed to 2 cycles/m over 4 m, relative to a 400 m running median; "
-             "a stretch > 10 dB for >= 6 m is a candidate. Found = a candidate overlaps the bridge; "
-             "false = a candidate overlapping none.\n",
-             "| scenario | seeds | bridges found | median / max entry error of found (m) | "
-             "false candidates | km | false / 10 km |", "|---|---|---|---|---|---|---|"]
-    for name in ("baseline", "route", "mismatched_axles", "wander", "bridge_free"):
-        rs = [discovery_scores(name, s) for s in range(seeds)]
-        b = sum(r["bridges"] for r in rs)
-        f = sum(r["found"] for r in rs)
-        fa = sum(r["false"] for r in rs)
-        km = sum(r["km"] for r in rs)
-        loc = [v for r in rs for v in r["entry_loc_m"]]
-        locs = f"{np.median(loc):.1f} / {np.max(loc):.1f}" if loc else "–"
-        lines.append(f"| {name} | {seeds} | {f}/{b} | {locs} | {fa} | {km:.1f} | {10 * fa / km:.2f} |")
-    return "\n".join(lines) + "\n"
+def discovery_scores(name: str, seed: int, config=None) -> dict:
+    drive, grid = _test_grid(name, seed)
+    return discovery_scores_grid(drive, grid, config)
+
+
+def equalisation_table(results: list[tuple[Summary, list[CaseResult]]]) -> str:
+    """Markdown: road cancellation, plain D vs equalised, per flagged scenario."""
+    rows = []
+    for s, rs in results:
+        eq = [r.equalisation for r in rs if r.equalisation]
+        if not eq:
+            continue
+        raw = np.array([e["raw_db"] for e in eq])
+        equ = np.array([e["eq_db"] for e in eq])
+        rows.append(f"| {s.scenario} | {len(eq)} | {raw.min():.1f} / {np.median(raw):.1f} / {raw.max():.1f} | "
+                    f"{equ.min():.1f} / {np.median(equ):.1f} / {equ.max():.1f} | "
+                    f"{int(np.sum(equ >= 20.0))}/{len(eq)} |")
+    if not rows:
+        return ""
+    return ("## Axle equalisation (vbi_ros.dsp.equalise)\n\n"
+            "Road cancellation off the bridge, 10 log10(P(S1) / P(S1 - X)), X = S2 (plain D) or H S2 "
+            "(equalised: FIR fitted on [entry - 110, entry - 30] m, measured on [entry - 28, entry - 6] "
+            "and [exit + 10, exit + 60] m). mismatched_axles: rear/front axle mass and tyre stiffness "
+            "ratios 1.2-1.45 or their inverses. Target >= 20 dB.\n\n"
+            "| scenario | seeds | plain D min / median / max (dB) | equalised min / median / max (dB) | "
+            "seeds >= 20 dB |\n|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
+
+
+def discovery_table(results: list[tuple[Summary, list[CaseResult]]]) -> str:
+    """Markdown: reference-free discovery per scenario (found bridges, false candidates / 10 km)."""
+    from vbi_ros.dsp.discovery import DiscoveryConfig
+    c = DiscoveryConfig()
+    rows = []
+    for s, rs in results:
+        for prefix, label in (("", s.scenario), ("eq_", f"{s.scenario} (equalised D)")):
+            ds = [{k[len(prefix):]: v for k, v in r.discovery.items() if k.startswith(prefix)
+                   and (prefix or not k.startswith("eq_"))} for r in rs if r.discovery]
+            ds = [d for d in ds if d]
+            if not ds:
+                continue
+            b = sum(d["bridges"] for d in ds)
+            f = sum(d["found"] for d in ds)
+            fa = sum(d["false"] for d in ds)
+            km = sum(d["km"] for d in ds)
+            loc = [v for d in ds for v in d["entry_loc_m"]]
+            locs = f"{np.median(loc):.1f} / {np.max(loc):.1f}" if loc else "–"
+            det = f"{f}/{b} ({100 * f / b:.0f} %)" if b else "–"
+            rows.append(f"| {label} | {len(ds)} | {det} | {locs} | {fa} | {km:.1f} | {10 * fa / km:.2f} |")
+    if not rows:
+        return ""
+    return ("## Bridge discovery without a reference (vbi_ros.dsp.discovery)\n\n"
+            f"Energy of D low-passed to {c.band_hi_cpm:g} cycles/m over {c.window_m:g} m relative to a "
+            f"{c.floor_m:g} m running median; > {c.threshold_db:g} dB for >= {c.min_length_m:g} m is a "
+            "candidate. Found = a candidate overlaps the bridge; false = a candidate overlapping none.\n\n"
+            "| scenario | seeds | bridges found | candidate start - entry, median / max (m) | false "
+            "candidates | km driven | false / 10 km |\n|---|---|---|---|---|---|---|\n"
+            + "\n".join(rows) + "\n")
