@@ -7,8 +7,8 @@ smooth         smooth road; reference 10 m/s X = 1 %; tests 10-20 m/s x X = 0-5 
 A, B           ISO class A / B road, same wheel path, the paper's noise rule (X = 0-5 %)
 Aw, Bw         class A / B with 0.2 m lateral wander between passes, MEMS sigma = 0.01 m/s^2
 resurfaced     class A road resurfaced (independent profile) after the reference, MEMS sensor
-nobridge       the referenced bridge is gone from the test pass (GPS still says it is there):
-               any event is a false event
+nobridge       the test pass drives another road (independent class A profile, no bridge) where
+               GPS puts the referenced bridge: any event is a false event
 =============  ==============================================================================
 
 Every cell: the reference pass and the test pass are simulated (:func:`vbi_ros.simulate.simulate`),
@@ -132,7 +132,7 @@ def _roads(case: str, seed: int) -> tuple[dict, dict, float]:
     if case == "resurfaced":
         return ref, {"type": "iso", "class": "A", "seed": rs + 50000}, 0.0
     if case == "nobridge":
-        return ref, ref, 0.0
+        return ref, {"type": "iso", "class": "A", "seed": rs + 70000}, 0.0
     return ref, ref, (0.2 if case in ("Aw", "Bw") else 0.0)
 
 

@@ -69,6 +69,8 @@ class AlignParams:
     fp_span_margin_m: float = 3.0        # bridge span +- this masked out of the road fingerprint
     fp_min_span_energy: float = 1.25     # fingerprint alone: du on the span / du on the road
     fp_min_road_rms_m: float = 5e-5      # road texture in the band needed (smooth road: ~0)
+    eq_max_residual: float = 3e-3        # road residual (du/u1 power off the bridge) that triggers
+    eq_max_evals: int = 40               # ... fitting the rear axle's mass and tyre (Nelder-Mead)
     tr_highpass_hz: float = 6.0          # du high-pass for the kink fit (suppresses the body band)
     tr_before_m: float = 1.5             # kink-fit interval beyond the search range, off-bridge side
     tr_after_m: float = 0.5              # ... on-bridge side
@@ -77,10 +79,13 @@ class AlignParams:
     tr_search_fp_m: float = 0.4          # kink search half-width around a fingerprint guess
     tr_search_coarse_m: float = 1.0      # ... around a bridge-signal (du correlation) guess
     tr_min_sharpness: float = 0.005
+    tr_refine_m: float = 0.2             # second, local kink search around the chosen pair
+    tr_pair_min_sharpness: float = -0.01  # each kink of a pair near a minimum of its own residual
     tr_single_min_sharpness: float = 0.02  # one end only: its kink must be this well resolved
     act_gap_m: float = 0.05              # activity test: du rms over [gap, len] m each side of an end
     act_len_m: float = 4.0
     act_min_ratio: float = 1.5           # bridge side / road side
+    road_side_max_ratio: float = 1.6     # road side next to the end / further out
     tr_rival_m: float = 0.25             # a rival kink pair is one farther than this
     tr_min_margin: float = float("-inf")  # (rival - best) joint residual, % of best (off: not discriminating)      # residual rise 5 cm off the optimum
     tr_slope_ratio: tuple[float, float] = (0.2, 4.0)    # |c1 / c1_ref| admissible
@@ -173,8 +178,10 @@ def _reference_signals(reference, wheelbase_m: float, vehicle: VehicleParams,
         if hit is not None and hit[0] is reference:
             _CACHE.move_to_end(key)
             return hit[1], hit[2]
-    sig = _signals(reference.window, wheelbase_m, vehicle, p)
-    fits = {}
+    veh, cancel = identify_rear_axle(reference.window, wheelbase_m, vehicle, p,
+                                     (reference.entry_m, reference.exit_m))
+    sig = _signals(reference.window, wheelbase_m, veh, p)
+    fits = {"vehicle": veh, "cancellation": cancel}
     for side, x in (("entry", reference.entry_m), ("exit", reference.exit_m)):
         fits[side] = _kink(sig, side, x, 0.1, p)
     with _CACHE_LOCK:
@@ -182,6 +189,65 @@ def _reference_signals(reference, wheelbase_m: float, vehicle: VehicleParams,
         while len(_CACHE) > 64:
             _CACHE.popitem(last=False)
     return sig, fits
+
+
+def road_residual(window: DistanceWindow, wheelbase_m: float, vehicle: VehicleParams,
+                  p: AlignParams, bridge: tuple[float, float], margin_m: float = 5.0) -> float:
+    """Power of du relative to u_1 off the bridge, in the axle-hop band (5-40 Hz): how well the
+    road cancels with these vehicle parameters (1e-3 = 30 dB)."""
+    f, r, ts, _ = _clean(window)
+    x0, out = wheel_inputs_multi(window.x0_m, window.step_m, f, r, _strict(ts), wheelbase_m,
+                                 vehicle, ((p.tr_highpass_hz, "zero"),))
+    u1, u2 = out[0]
+    x = x0 + window.step_m * np.arange(len(u1))
+    m = ((x < bridge[0] - margin_m) | (x > bridge[1] + margin_m)) & (x > x[0] + p.fp_edge_m) \
+        & (x < x[-1] - p.fp_edge_m)
+    if np.count_nonzero(m) < 500:
+        return float("nan")
+    sp = np.asarray(window.speed_mps, float)
+    v = float(np.nanmedian(sp)) if np.isfinite(sp).any() else 10.0
+    hi = min(40.0 / v, 0.4 / window.step_m)
+    b1 = bandpass(u1, window.step_m, 5.0 / v, hi)
+    bd = bandpass(u1 - u2, window.step_m, 5.0 / v, hi)
+    return float(np.mean(bd[m] ** 2) / max(np.mean(b1[m] ** 2), 1e-300))
+
+
+def identify_rear_axle(window: DistanceWindow, wheelbase_m: float, vehicle: VehicleParams,
+                       p: AlignParams, bridge: tuple[float, float]) -> tuple[VehicleParams, float]:
+    """Real axles differ: when the road does not cancel off the bridge with the nominal
+    parameters (residual above ``p.eq_max_residual``), fit the rear unsprung mass and tyre
+    stiffness (log-scale factors, Nelder-Mead) that minimise the road residual of du off the
+    bridge. Returns (parameters, residual)."""
+    res0 = road_residual(window, wheelbase_m, vehicle, p, bridge)
+    if not (res0 > p.eq_max_residual):
+        return vehicle, res0
+    from scipy.optimize import minimize
+
+    def make(z):
+        fm, fk = np.exp(np.clip(z, -1.0, 1.0))
+        return dataclasses.replace(vehicle, axle_mass_rear_kg=vehicle.axle_mass_rear_kg * fm,
+                                   tyre_stiffness_rear_npm=vehicle.tyre_stiffness_rear_npm * fk)
+
+    def cost(z):
+        r = road_residual(window, wheelbase_m, make(z), p, bridge)
+        return np.log(r) if np.isfinite(r) and r > 0 else 50.0
+
+    best = minimize(cost, np.zeros(2), method="Nelder-Mead",
+                    options={"maxfev": p.eq_max_evals, "xatol": 0.01, "fatol": 0.01,
+                             "initial_simplex": np.array([[0, 0], [0.3, 0], [0, 0.3]])})
+    veh = make(best.x)
+    res = float(np.exp(best.fun))
+    return (veh, res) if res < res0 else (vehicle, res0)
+
+
+def _strict(ts: np.ndarray) -> np.ndarray:
+    dts = np.diff(ts)
+    if np.all(dts > 0):
+        return ts
+    ts = ts.copy()
+    for i in np.flatnonzero(dts <= 0):
+        ts[i + 1] = ts[i] + 1e-6
+    return ts
 
 
 def _kink(sig: _Signals, side: str, guess_m: float, search_m: float, p: AlignParams,
@@ -316,6 +382,27 @@ def span_energy_ratio(sig: _Signals, entry_m: float, exit_m: float, margin_m: fl
     return float(np.sqrt(np.mean(d[on] ** 2) / max(np.mean(d[off] ** 2), 1e-300)))
 
 
+def _road_side_uniformity(sig: _Signals, end_m: float, side: str, p: AlignParams) -> float:
+    """du energy just off the bridge (0.05-1.5 m from the end) over that further out
+    (2.5-4 m): about 1 at a true end (both road); above 1 when the "end" lies inside the
+    bridge, whose first metre then sits on the road side."""
+    x = sig.x
+    du = sig.du_entry if side == "entry" else sig.du_exit
+    sg = -1.0 if side == "entry" else 1.0       # direction from the end towards the road
+    d = (x - end_m) * sg
+    near = (d > 0.05) & (d < 1.5)
+    far = (d > 2.5) & (d < 4.0)
+    if np.count_nonzero(near) < 10 or np.count_nonzero(far) < 10:
+        return float("nan")
+
+    def rms(m):
+        xs, ys = x[m] - end_m, du[m]
+        c = np.polyfit(xs, ys, 1)
+        return float(np.sqrt(np.mean((ys - np.polyval(c, xs)) ** 2)))
+
+    return rms(near) / max(rms(far), 1e-300)
+
+
 def _single_end(profs: dict, adm: dict, span: float, p: AlignParams, details: dict):
     """Best-resolved single kink; the other end from the reference span."""
     best = None
@@ -398,6 +485,36 @@ def _joint_kinks(test: _Signals, reference, ref_fits: dict, guess: float, search
     at_edge = i in (0, len(joint) - 1) or j in (0, len(cx) - 1)
     if at_edge:
         return None, "best kink pair at the edge of the search range"
+    # refine each end on a short interval around the pair (a wide search interval reaches far
+    # into the bridge, where the one-sided polynomial fits less well)
+    fe0, fx0 = fe, fx
+    for side in ("entry", "exit"):
+        f0 = fe if side == "entry" else fx
+        pr = _kink(test, side, f0.position_m, p.tr_refine_m, p, profile=True)
+        if pr is None:
+            continue
+        sign = 1.0 if side == "entry" else -1.0
+        okr = pr.slope * sign > 0
+        if not okr.any():
+            continue
+        k = pr.best(okr)
+        if 0 < k < len(pr.rss) - 1:
+            f1 = fit_from_profile(pr, k)
+            f1 = dataclasses.replace(f1, sharpness=max(f1.sharpness, f0.sharpness) if f1.sharpness >= 0 else f1.sharpness)
+            if side == "entry":
+                fe = f1
+            else:
+                fx = f1
+    details.update({"tr_entry_m": fe.position_m, "tr_exit_m": fx.position_m,
+                    "tr_span_m": fx.position_m - fe.position_m})
+    if abs((fx.position_m - fe.position_m) - span) > tol:
+        fe, fx = fe0, fx0            # the refinement broke the span: keep the pair as found
+        details.update({"tr_entry_m": fe.position_m, "tr_exit_m": fx.position_m,
+                        "tr_span_m": fx.position_m - fe.position_m, "tr_refine": "span broken, not used"})
+    worst = min(fe.sharpness, fx.sharpness)
+    if not (worst >= p.tr_pair_min_sharpness):
+        # a kink forced by the pairing, not a minimum of its own residual: not the bridge's
+        return None, f"kink pair not resolved (sharpness {fe.sharpness:.3f} / {fx.sharpness:.3f})"
     if not (margin >= p.tr_min_margin):
         return None, f"kink pair not unique (margin {margin:.2f} < {p.tr_min_margin})"
     return {"entry": fe, "exit": fx}, ""
@@ -434,14 +551,19 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
     if nbad > 0.02 * len(window):
         return Alignment(False, method=method, reason=f"{nbad} of {len(window)} samples missing")
     try:
-        test = _signals(window, L, vehicle, p)
         ref, ref_fits = _reference_signals(reference, L, vehicle, p)
+        vehicle = ref_fits["vehicle"]        # the same vehicle drove both passes
+        test = _signals(window, L, vehicle, p)
     except ValueError as exc:
         return Alignment(False, method=method, reason=str(exc))
     prior = float(config.prior_shift_m)
     search = float(config.search_m)
     span = float(reference.span_m)
-    details: dict = {"prior_shift_m": prior, "speed_mps": test.speed_mps, "missing_samples": nbad}
+    details: dict = {"prior_shift_m": prior, "speed_mps": test.speed_mps, "missing_samples": nbad,
+                     "road_residual_ref": ref_fits["cancellation"]}
+    if vehicle is not config.vehicle:
+        details.update(rear_axle_mass_kg=vehicle.axle_mass_rear_kg,
+                       rear_tyre_stiffness_npm=vehicle.tyre_stiffness_rear_npm)
 
     fp = _fingerprint(test, ref, reference, prior, search, p) if method in ("auto", "fingerprint") else None
     road_rms = min(_road_rms(test, reference, prior, p), _road_rms(ref, reference, 0.0, p))
@@ -472,6 +594,7 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
         guesses.append(("fingerprint", fp.shift_m, p.tr_search_fp_m))
     if co_ok and not fp_strong and not (fp_ok and abs(co.shift_m - fp.shift_m) <= 0.5 * p.tr_search_coarse_m):
         guesses.append(("envelope", co.shift_m, p.tr_search_coarse_m))
+
     if not guesses:
         why = "no convincing alignment: " + _fp_reason(fp, p, road_rms) + "; bridge signal " + (
             f"envelope peak {co.peak:.2f} < {p.env_min_peak}")
@@ -485,9 +608,18 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
             acts = {side: _activity_ratio(test, f.position_m, side, p) for side, f in fits.items()}
             d.update(act_entry=acts["entry"], act_exit=acts["exit"])
             weak = [f"{k} {v:.1f}" for k, v in acts.items() if not (v >= p.act_min_ratio)]
+            unif = {side: _road_side_uniformity(test, f.position_m, side, p) for side, f in fits.items()}
+            d.update(unif_entry=unif["entry"], unif_exit=unif["exit"])
+            # (on a rough road only: on a smooth one the road side is nearly noise-free and the
+            #  filtered kink's own tail dominates it)
+            busy = ([f"{k} {v:.1f}" for k, v in unif.items() if v > p.road_side_max_ratio]
+                    if road_rms >= p.fp_min_road_rms_m else [])
             if weak:
                 fits = None
                 reason = "no bridge activity on the bridge side of the fitted end(s) (" + ", ".join(weak) + ")"
+            elif busy:
+                fits = None
+                reason = "the road side of the fitted end(s) is not quiet (" + ", ".join(busy) + ")"
         details.update(d)
         if fits is None:
             reasons.append(f"around the {source} shift: {reason}")
@@ -521,7 +653,7 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
         details["transient_rejected"] = reason
         ser = span_energy_ratio(test, reference.entry_m + fp.shift_m, reference.exit_m + fp.shift_m)
         details["span_energy_ratio"] = ser
-        if not (ser >= p.fp_min_span_energy):
+        if not fp_strong and not (ser >= p.fp_min_span_energy):
             return Alignment(False, method="fingerprint", details=details,
                              reason=f"road fingerprint matches but no bridge signal on the span "
                                     f"(du energy ratio {ser:.2f} < {p.fp_min_span_energy}); transient: {reason}")
