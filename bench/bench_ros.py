@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Live ROS 2 benchmark (one command, ~40 s): ``python bench/bench_ros.py``
+"""Live ROS 2 benchmark (one command, about a minute): ``python bench/bench_ros.py``
 
 In ONE run on an isolated domain, sim_node plays the demo route (two bridges, 2 x 1 kHz IMU) in real
 time to three subscriber processes at once:
@@ -67,6 +67,25 @@ def naive_subscriber(out: str) -> int:
 def _cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _sim_alone(env: dict, tmp: Path) -> dict:
+    """Real-time playback of the sample drive (21 s) with only `vbi-ros record` listening."""
+    from vbi_ros.ros import procs
+    from vbi_ros.ros.sample import REPO_BAGS
+    rec = procs.start([sys.executable, "-m", "vbi_ros.cli", "record", "-o", str(tmp / "alone_rec"), "--idle-stop",
+                       "1.0", "--quiet"], env, tmp / "alone_rec.log")
+    time.sleep(2.0)
+    sim = procs.start(procs.node_command("sim_node", params={
+        "bag": str(REPO_BAGS / "sample_drive"), "mode": "realtime", "wait_for_subscribers": 1,
+        "stats_file": str(tmp / "alone.json")}), env, tmp / "alone_sim.log")
+    end = time.monotonic() + 40.0
+    while sim.poll() is None and time.monotonic() < end:
+        time.sleep(0.1)
+    procs.stop(sim)
+    procs.stop(rec)
+    return json.loads((tmp / "alone.json").read_text()) if (tmp / "alone.json").exists() else {
+        "real_time_factor": float("nan"), "stamp_to_publish_delay": {"p99_s": float("nan"), "max_s": float("nan")}}
 
 
 def main() -> int:
@@ -175,6 +194,10 @@ def main() -> int:
     d = stats["stamp_to_publish_delay"]
     print(f"  sim_node: real-time factor {stats['real_time_factor']:.3f} [>= 1], stamp-to-publish p50 "
           f"{d['p50_s'] * 1e3:.1f} ms, p99 {d['p99_s'] * 1e3:.1f} ms [<= 20 ms], max {d['max_s'] * 1e3:.1f} ms")
+    alone = _sim_alone(env, tmp)
+    print(f"  sim_node alone (one recorder subscribed, no detector computing): real-time factor "
+          f"{alone['real_time_factor']:.3f}, p99 stamp-to-publish {alone['stamp_to_publish_delay']['p99_s'] * 1e3:.1f} ms, "
+          f"max {alone['stamp_to_publish_delay']['max_s'] * 1e3:.1f} ms")
     print(f"  sim_node CPU while playing: {100.0 * stats.get('play_cpu_s', float('nan')) / sim_s:.1f} % of a core")
     print(f"  wall {w1 - w0:.1f} s; logs in {tmp}")
     return 0

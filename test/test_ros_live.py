@@ -165,13 +165,13 @@ def test_detector_survives_sim_node_kill_and_restart_mid_bridge(ros_session, dri
         assert wait_until(lambda: len(sink.events) >= 2, 15.0), det_log.read_text()[-3000:]
         time.sleep(1.2)
         dropped = [s for d in diags for s in d.status for kv in s.values
-                   if kv.key == "passes_dropped" and int(kv.value) >= 1]
+                   if kv.key == "core.stream_breaks" and int(kv.value) >= 1]
     finally:
         rc = procs.stop(det)
     assert rc == 0
     log = det_log.read_text()
-    assert "input break" in log and "jumped back" in log and "dropping the pass" in log, log[-3000:]
-    assert dropped, "diagnostics never reported the dropped pass"
+    assert "stream break" in log and "jumped back" in log and "pass(es) in progress end here" in log, log[-3000:]
+    assert dropped, "diagnostics never reported the stream break"
     assert [(e["bridge_id"], e["event"]) for e in sink.events] == [("T1", "entry"), ("T1", "exit")]
     drive = simulate(load_scenario(drive_files / "drive.yaml"))
     for ev in sink.events:

@@ -106,7 +106,7 @@ def test_every_sample_arrives_exactly(ros_session, namespace, remap):
         assert gs.size == ws.size, f"{name}: received {gs.size} of {ws.size} samples"
         np.testing.assert_array_equal(gs.astype(np.int64), ws)       # exact stamps, same order
         np.testing.assert_array_equal(gv, wv)                        # exact values
-    assert node.monitors["front"].dropped == 0 and node.passes_dropped == 0
+    assert node.monitors["front"].dropped == 0 and node.detector_restarts == 0 and node.overflow_dropped == 0
     assert wait_until(lambda: any(s.hardware_id == node.get_fully_qualified_name() for d in diags
                                   for s in d.status), 3.0)
     # late-joining subscriber: created after all events went out, still receives them (transient local)

@@ -1,4 +1,4 @@
-"""Unit tests of the live plumbing that need no DDS: input monitoring and pass breaks, playback
+"""Unit tests of the live plumbing that need no DDS: input monitoring, playback
 re-stamping, raw batch decoding, domain leases, sim_node overrides, demo references."""
 from __future__ import annotations
 
@@ -11,10 +11,9 @@ import pytest
 from ros_helpers import REF_DRIVE
 
 from vbi_ros.errors import UserError
-from vbi_ros.ros.streams import BreakRules, StreamMonitor
+from vbi_ros.ros.streams import StreamMonitor
 
 MS = 1_000_000
-RULES = BreakRules(backjump_s=0.5, gap_s=2.0, odom_drop_m=1.0)
 
 
 def test_monitor_counts_drops_nan_and_out_of_order_exactly():
@@ -33,29 +32,14 @@ def test_monitor_counts_drops_nan_and_out_of_order_exactly():
     assert mon.rate_hz == pytest.approx(212.0)
 
 
-def test_break_rules_find_the_first_break_and_its_reason():
+def test_monitor_restarts_its_count_when_a_publisher_restarts():
     mon = StreamMonitor("front imu")
-    mon.account(np.arange(0, 1000) * MS, np.zeros(1000))
-    # continuous: no break
-    assert mon.find_break(np.arange(1000, 1010) * MS, None, RULES) is None
-    # stamps jump back by 0.802 s at index 3 (a publisher restarted in fast mode)
-    t = np.array([1000, 1001, 1002, 200, 201]) * MS
-    j, why = mon.find_break(t, None, RULES)
-    assert j == 3 and "jumped back by 0.802 s" in why
-    # a small step back (reordering) is not a break
-    assert mon.find_break(np.array([998, 1000]) * MS, None, RULES) is None
-    # a 3 s hole is
-    j, why = mon.find_break(np.array([1000, 4000]) * MS, None, RULES)
-    assert j == 1 and "ahead by 3.000 s" in why
-
-
-def test_odometer_reset_is_a_break():
-    mon = StreamMonitor("odom")
-    mon.account(np.arange(10) * 10 * MS, np.linspace(40, 41, 10), distance_m=np.linspace(40, 41, 10))
-    j, why = mon.find_break(np.array([100, 110, 120]) * MS, np.array([41.1, 0.0, 0.1]), RULES)
-    assert j == 1 and "odometer went back from 41.10 m to 0.00 m" in why
-    mon.reset()
-    assert mon.find_break(np.array([0]) * MS, np.array([0.0]), RULES) is None
+    mon.account(np.arange(1000, 2000) * MS, np.zeros(1000))
+    mon.account(np.arange(1995, 1999) * MS, np.zeros(4))          # reordered/duplicates: counted
+    assert mon.out_of_order == 4 and mon.restarts == 0
+    mon.account(np.arange(0, 500) * MS, np.zeros(500))            # 2 s back: a new stream, not 500 late samples
+    assert mon.restarts == 1 and mon.out_of_order == 4 and mon.dropped == 0
+    assert mon.received == 1504
 
 
 @pytest.mark.skipif(not REF_DRIVE.is_dir(), reason="shared reference drive missing")

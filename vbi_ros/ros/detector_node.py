@@ -9,7 +9,9 @@ decodes what arrived with the bag reader's numpy CDR decode and feeds the unchan
 JSON line of ``vbi-ros detect``; reliable + transient local), ``/diagnostics`` about once a second.
 
 A break in the input (stamps or odometer jumping back, a long hole in the stamps: the sensor
-publisher restarted) drops the pass in progress with a logged reason and starts a fresh detector.
+publisher restarted) is handled by the core as offline (``DetectorConfig.break_*``): the broken pass
+is dropped with a logged reason and the next one detected. No input for ``flush_after_silence_s``
+ends the drive (the core is flushed, as at the end of a bag).
 
 Usage: ``detector_node --ros-args --params-file config/detector.yaml [-r __ns:=/bus042]``
 """
@@ -43,7 +45,7 @@ from vbi_ros.errors import UserError  # noqa: E402
 from vbi_ros.ros import qos  # noqa: E402
 from vbi_ros.ros.msg_codec import decode_batch  # noqa: E402
 from vbi_ros.ros.runtime import shutdown, spin_in_thread  # noqa: E402
-from vbi_ros.ros.streams import BreakRules, StreamMonitor  # noqa: E402
+from vbi_ros.ros.streams import StreamMonitor  # noqa: E402
 from vbi_ros.ros.topics import DIAGNOSTICS_TOPIC, EVENTS_TOPIC, FRONT_IMU, GPS, ODOM, REAR_IMU, msg_class  # noqa: E402
 
 _STREAMS = {"front": FRONT_IMU, "rear": REAR_IMU, "odom": ODOM, "gps": GPS}
@@ -100,18 +102,10 @@ class DetectorNode(Node):
         self.declare_parameter("flush_after_silence_s", 2.0, _desc("no input for this long = end of the drive: "
                                                                    "flush the core (0 = never), s",
                                                                    P.PARAMETER_DOUBLE))
-        self.declare_parameter("break_backjump_s", 0.5, _desc("stamps going back by more than this drop the "
-                                                              "pass, s", P.PARAMETER_DOUBLE))
-        self.declare_parameter("break_gap_s", 2.0, _desc("a hole in the stamps longer than this drops the "
-                                                         "pass, s", P.PARAMETER_DOUBLE))
-        self.declare_parameter("break_odom_drop_m", 1.0, _desc("the odometer going back by more than this "
-                                                               "drops the pass, m", P.PARAMETER_DOUBLE))
         g = lambda name: self.get_parameter(name).value  # noqa: E731
         self.flush_after_silence_s = float(g("flush_after_silence_s"))
         self._last_input_mono = time.monotonic()
         self._fed_since_flush = False
-        self.rules = BreakRules(float(g("break_backjump_s")), float(g("break_gap_s")),
-                                float(g("break_odom_drop_m")))
 
         if detector_factory is None:
             detector_factory, self.references_loaded = self._core_factory()
@@ -146,8 +140,8 @@ class DetectorNode(Node):
         self.events_pub = self.create_publisher(String, EVENTS_TOPIC, qos.events_qos(int(g("events_depth"))))
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.reliable_qos(10))
         self.events_published = 0
-        self.passes_dropped = 0
-        self.last_break_reason = ""
+        self.detector_restarts = 0
+        self.last_restart_reason = ""
         self.decode_rejected = 0
         self.last_score = math.nan
         self.newest_stamp_ns = 0
@@ -267,7 +261,7 @@ class DetectorNode(Node):
                 import traceback
                 self.get_logger().error(f"processing failed ({type(exc).__name__}: {exc}); dropping the pass\n"
                                         + traceback.format_exc())
-                self._drop_pass(f"processing error {type(exc).__name__}")
+                self._restart_detector(f"processing error {type(exc).__name__}")
 
     # -- processing -------------------------------------------------------------------------------
     def process(self) -> None:
@@ -296,19 +290,12 @@ class DetectorNode(Node):
             raw = taken[name]
             # the callbacks hold the old list object: rebind them to the new one
             batches[name] = decode_batch(_STREAMS[name].kind, raw) if raw else None
-        # breaks: the earliest of any stream decides; every stream restarts clean
-        for name, dec in batches.items():
-            if dec is None:
-                continue
-            self.decode_rejected += dec.n_rejected
-            dist = dec.values.get("distance_m") if name == "odom" else None
-            hit = self.monitors[name].find_break(dec.stamp_ns, dist, self.rules)
-            if hit is not None:
-                j, reason = hit
-                self._drop_pass(reason)
-                if j > 0:  # the tail of the old stream in this batch is dropped with its pass
-                    dec.stamp_ns = dec.stamp_ns[j:]
-                    dec.values = {k: v[j:] for k, v in dec.values.items()}
+        # breaks in the streams (a restarted publisher: stamps or odometer jumping back, long holes)
+        # are the core's to handle, exactly as offline: it ends the stream, decides complete passes,
+        # drops the others with a logged reason and starts afresh (DetectorConfig.break_*)
+        for dec in batches.values():
+            if dec is not None:
+                self.decode_rejected += dec.n_rejected
         events = []
         t_compute = time.monotonic()
         for name in ("odom", "gps", "front", "rear"):
@@ -335,10 +322,10 @@ class DetectorNode(Node):
         for event in events:
             self._publish_event(event, arrival)
 
-    def _drop_pass(self, reason: str) -> None:
-        self.passes_dropped += 1
-        self.last_break_reason = reason
-        self.get_logger().warn(f"input break ({reason}): dropping the pass in progress, restarting the detector")
+    def _restart_detector(self, reason: str) -> None:
+        self.detector_restarts += 1
+        self.last_restart_reason = reason
+        self.get_logger().warn(f"{reason}: dropping the pass in progress, restarting the detector")
         for mon in self.monitors.values():
             mon.reset()
         self.detector = self._factory()
@@ -373,7 +360,7 @@ class DetectorNode(Node):
             for k, v in mon.as_dict().items():
                 out[f"{name}.{k}"] = v
         out.update({"references_loaded": self.references_loaded, "events_published": self.events_published,
-                    "passes_dropped": self.passes_dropped, "last_break_reason": self.last_break_reason,
+                    "detector_restarts": self.detector_restarts, "last_restart_reason": self.last_restart_reason,
                     "decode_rejected": self.decode_rejected, "overflow_dropped": self.overflow_dropped, "last_score": self.last_score,
                     "last_event_latency_s": self.last_latency_s, "last_event_compute_s": self.last_compute_s,
                     "last_event_stamp_latency_s": self.last_stamp_latency_s})

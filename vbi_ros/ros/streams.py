@@ -1,23 +1,15 @@
-"""Per-topic input monitoring and pass-break detection for the live detector (no ROS import).
+"""Per-topic input monitoring for the live detector's diagnostics (no ROS import).
 
-Counts what the detection core should not have to guess about a live link: message rates, samples
-missing from gaps in the stamp sequence (best-effort drops), NaN/inf values, out-of-order or
-duplicate stamps. It also spots the breaks that end a pass for good — the stamps jumping back (a
-publisher restarted in fast mode), the odometer jumping back (a restarted odometer), a long
-silence in the stamps — so the node can drop the broken pass and start clean.
+Counts what a live link does to a stream: message rates, samples missing from holes in the stamp
+sequence (best-effort drops), NaN/inf values, out-of-order or duplicate stamps. A jump back of more
+than ``rebase_backjump_s`` (a restarted publisher) starts the count afresh instead of calling the
+whole new stream out of order; what such breaks do to a pass is the detection core's business.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-
-
-@dataclass(frozen=True)
-class BreakRules:
-    backjump_s: float = 0.5        # stamps going back more than this end the pass
-    gap_s: float = 2.0             # a hole in the stamps longer than this ends the pass
-    odom_drop_m: float = 1.0       # odometer distance going back more than this ends the pass
 
 
 @dataclass
@@ -34,32 +26,8 @@ class StreamMonitor:
     period_ns: float | None = None
     _window_count: int = 0
     rate_hz: float = 0.0
-
-    def find_break(self, stamp_ns: np.ndarray, distance_m: np.ndarray | None, rules: BreakRules
-                   ) -> tuple[int, str] | None:
-        """First index where this batch breaks with what came before (and why), or None."""
-        if stamp_ns.size == 0:
-            return None
-        prev = np.empty(stamp_ns.size, dtype=np.int64)
-        prev[1:] = stamp_ns[:-1]
-        prev[0] = stamp_ns[0] if self.last_stamp_ns is None else self.last_stamp_ns
-        dt = (stamp_ns - prev) / 1e9
-        back = np.flatnonzero(dt < -rules.backjump_s)
-        gap = np.flatnonzero(dt > rules.gap_s)
-        cands: list[tuple[int, str]] = []
-        if back.size:
-            cands.append((int(back[0]), f"{self.kind} stamps jumped back by {-dt[back[0]]:.3f} s"))
-        if gap.size:
-            cands.append((int(gap[0]), f"{self.kind} stamps jumped ahead by {dt[gap[0]]:.3f} s"))
-        if distance_m is not None and distance_m.size:
-            dprev = np.empty(distance_m.size)
-            dprev[1:] = distance_m[:-1]
-            dprev[0] = distance_m[0] if self.last_distance_m is None else self.last_distance_m
-            drop = np.flatnonzero(distance_m - dprev < -rules.odom_drop_m)
-            if drop.size:
-                j = int(drop[0])
-                cands.append((j, f"odometer went back from {dprev[j]:.2f} m to {distance_m[j]:.2f} m"))
-        return min(cands) if cands else None
+    restarts: int = 0
+    rebase_backjump_s: float = 0.5
 
     def reset(self) -> None:
         self.last_stamp_ns = None
@@ -75,6 +43,9 @@ class StreamMonitor:
         self._window_count += n
         if values is not None:
             self.nan += int(np.count_nonzero(~np.isfinite(values)))
+        if self.last_stamp_ns is not None and stamp_ns[0] < self.last_stamp_ns - self.rebase_backjump_s * 1e9:
+            self.restarts += 1
+            self.last_stamp_ns = None
         seq = stamp_ns if self.last_stamp_ns is None else np.concatenate(([self.last_stamp_ns], stamp_ns))
         # against the newest stamp so far: not newer = out of order / duplicate; newer by k periods =
         # k - 1 samples missing (a late sample that fills a hole was already counted as missing)
@@ -99,4 +70,5 @@ class StreamMonitor:
 
     def as_dict(self) -> dict[str, float]:
         return {"rate_hz": round(self.rate_hz, 2), "received": self.received, "dropped": self.dropped,
-                "nan": self.nan, "out_of_order": self.out_of_order}
+                "nan": self.nan, "out_of_order": self.out_of_order,
+                "restarts": self.restarts}
