@@ -47,7 +47,7 @@ class EndsParams:
     threshold_db: float = 10.0     # du energy above the road floor that counts as "bridge"
     close_gap_m: float = 3.0       # active stretches closer than this are merged
     min_length_m: float = 5.0      # shortest bridge considered
-    search_m: float = 0.6          # kink search around each end located by the activity profile
+    search_m: float = 1.0          # kink search around each end located by the activity profile
     activity_m: float = 3.0        # du energy compared over this length on either side
     span_tol_m: float = 0.1        # with a given span: |exit - entry - span| tolerance
     quiet_factor: float = 3.0      # 'quiet road' = du energy within this factor of the floor
@@ -199,6 +199,22 @@ def estimate_ends(window: DistanceWindow, config: AlignConfig = AlignConfig(),
                                reason=f"no entry/exit kink pair {span_m:.2f} m apart near {a:.1f}-{b:.1f} m")
         _, i, j = best
     fe, fx = fit_from_profile(pe, i), fit_from_profile(px, j)
+    # refine locally (the wide interval reaches far into the bridge)
+    for side in ("entry", "exit"):
+        f0 = fe if side == "entry" else fx
+        pr = _kink(sig, side, f0.position_m, p.tr_refine_m, p, profile=True)
+        if pr is None:
+            continue
+        ok = pr.slope * (1.0 if side == "entry" else -1.0) > 0
+        k = pr.best(ok) if ok.any() else -1
+        if 0 < k < len(pr.rss) - 1:
+            f1 = fit_from_profile(pr, k)
+            if side == "entry":
+                fe = f1
+            else:
+                fx = f1
+    if span_m is not None and abs((fx.position_m - fe.position_m) - span_m) > q.span_tol_m:
+        fe, fx = fit_from_profile(pe, i), fit_from_profile(px, j)
     acts = (_activity_ratio(sig, fe.position_m, "entry", p), _activity_ratio(sig, fx.position_m, "exit", p))
     why = []
     for side, f, k, pr, act in (("entry", fe, i, pe, acts[0]), ("exit", fx, j, px, acts[1])):
