@@ -266,6 +266,7 @@ def test_nan_inf_duplicate_and_out_of_order_samples_are_counted(syn_ref, caplog)
     n_front = sum(1 for b in d.batches if b.topic == TOPIC_FRONT)
     assert diag["front_nonfinite_dropped"] == 3 * n_front
     assert diag["rear_duplicate_dropped"] == d.t_ns.size and diag["rear_out_of_order_dropped"] == 5
+    assert diag["stream_breaks"] == 0      # 5 late samples are not a clock step
     err = errors(d, ev)
     assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05
 
@@ -598,3 +599,146 @@ def test_event_json_indicator_nan_null_and_bad_type():
         BridgeEvent.from_json(line.replace("}", ', "indicator": 3}'))
     with pytest.raises(ValueError, match="indicator"):
         BridgeEvent(**kw, indicator=[1, 2])
+
+
+# ---------------------------------------------------------------------------------------------
+# stream breaks: clock steps, odometer resets, long holes (one implementation, in the core)
+# ---------------------------------------------------------------------------------------------
+def _stamp_jump(drive: Synth, at_c: float, back_s: float):
+    """Every clock steps back by ``back_s`` when the front axle is at chainage ``at_c`` (arrival
+    order kept: the batches are the same, their stamps from then on lower)."""
+    t_jump = int(np.interp(at_c, drive.chainage_m, drive.t_ns))
+    out = []
+    for b in drive.batches:
+        st = b.stamp_ns.copy()
+        st[st >= t_jump] -= int(back_s * 1e9)
+        out.append(_Batch(b.topic, b.kind, st, b.values))
+    return out, t_jump
+
+
+def _reorder_topics(batches, order):
+    """Within each arrival second, the topics in another order."""
+    out, group = [], []
+    for b in batches + [None]:
+        if b is None or (group and b.topic == TOPIC_FRONT):
+            out += sorted(group, key=lambda x: order.index(x.topic))
+            group = []
+        if b is not None:
+            group.append(b)
+    return out
+
+
+def test_clock_step_back_is_a_stream_break_not_lost_data(syn_ref):
+    """All clocks step back 25 s, 250 m before the bridge. Counting the new stamps as out of
+    order would lose 300 m of road and the bridge with it; as a stream break the detector starts
+    a fresh stream and finds the bridge on the new clock, whatever the chunking or topic order."""
+    d = make_drive(speed_mps=12.0, gps_offset_m=6.0, seed=21, start_c=700.0)
+    batches, t_jump = _stamp_jump(d, 750.0, 25.0)
+    det = Detector([syn_ref], align=placeholder_align)
+    ev = detect_batches(batches, [syn_ref], detector=det, interleave=False)
+    diag = det.diagnostics()
+    assert diag["stream_breaks"] == 1 and "stamps jumped back by 24.99" in diag["last_break_reason"], diag
+    assert diag["streams_lagging"] == 0 and diag["streams_adopted_without_jump"] == 0
+    assert diag["front_out_of_order_dropped"] == 0 and diag["odom_out_of_order_dropped"] == 0
+    assert diag["front_samples_in"] == d.t_ns.size          # counters span both streams
+    err = {e.event: d.x_true(e.stamp_ns + 25_000_000_000) - (d.entry_c if e.event == "entry" else d.exit_c)
+           for e in ev}
+    assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05, err
+    ref_ev = [e.to_json() for e in ev]
+    for variant, inter in ((_random_chunks(batches, 3), False), (batches, True),
+                           (_reorder_topics(batches, [TOPIC_ODOM, TOPIC_GPS, TOPIC_REAR, TOPIC_FRONT]), False)):
+        det2 = Detector([syn_ref], align=placeholder_align)
+        got = [e.to_json() for e in detect_batches(variant, [syn_ref], detector=det2, interleave=inter)]
+        assert got == ref_ev, det2.diagnostics()
+        assert det2.diagnostics()["stream_breaks"] == 1
+    # the old behaviour (breaks off): the new stamps are out-of-order drops and the bridge is lost
+    off = DetectorConfig(break_backjump_s=0.0)
+    det3 = Detector([syn_ref], off, align=placeholder_align)
+    assert detect_batches(batches, [syn_ref], detector=det3, interleave=False) == []
+    assert det3.diagnostics()["front_out_of_order_dropped"] > 15_000
+
+
+def test_clock_step_during_a_pass_drops_it_with_a_counted_reason(syn_ref, caplog):
+    """A step back 2 m before the bridge: the pass in progress ends there (counted, logged);
+    the fresh stream has too little road before the bridge, so no event at all, never a wrong one."""
+    d = make_drive(speed_mps=12.0, gps_offset_m=0.0, seed=22, start_c=900.0)
+    batches, _ = _stamp_jump(d, 998.0, 10.0)
+    det = Detector([syn_ref], align=placeholder_align)
+    with caplog.at_level(logging.WARNING, logger="vbi_ros.detector"):
+        ev = detect_batches(batches, [syn_ref], detector=det, interleave=False)
+    diag = det.diagnostics()
+    assert ev == [] and diag["stream_breaks"] == 1 and diag["passes_dropped_at_break"] == 1, diag
+    assert diag["passes_rejected"] == 2        # the dropped pass and the incomplete reopened one
+    assert any("stream break" in r.getMessage() and "1 pass(es) in progress" in r.getMessage()
+               for r in caplog.records)
+
+
+def test_odometer_reset_starts_a_fresh_stream(syn_ref):
+    """The odometer restarts from 0 at chainage 850 (stamps continuous). Clamped to its old
+    maximum it would stand still for 150 m; as a break the bridge is found on the new odometer."""
+    d = make_drive(speed_mps=12.0, gps_offset_m=-7.0, seed=23, start_c=700.0)
+    t_reset = int(np.interp(850.0, d.chainage_m, d.t_ns))
+    batches = []
+    for b in d.batches:
+        if b.topic == TOPIC_ODOM:
+            dist = b.values["distance_m"].copy()
+            after = b.stamp_ns >= t_reset
+            dist[after] -= 150.0
+            b = _Batch(b.topic, b.kind, b.stamp_ns, {"distance_m": dist, "speed_mps": b.values["speed_mps"]})
+        batches.append(b)
+    det = Detector([syn_ref], align=placeholder_align)
+    ev = detect_batches(batches, [syn_ref], detector=det)
+    diag = det.diagnostics()
+    assert diag["stream_breaks"] == 1 and "odometer went back" in diag["last_break_reason"], diag
+    err = errors(d, ev)
+    assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05, err
+    assert ev[0].odom_m == pytest.approx(1000.0 - 850.0, abs=0.05)
+    det_off = Detector([syn_ref], DetectorConfig(break_odom_drop_m=0.0), align=placeholder_align)
+    detect_batches(batches, [syn_ref], detector=det_off)
+    assert det_off.diagnostics()["odom_backwards_clamped"] > 1000 and det_off.diagnostics()["stream_breaks"] == 0
+
+
+def test_long_hole_is_a_break_gps_dropout_is_not(syn_ref):
+    """3 s without any message (sensors restarted) is a stream break; 3 s without GPS only is a
+    GPS dropout (dead reckoning), not a break."""
+    d = make_drive(speed_mps=12.0, gps_offset_m=5.0, seed=24, start_c=700.0)
+    t_a, t_b = (int(np.interp(c, d.chainage_m, d.t_ns)) for c in (800.0, 836.0))
+
+    def cut(topics):
+        out = []
+        for b in d.batches:
+            if b.topic in topics:
+                keep = (b.stamp_ns < t_a) | (b.stamp_ns >= t_b)
+                b = _Batch(b.topic, b.kind, b.stamp_ns[keep], {k: v[keep] for k, v in b.values.items()})
+            out.append(b)
+        return out
+
+    det = Detector([syn_ref], align=placeholder_align)
+    ev = detect_batches(cut({TOPIC_FRONT, TOPIC_REAR, TOPIC_ODOM, TOPIC_GPS}), [syn_ref], detector=det)
+    diag = det.diagnostics()
+    assert diag["stream_breaks"] == 1 and "stamps jumped ahead by 3.0" in diag["last_break_reason"], diag
+    assert max(map(abs, errors(d, ev).values())) < 0.05 and len(ev) == 2
+    det = Detector([syn_ref], align=placeholder_align)
+    ev = detect_batches(cut({TOPIC_GPS}), [syn_ref], detector=det)
+    assert det.diagnostics()["stream_breaks"] == 0 and len(ev) == 2
+
+
+def test_one_stream_alone_stepping_back_does_not_hold_the_others_forever(syn_ref):
+    """Only the GPS clock steps back 10 s: the IMUs and odometry never jump, so after
+    ``break_catchup_s`` of their stamps they are taken into the new stream (counted)."""
+    d = make_drive(speed_mps=12.0, gps_offset_m=5.0, seed=25, start_c=700.0)
+    t_jump = int(np.interp(750.0, d.chainage_m, d.t_ns))
+    batches = []
+    for b in d.batches:
+        if b.topic == TOPIC_GPS:
+            st = b.stamp_ns.copy()
+            st[st >= t_jump] -= 10_000_000_000
+            b = _Batch(b.topic, b.kind, st, b.values)
+        batches.append(b)
+    det = Detector([syn_ref], align=placeholder_align)
+    detect_batches(batches, [syn_ref], detector=det, interleave=False)
+    diag = det.diagnostics()
+    assert diag["stream_breaks"] == 1 and diag["streams_adopted_without_jump"] == 3, diag
+    assert diag["streams_lagging"] == 0
+    # everything after the adoption reached the new stream
+    assert diag["front_samples_in"] == d.t_ns.size and diag["buffer_samples"] > 10_000

@@ -23,6 +23,14 @@ class DetectorConfig:
     ``correct_wheelbase_lag``: when the front/rear correlation on the road before the bridge
     shows the wheelbase shift off by r (odometer scale error x wheelbase), re-shift the rear
     by r in the window handed to the alignment.
+    Stream breaks (a sensor or clock restarted; 0 turns a rule off): a stream's stamps going
+    back by more than ``break_backjump_s``, an IMU or odometry hole longer than ``break_gap_s``
+    (GPS dropouts are not breaks), the odometer going back by more than ``break_odom_drop_m``
+    end the current stream: its passes are decided if complete, else dropped with a counted
+    reason, and a fresh stream starts. After a back-jump, the other streams' samples go to the
+    old stream until they jump back themselves, or for at most ``break_catchup_s`` of their stamps.
+    A back-jump counts once ``break_confirm_samples`` samples stay on the new clock (fewer late
+    samples are out-of-order drops).
     """
 
     vehicle_id: str = "vehicle"
@@ -43,6 +51,11 @@ class DetectorConfig:
     stuck_samples: int = 0
     correct_wheelbase_lag: bool = True
     saturation_mps2: float = 0.0
+    break_backjump_s: float = 0.5
+    break_gap_s: float = 2.0
+    break_odom_drop_m: float = 1.0
+    break_catchup_s: float = 5.0
+    break_confirm_samples: int = 16
     vehicle: VehicleParams = field(default_factory=VehicleParams)
 
     def validate(self) -> None:
@@ -53,7 +66,8 @@ class DetectorConfig:
             if not (isinstance(value, (int, float)) and value > 0):
                 raise ValueError(f"detector.{name} must be > 0, got {value!r}")
         for name in ("context_m", "max_window_gap_m", "flush_min_after_m", "min_speed_mps",
-                     "stuck_samples", "saturation_mps2"):
+                     "stuck_samples", "saturation_mps2", "break_backjump_s", "break_gap_s",
+                     "break_odom_drop_m", "break_catchup_s", "break_confirm_samples"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0):
                 raise ValueError(f"detector.{name} must be >= 0, got {value!r}")

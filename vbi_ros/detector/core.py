@@ -142,6 +142,28 @@ def _check_compatible(ref: ReferenceSignature, config: DetectorConfig) -> None:
                                      f"differ): record a reference with this vehicle")
 
 
+_STREAMS = ("front", "rear", "odom", "gps")
+
+
+@dataclass
+class _Clock:
+    """Stream-break state of one input stream (stamps and odometer as they arrive)."""
+
+    last_ns: int | None = None          # newest stamp so far
+    last_dist_m: float | None = None    # last finite odometer distance (odom only)
+    lag_until_ns: int | None = None     # not None: still sending samples of the old stream
+    jump_from_ns: int | None = None     # not None: stamps jumped back from here, not yet confirmed
+    jump_reason: str = ""
+    held: list = field(default_factory=list)   # (stamps, cols) since the unconfirmed jump
+    held_n: int = 0
+
+    def take_held(self) -> tuple[np.ndarray, tuple]:
+        t = np.concatenate([h[0] for h in self.held])
+        cols = tuple(np.concatenate([h[1][i] for h in self.held]) for i in range(len(self.held[0][1])))
+        self.held, self.held_n, self.jump_from_ns = [], 0, None
+        return t, cols
+
+
 @dataclass
 class _Pass:
     ref: ReferenceSignature
@@ -186,6 +208,13 @@ class Detector:
         self.last_method = ""
         self._still_ns = 0
         self.last_wheelbase_residual_m = float("nan")
+        self.last_break_reason = ""
+        self._end_reason = "recording ends before the bridge signature is complete"
+        self._clocks = {name: _Clock() for name in _STREAMS}
+        self._old: Detector | None = None     # the stream before a back-jump, until all streams jumped
+        self._carried: collections.Counter = collections.Counter()   # counters of ended streams
+        self._carried_max: dict[str, float] = {}
+        self._hole: tuple[int, int] | None = None   # (last stamp before, first after) of the last gap break
         self._new_stream()
 
     def _new_stream(self) -> None:
@@ -209,38 +238,234 @@ class Detector:
     # -- feeding ------------------------------------------------------------------------------
     def feed_imu(self, axle: str, stamp_ns, acc_z_mps2) -> list[BridgeEvent]:
         self._check_open()
-        self.pipe.add_imu(axle, stamp_ns, acc_z_mps2)
-        return self._advance()
+        if axle not in ("front", "rear"):
+            raise ValueError(f"axle must be 'front' or 'rear', got {axle!r}")
+        return self._route(axle, stamp_ns, (acc_z_mps2,))
 
     def feed_odom(self, stamp_ns, distance_m, speed_mps) -> list[BridgeEvent]:
         self._check_open()
-        self.pipe.add_odom(stamp_ns, distance_m, speed_mps)
-        return self._advance()
+        return self._route("odom", stamp_ns, (distance_m, speed_mps))
 
     def feed_gps(self, stamp_ns, latitude_deg, longitude_deg) -> list[BridgeEvent]:
         self._check_open()
-        self.pipe.add_gps(stamp_ns, latitude_deg, longitude_deg)
-        return self._advance()
+        return self._route("gps", stamp_ns, (latitude_deg, longitude_deg))
 
     def _check_open(self) -> None:
         if self._flushed:   # input after flush(): a new drive, nothing carried over but counters
             self.counts["streams_restarted"] += 1
             self.log.info("input after flush(): starting a fresh stream")
+            self._carry(self)
             self._new_stream()
+            self._clocks = {name: _Clock() for name in _STREAMS}
+
+    def _raw(self, name: str, t: np.ndarray, cols: tuple) -> list[BridgeEvent]:
+        """Samples of one stream into this stream state (no break detection)."""
+        if name == "odom":
+            self.pipe.add_odom(t, cols[0], cols[1])
+        elif name == "gps":
+            self.pipe.add_gps(t, cols[0], cols[1])
+        else:
+            self.pipe.add_imu(name, t, cols[0])
+        return self._advance()
+
+    # -- stream breaks --------------------------------------------------------------------------
+    def _route(self, name: str, stamp_ns, cols: tuple) -> list[BridgeEvent]:
+        """Split a batch at stream breaks; feed each piece to the stream state it belongs to.
+
+        A back-jump is confirmed only once ``break_confirm_samples`` samples stay below the old
+        clock (a few late, re-delivered samples are out-of-order drops, not a restart); until
+        then they are held back."""
+        t = np.atleast_1d(np.asarray(stamp_ns, dtype=np.int64))
+        cols = tuple(np.atleast_1d(np.asarray(c, dtype=float)) for c in cols)
+        if t.ndim != 1 or t.size == 0 or any(c.shape != t.shape for c in cols):
+            return self._raw(name, t, cols)          # the pipeline names the problem
+        clock = self._clocks[name]
+        c = self.config
+        events: list[BridgeEvent] = []
+        i, n = 0, t.size
+        while i < n:
+            if clock.jump_from_ns is not None:       # after an unconfirmed back-jump
+                rest = t[i:]
+                back = np.flatnonzero(rest >= clock.jump_from_ns - int(c.break_backjump_s * 1e9))
+                need = c.break_confirm_samples - clock.held_n
+                m = min(need, int(back[0]) if back.size else rest.size)
+                clock.held.append((t[i:i + m], tuple(x[i:i + m] for x in cols)))
+                clock.held_n += m
+                i += m
+                if back.size and int(back[0]) < need:       # back on the old clock: late samples
+                    ht, hc = clock.take_held()
+                    events += self._feed_piece(name, clock, ht, hc)
+                elif clock.held_n >= c.break_confirm_samples:
+                    events += self._on_break(name, "backjump", clock.jump_reason)
+                continue
+            j, kind, reason = self._next_break(name, clock, t, cols, i)
+            if j > i:
+                events += self._feed_piece(name, clock, t[i:j], tuple(x[i:j] for x in cols))
+            if kind is None:
+                break
+            i = j
+            if kind == "backjump" and c.break_confirm_samples > 1:
+                clock.jump_from_ns, clock.jump_reason = clock.last_ns, reason
+                continue
+            if kind == "gap" and self._same_hole(clock.last_ns, int(t[j])):
+                clock.last_ns = None               # the same outage seen on another stream
+                continue
+            if kind == "gap":
+                self._hole = (clock.last_ns, int(t[j]))
+            events += self._on_break(name, kind, reason)
+        return events
+
+    def _same_hole(self, a_ns: int | None, b_ns: int) -> bool:
+        """True if the hole (a, b) overlaps the outage that caused the last gap break."""
+        if self._hole is None or a_ns is None:
+            return False
+        return a_ns < self._hole[1] and self._hole[0] < b_ns
+
+    def _feed_piece(self, name: str, clock: _Clock, t: np.ndarray, cols: tuple) -> list[BridgeEvent]:
+        """Feed to the old stream while this stream still lags behind a back-jump, else to the
+        current one; keep the stream's newest stamp and last odometer reading."""
+        lagging = clock.lag_until_ns is not None and self._old is not None
+        events = (self._old if lagging else self)._raw(name, t, cols)
+        top = int(t.max())
+        clock.last_ns = top if clock.last_ns is None else max(clock.last_ns, top)
+        if name == "odom":
+            fin = np.flatnonzero(np.isfinite(cols[0]))
+            if fin.size:
+                clock.last_dist_m = float(cols[0][fin[-1]])
+        return events
+
+    def _release_held(self) -> list[BridgeEvent]:
+        """Unconfirmed back-jumps at the end of input: late samples after all."""
+        events: list[BridgeEvent] = []
+        for name, clock in self._clocks.items():
+            if clock.held:
+                ht, hc = clock.take_held()
+                events += self._feed_piece(name, clock, ht, hc)
+        return events
+
+    def _next_break(self, name: str, clock: _Clock, t: np.ndarray, cols: tuple, i: int):
+        """(index, kind, reason) of the first break in t[i:] ((len(t), None, "") if none)."""
+        c = self.config
+        s = t[i:]
+        first = clock.last_ns if clock.last_ns is not None else int(s[0])
+        prev = np.maximum.accumulate(np.concatenate(([first], s[:-1])))
+        dt = s - prev
+        cands = []
+        if c.break_backjump_s > 0:
+            k = np.flatnonzero(dt < -int(c.break_backjump_s * 1e9))
+            if k.size:
+                cands.append((int(k[0]), 0, "backjump", f"{name} stamps jumped back by {-dt[k[0]] / 1e9:.3f} s"))
+        if c.break_gap_s > 0 and name != "gps":
+            k = np.flatnonzero(dt > int(c.break_gap_s * 1e9))
+            if k.size:
+                cands.append((int(k[0]), 1, "gap", f"{name} stamps jumped ahead by {dt[k[0]] / 1e9:.3f} s"))
+        if name == "odom" and c.break_odom_drop_m > 0:
+            d = cols[0][i:]
+            fin = np.flatnonzero(np.isfinite(d))
+            if fin.size:
+                df = d[fin]
+                p0 = clock.last_dist_m if clock.last_dist_m is not None else float(df[0])
+                dp = np.concatenate(([p0], df[:-1]))
+                k = np.flatnonzero(df < dp - c.break_odom_drop_m)
+                if k.size:
+                    cands.append((int(fin[k[0]]), 2, "odometer",
+                                  f"odometer went back from {dp[k[0]]:.2f} m to {df[k[0]]:.2f} m"))
+        if clock.lag_until_ns is not None:
+            k = np.flatnonzero(s > clock.lag_until_ns)
+            if k.size:
+                cands.append((int(k[0]), 3, "adopt", f"{name} did not jump back within "
+                              f"{c.break_catchup_s:g} s: taken into the new stream"))
+        if not cands:
+            return t.size, None, ""
+        j, _, kind, reason = min(cands)
+        return i + j, kind, reason
+
+    def _on_break(self, name: str, kind: str, reason: str) -> list[BridgeEvent]:
+        """A (confirmed) break of stream ``name``; its held samples go to the new stream."""
+        clock = self._clocks[name]
+        events: list[BridgeEvent] = []
+        if clock.lag_until_ns is not None and kind in ("backjump", "adopt"):
+            # a stream still on the old clock joins the new one
+            clock.lag_until_ns = None
+            if kind == "adopt":
+                self.counts["streams_adopted_without_jump"] += 1
+                self.log.warning("stream break: %s", reason)
+            if all(k.lag_until_ns is None for k in self._clocks.values()):
+                events += self._finish_old()
+            if clock.held:
+                clock.last_ns = clock.last_dist_m = None
+                ht, hc = clock.take_held()
+                events += self._feed_piece(name, clock, ht, hc)
+            return events
+        events += self._finish_old()
+        self.counts["stream_breaks"] += 1
+        self.last_break_reason = reason
+        open_passes = sum(p is not None for p in self._passes.values())
+        self.log.warning("stream break (%s): %s; starting a fresh stream", reason,
+                         f"{open_passes} pass(es) in progress end here" if open_passes else "no pass in progress")
+        old = object.__new__(Detector)
+        old.__dict__.update(self.__dict__)
+        old._old = None
+        old._clocks = {}
+        old._end_reason = f"stream break ({reason})"
+        self._new_stream()
+        self._old = old
+        catch = int(self.config.break_catchup_s * 1e9)
+        jumped = [name] + [o for o, k in self._clocks.items() if o != name and k.held]
+        for other, k in self._clocks.items():
+            if other not in jumped and kind == "backjump" and k.last_ns is not None:
+                k.lag_until_ns = k.last_ns + catch      # still on the old clock
+        if all(k.lag_until_ns is None for k in self._clocks.values()):
+            events += self._finish_old()
+        for other in jumped:                           # these are on the new clock already
+            k = self._clocks[other]
+            k.last_ns = k.last_dist_m = None
+            if k.held:
+                ht, hc = k.take_held()
+                events += self._feed_piece(other, k, ht, hc)
+        return events
+
+    def _finish_old(self) -> list[BridgeEvent]:
+        """End the stream before a break like flush(): complete passes decided, others dropped."""
+        old, self._old = self._old, None
+        if old is None:
+            return []
+        for k in self._clocks.values():
+            k.lag_until_ns = None
+        n_align = self.counts["alignments"]
+        events = old.flush()
+        if self.counts["alignments"] != n_align:
+            self.last_score, self.last_method = old.last_score, old.last_method
+        if old.last_reason != self.last_reason and old.last_reason:
+            self.last_reason = old.last_reason
+        self._carry(old)
+        return events
+
+    def _carry(self, det: "Detector") -> None:
+        """Keep the counters of an ended stream state (diagnostics stay cumulative)."""
+        for k, v in det._stream_counters().items():
+            if k.endswith("longest_gap_s"):
+                self._carried_max[k] = max(self._carried_max.get(k, 0.0), float(v))
+            else:
+                self._carried[k] += v
 
     def flush(self) -> list[BridgeEvent]:
         """End of input: consume everything and decide the passes still open."""
         if self._flushed:
             return []
+        events = self._release_held()
+        events += self._finish_old()
         self._flushed = True
-        events = self._advance(final=True)
+        events += self._advance(final=True)
         end_m = None if self.ring.k_next is None else (self.ring.k_next - 1) * self.config.step_m
         for bid, p in list(self._passes.items()):
             if p is None:
                 continue
             need = p.pred_entry_m + p.ref.span_m + self.config.flush_min_after_m
             if end_m is None or end_m < need:
-                self._reject(p, "recording ends before the bridge signature is complete")
+                if self._end_reason.startswith("stream break"):
+                    self.counts["passes_dropped_at_break"] += 1
+                self._reject(p, self._end_reason)
             else:
                 events += self._decide(p, end_m)
             self._passes[bid] = None
@@ -532,8 +757,8 @@ class Detector:
         return win, resid, (1.0 + e_live) / (1.0 + e_ref)
 
     # -- diagnostics --------------------------------------------------------------------------
-    def diagnostics(self) -> dict:
-        """Counters for logs and the ROS /diagnostics topic (plain JSON-able values)."""
+    def _stream_counters(self) -> dict:
+        """Cumulative counters of this stream state's pipeline (summed over stream breaks)."""
         d: dict = {}
         for name, q in self.pipe.axles.items():
             c = q.counters
@@ -556,9 +781,27 @@ class Detector:
         g = self.pipe.gps_counters
         d.update(gps_samples_in=g.samples_in, gps_invalid=g.nonfinite_dropped,
                  gps_out_of_order_dropped=g.out_of_order_dropped, gps_duplicate_dropped=g.duplicate_dropped,
-                 gps_dropouts=self.counts["gps_dropouts"], gps_no_fix=self.counts["gps_no_fix"])
-        d.update(rear_unpaired=self.pipe.joiner.rear_missing, front_unpaired=self.pipe.joiner.front_missing,
-                 standing_still_s=self._still_ns * 1e-9, buffer_samples=len(self.ring),
+                 rear_unpaired=self.pipe.joiner.rear_missing, front_unpaired=self.pipe.joiner.front_missing)
+        return d
+
+    def diagnostics(self) -> dict:
+        """Counters for logs and the ROS /diagnostics topic (plain JSON-able values); cumulative
+        over stream breaks and restarts."""
+        d = self._stream_counters()
+        if self._old is not None:
+            for k, v in self._old._stream_counters().items():
+                d[k] = max(d[k], v) if k.endswith("longest_gap_s") else d[k] + v
+        for k, v in self._carried.items():
+            d[k] += v
+        for k, v in self._carried_max.items():
+            d[k] = max(d[k], v)
+        d.update(gps_dropouts=self.counts["gps_dropouts"], gps_no_fix=self.counts["gps_no_fix"],
+                 stream_breaks=self.counts["stream_breaks"],
+                 passes_dropped_at_break=self.counts["passes_dropped_at_break"],
+                 streams_lagging=sum(k.lag_until_ns is not None for k in self._clocks.values()),
+                 streams_adopted_without_jump=self.counts["streams_adopted_without_jump"],
+                 last_break_reason=self.last_break_reason, indicator_errors=self.counts["indicator_errors"])
+        d.update(standing_still_s=self._still_ns * 1e-9, buffer_samples=len(self.ring),
                  buffer_capacity=self.ring.capacity, pending_samples=self.pipe.pending_samples +
                  sum(len(s) for s in self._staged), references_loaded=len(self.references),
                  passes_open=sum(p is not None for p in self._passes.values()),

@@ -147,13 +147,16 @@ def _feed(det: Detector, b) -> list[BridgeEvent]:
     return []
 
 
-def interleave_batches(batches: Iterable, topics, slice_s: float = 1.0) -> Iterator[_Batch]:
+def interleave_batches(batches: Iterable, topics, slice_s: float = 1.0,
+                       backjump_s: float = 0.5) -> Iterator[_Batch]:
     """Re-cut batches into time slices of ``slice_s`` interleaved across ``topics``.
 
     A reader may deliver a long batch of one topic before the same period of another; the
     detector needs the streams within its GPS dropout timeout of each other. Data of a topic is
     released up to the smallest newest stamp over all ``topics`` (the end flushes the rest).
-    Batches of other topics pass through unchanged.
+    Batches of other topics pass through unchanged. A topic's stamps jumping back by more than
+    ``backjump_s`` (a clock step, a restarted sensor) first releases everything pending, so each
+    topic keeps its arrival order and the detector sees the break (:class:`Detector`).
     """
     topics = list(topics)
     pend: dict[str, list] = {t: [] for t in topics}
@@ -188,15 +191,33 @@ def interleave_batches(batches: Iterable, topics, slice_s: float = 1.0) -> Itera
                 pend[t] = keep
             next_cut[0] = cut + slice_ns
 
+    back_ns = int(backjump_s * 1e9)
+    seen_max: dict[str, int | None] = {t: None for t in topics}
     for b in batches:
         if b.topic not in pend or len(b.stamp_ns) == 0:
             if len(b.stamp_ns):
                 yield b
             continue
-        pend[b.topic].append(b)
-        newest[b.topic] = int(b.stamp_ns[-1])
-        if all(v is not None for v in newest.values()):
-            yield from release(min(newest.values()))
+        st = np.asarray(b.stamp_ns, np.int64)
+        last = seen_max[b.topic]
+        run = np.maximum.accumulate(np.concatenate(([st[0] if last is None else last], st)))
+        jumps = np.flatnonzero(st < run[:-1] - back_ns)
+        bounds = [0, *jumps.tolist(), st.size]
+        for p, (a, c) in enumerate(zip(bounds[:-1], bounds[1:])):
+            if c <= a:
+                continue
+            if p > 0:   # this topic's clock jumped back: release everything before the jump
+                yield from release(None)
+                next_cut[0] = None
+                for t in topics:
+                    newest[t] = None
+            piece = b if (a, c) == (0, st.size) else _slice_batch(b, a, c)
+            pend[b.topic].append(piece)
+            top = int(st[a:c].max())
+            seen_max[b.topic] = top if p > 0 or seen_max[b.topic] is None else max(seen_max[b.topic], top)
+            newest[b.topic] = top if newest[b.topic] is None else max(newest[b.topic], top)
+            if all(v is not None for v in newest.values()):
+                yield from release(min(newest.values()))
     yield from release(None)
 
 
