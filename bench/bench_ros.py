@@ -103,13 +103,11 @@ def main() -> int:
     from vbi_ros.ros.demo import _Listener
     from vbi_ros.ros.env import isolated_env, lease_domain_id
     from vbi_ros.ros.sample import config_path, demo_references, demo_route
-    from vbi_ros.detector.reference import load_library
     from vbi_ros.scenario import load_scenario
     from vbi_ros.simulate import simulate
 
     scenario = Path(args.scenario) if args.scenario else demo_route()
     refs = demo_references()
-    library = {r.bridge_id: r for r in load_library(refs)}
     drive = simulate(load_scenario(scenario))      # the same drive sim_node will play (deterministic)
     wheelbase = drive.wheelbase_m
     tmp = Path(tempfile.mkdtemp(prefix="bench_ros_"))
@@ -157,20 +155,20 @@ def main() -> int:
     det_pct = 100.0 * (c1["det"] - c0["det"]) / imu_seconds
     naive_pct = 100.0 * (c1["naive"] - c0["naive"]) / imu_seconds
     bare_pct = 100.0 * (c1["bare"] - c0["bare"]) / imu_seconds
-    # latency: window complete = rear axle past the window's far end (front at x_end + wheelbase)
+    # end-to-end latency: the core decides when D(x) reaches pred_entry + span + search + context
+    # (pred_entry = GPS-predicted entry = true entry - gps_offset_m), i.e. when the REAR axle is
+    # there; in real time stamps follow the wall clock, so that moment is t0_play + t(odometer)
+    from vbi_ros.detector.config import DetectorConfig
+    cfg = DetectorConfig()
     t_odom = drive.odom.t_s
     d_odom = drive.odom.distance_m
-    first_stamp_wall = None
-    log = (tmp / "sim.log").read_text()
     lat = []
-    # real-time stamps: t0 of the playback = the first IMU stamp seen by the listener's truth topic
     t0_play_ns = int(np.concatenate(listener.truth.stamps)[0]) if listener.truth.stamps else None
     for wall, ev in arrivals:
         if ev["event"] != "exit" or t0_play_ns is None:
             continue
-        ref = library[ev["bridge_id"]]
-        x_end = ev["odom_m"] + (ref.window.x_end_m - ref.exit_m) + wheelbase
-        t_done = float(np.interp(x_end, d_odom, t_odom))                 # s into the drive
+        dec_m = ev["odom_m"] - (ev.get("gps_offset_m") or 0.0) + cfg.search_m + cfg.context_m
+        t_done = float(np.interp(dec_m + wheelbase, d_odom, t_odom))     # s into the drive
         lat.append(wall - (t0_play_ns / 1e9 + t_done))
     print(f"bench_ros: demo route {scenario.name}, {sim_s:.1f} s of drive in real time, "
           f"ROS_DOMAIN_ID={lease.domain_id}")
@@ -181,8 +179,8 @@ def main() -> int:
           f"   [target <= 15 %]")
     print(f"    detector_node without references (plumbing: take, decode, checks, sync): {bare_pct:6.1f} % of a core")
     if lat:
-        print(f"  event latency, end to end, approximate (window end taken as exit + the reference's extent "
-              f"beyond it; rear axle past it -> event received): "
+        print(f"  event latency, end to end (rear axle reaches the core's decision point -> event received "
+              f"by a subscriber): "
               + ", ".join(f"{x:.3f} s" for x in lat))
     import re
     node_lat = re.findall(r"event latency ([0-9.]+) s .*?compute ([0-9.]+) s", (tmp / "det.log").read_text())
