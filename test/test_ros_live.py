@@ -10,6 +10,7 @@ ISO class A road.
 from __future__ import annotations
 
 import json
+import math
 import signal
 import sys
 import time
@@ -98,7 +99,14 @@ def _truth_error(drive, ev):
     return x - (0.0 if ev["event"] == "entry" else 30.0)
 
 
+def _diag_values(diags) -> list[dict]:
+    return [{kv.key: kv.value for kv in st.values} for d in diags for st in d.status]
+
+
 def test_live_events_equal_detect_on_recorded_bag(ros_session, drive_files, tmp_path):
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+
     from vbi_ros.detector.offline import detect_bag
     from vbi_ros.detector.reference import load_library
     from vbi_ros.ros import procs
@@ -106,6 +114,9 @@ def test_live_events_equal_detect_on_recorded_bag(ros_session, drive_files, tmp_
     from vbi_ros.simulate import simulate
 
     sink = EventSink(ros_session)
+    diags = []
+    probe = ros_session.add(rclpy.create_node("diag_probe", context=ros_session.context))
+    probe.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     ros_session.spin()
     det = _detector(ros_session, drive_files / "refs", tmp_path / "det.log")
     # `vbi-ros record` in its own process, like a user would run it next to the live graph
@@ -117,6 +128,8 @@ def test_live_events_equal_detect_on_recorded_bag(ros_session, drive_files, tmp_
         assert sim.wait(timeout=60) == 0, (tmp_path / "sim.log").read_text()[-2000:]
         assert rec.wait(timeout=20) == 0, (tmp_path / "rec.log").read_text()[-2000:]
         assert wait_until(lambda: len(sink.events) >= 2, 8.0), (tmp_path / "det.log").read_text()[-3000:]
+        n_imu = simulate(load_scenario(drive_files / "drive.yaml")).imu.t_s.size
+        assert wait_until(lambda: any(int(v["rear.received"]) == n_imu for v in _diag_values(diags)), 4.0)
     finally:
         rc = procs.stop(det)
         procs.stop(rec)
@@ -136,6 +149,14 @@ def test_live_events_equal_detect_on_recorded_bag(ros_session, drive_files, tmp_
     assert counts["/vehicle/front_axle/imu"] == n_imu, "the recorder lost samples: the comparison would be moot"
     for ev in live:
         assert abs(_truth_error(drive, ev)) < 0.3, ev
+    # /diagnostics: input rates (fast mode, 3 x 1 kHz), counts, references, buffer, last score
+    values = _diag_values(diags)
+    assert values and all(v["references_loaded"] == "1" for v in values)
+    assert max(float(v["front.rate_hz"]) for v in values) > 1000.0
+    last = next(v for v in values if int(v["rear.received"]) == n_imu)
+    assert int(last["front.received"]) == int(last["rear.received"]) == n_imu
+    assert last["front.dropped"] == last["front.nan"] == last["front.out_of_order"] == "0"
+    assert "core.buffer_samples" in last and math.isfinite(float(last["last_score"]))
 
 
 def test_detector_survives_sim_node_kill_and_restart_mid_bridge(ros_session, drive_files, tmp_path):

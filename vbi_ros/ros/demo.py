@@ -134,6 +134,7 @@ def run_demo(*, scenario: Path | None = None, references: list[str] | None = Non
     refs = demo_references(references)
     rows = {k: Row(k[0], k[1], v) for k, v in ends.items()}
     extra: list[str] = []
+    order: list[tuple] = []
     log_dir = Path(tempfile.mkdtemp(prefix="vbi_demo_"))
 
     lease = lease_domain_id()
@@ -157,7 +158,7 @@ def run_demo(*, scenario: Path | None = None, references: list[str] | None = Non
                 row = rows[key] = Row(str(key[0]), str(key[1]), math.nan)
                 extra.append(f"{key}")
             row.estimated_m, row.score, row.method = x, float(ev.get("score") or math.nan), str(ev.get("method", ""))
-            row.latency_s = time.monotonic() - t_start
+            order.append(key)
         print(f"[{time.monotonic() - t_start:5.1f} s] {row.bridge_id:>4} {row.end:<5} at stamp "
               f"{int(ev['stamp_ns']) / 1e9:.3f} s, odometer {ev.get('odom_m', math.nan):8.2f} m, "
               f"error vs truth {row.error_m:+.3f} m, score {row.score:.2f} ({row.method})", file=out, flush=True)
@@ -205,6 +206,14 @@ def run_demo(*, scenario: Path | None = None, references: list[str] | None = Non
             listener.close()
         lease.release()
     stats = _read_json(log_dir / "sim_stats.json")
+    # the detector logs each event's latency (data completing the window arrives -> published)
+    import re
+    latencies = re.findall(r"event latency ([0-9.na]+) s", _tail(log_dir / "detector_node.log", 10**7))
+    for key, lat in zip(order, latencies):
+        try:
+            rows[key].latency_s = float(lat)
+        except (KeyError, ValueError):
+            pass
     detected = [r for r in rows.values() if not math.isnan(r.estimated_m)]
     _print_summary(list(rows.values()), stats, time.monotonic() - t_start, out)
     if rc_det != 0 or rc_sim != 0:
@@ -220,13 +229,14 @@ def run_demo(*, scenario: Path | None = None, references: list[str] | None = Non
 
 def _print_summary(rows: list[Row], stats: dict, wall_s: float, out: TextIO) -> None:
     print("", file=out)
-    print(f"{'bridge':<8}{'end':<7}{'true m':>9}{'estimated m':>13}{'error m':>10}{'score':>8}  method", file=out)
+    print(f"{'bridge':<8}{'end':<7}{'true m':>9}{'estimated m':>13}{'error m':>10}{'score':>8}{'latency s':>11}  method",
+          file=out)
     for r in sorted(rows, key=lambda r: (r.true_m if not math.isnan(r.true_m) else 1e18, r.end)):
         if math.isnan(r.estimated_m):
             print(f"{r.bridge_id:<8}{r.end:<7}{r.true_m:>9.2f}{'missed':>13}{'':>10}{'':>8}", file=out)
         else:
             print(f"{r.bridge_id:<8}{r.end:<7}{r.true_m:>9.2f}{r.estimated_m:>13.3f}{r.error_m:>+10.3f}"
-                  f"{r.score:>8.2f}  {r.method}", file=out)
+                  f"{r.score:>8.2f}{r.latency_s:>11.3f}  {r.method}", file=out)
     err = [abs(r.error_m) for r in rows if not math.isnan(r.estimated_m) and not math.isnan(r.true_m)]
     n = sum(not math.isnan(r.true_m) for r in rows)
     rtf = stats.get("real_time_factor", math.nan)

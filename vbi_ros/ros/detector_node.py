@@ -361,7 +361,8 @@ class DetectorNode(Node):
                 out[f"{name}.{k}"] = v
         out.update({"references_loaded": self.references_loaded, "events_published": self.events_published,
                     "detector_restarts": self.detector_restarts, "last_restart_reason": self.last_restart_reason,
-                    "decode_rejected": self.decode_rejected, "overflow_dropped": self.overflow_dropped, "last_score": self.last_score,
+                    "decode_rejected": self.decode_rejected, "overflow_dropped": self.overflow_dropped,
+                    "pending_messages": sum(len(v) for v in self._pending.values()), "last_score": self.last_score,
                     "last_event_latency_s": self.last_latency_s, "last_event_compute_s": self.last_compute_s,
                     "last_event_stamp_latency_s": self.last_stamp_latency_s})
         try:
