@@ -125,6 +125,9 @@ def demo_references(explicit: list[str] | None = None) -> list[Path]:
     cache_root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "vbi_ros"
     target = cache_root / f"demo_references_{_fingerprint(scenario)}"
     if not (target.is_dir() and any(target.glob("*.npz"))):
+        import sys
+        print(f"vbi-ros: building the demo's bridge references once (simulated reference pass) into {target}",
+              file=sys.stderr, flush=True)
         tmp = Path(tempfile.mkdtemp(prefix="refs.", dir=_mkdir(cache_root)))
         make_references(tmp, scenario)
         try:
