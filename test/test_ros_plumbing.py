@@ -38,7 +38,9 @@ class RecordingDetector:
         for t, d in zip(stamp_ns, distance_m):
             if d >= 5.0 * (self.emitted + 1):
                 self.emitted += 1
-                out.append(BridgeEvent("STANDIN", "entry", int(t), float(d), 0.0, 0.0, 1.0, "standin", 0.0))
+                out.append(BridgeEvent(bridge_id="STANDIN", event="entry", stamp_ns=int(t), odom_m=float(d),
+                                       latitude=0.0, longitude=0.0, score=1.0, method="standin",
+                                       gps_offset_m=0.0))
         return out
 
     def feed_gps(self, stamp_ns, lat, lon):
