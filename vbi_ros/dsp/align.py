@@ -63,8 +63,8 @@ class AlignParams:
     fp_min_clarity: float = 1.4          # ... and peak / best rival beyond 1.5 m
     fp_env_tol_m: float = 1.5            # ... and within this of the bridge-signal coarse shift
     env_veto_peak: float = 0.7           # ... when that envelope correlation is at least this
-    fp_strong_peak: float = 0.85         # a strong fingerprint (same road, same path) is never
-    fp_strong_clarity: float = 2.0       # overruled by the bridge signal, only refined by it
+    fp_strong_peak: float = 0.65         # a strong fingerprint (same road, same path) is never
+    fp_strong_clarity: float = 1.8       # overruled by the bridge signal, only refined by it
     fp_edge_m: float = 8.0               # window edges down-weighted (deconvolution start-up)
     fp_span_margin_m: float = 3.0        # bridge span +- this masked out of the road fingerprint
     fp_min_span_energy: float = 1.25     # fingerprint alone: du on the span / du on the road
@@ -594,6 +594,11 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
         guesses.append(("fingerprint", fp.shift_m, p.tr_search_fp_m))
     if co_ok and not fp_strong and not (fp_ok and abs(co.shift_m - fp.shift_m) <= 0.5 * p.tr_search_coarse_m):
         guesses.append(("envelope", co.shift_m, p.tr_search_coarse_m))
+        # the envelope can be off by a metre or two (speed-dependent bridge response): when the
+        # kinks are not found around it, look on either side (every check still applies)
+        for k in (-1, 1):
+            guesses.append((f"envelope{k * p.tr_search_coarse_m:+.1f}",
+                            co.shift_m + k * p.tr_search_coarse_m, p.tr_search_coarse_m))
 
     if not guesses:
         why = "no convincing alignment: " + _fp_reason(fp, p, road_rms) + "; bridge signal " + (
