@@ -4,34 +4,50 @@
 
 Method ("auto", the hybrid of issue 3):
 
-1. **Wheel inputs.** Both axle accelerations are inverted through the half-car's 2x2 transfer
-   matrix (Eqs. 1-4; :func:`vbi_ros.dsp.fingerprint.wheel_inputs_from_window`) to the wheel
-   inputs u_1, u_2 (Eqs. 8-9), for the live window and for the reference window.
-2. **Road fingerprint.** The mean profile (u_1 + u_2)/2 band-passed to 0.1-1 cycles/m (long
-   wavelengths survive lateral wander of the wheel path) is cross-correlated with the
-   reference's (normalised per lag, bridge span and window edges masked). A peak that is high
-   (rho >= ``fp_min_peak``) and clearly beats the best rival more than 1.5 m away
-   (rho/rival >= ``fp_min_clarity``) gives the shift.
-3. **Bridge signal.** du = u_1 - u_2 is zero off the bridge (the road cancels exactly) and
-   carries the bridge deflection difference. Correlating it with the reference's du gives a
-   coarse shift where the road does not help (smooth or resurfaced road).
-4. **Transient onset fit** (:func:`vbi_ros.dsp.transient.onset_fit`) at both predicted ends
-   refines each end to the kink of du where the wheel meets the support. It is accepted when
-   the kink is resolved, has the sign and size of the reference's kink at the same end, and the
-   fitted span matches the reference's.
-5. **Decision.** Transient ends when accepted (and consistent with an accepted fingerprint);
-   otherwise the fingerprint shift applied to the reference ends; otherwise ``ok=False``
-   with the reason. ``method`` says which decided, ``score`` how sure (0-1), ``details`` holds
-   every intermediate figure.
+1. **Wheel inputs** (:mod:`vbi_ros.dsp.fingerprint`). Both axle accelerations, put on a uniform
+   TIME grid (the half-car is time-invariant, so any speed profile works), are inverted through
+   the 2x2 transfer matrix of Eqs. 1-4, H(w) = -w^2 [(K + iwC - w^2 M)^-1 B]_axles, to the
+   wheel inputs u_1, u_2 (Eqs. 8-9) and mapped back to each axle's own position. With the same
+   wheel path, u_1(x) - u_2(x) = y(x, t_1(x)) - y(x, t_2(x)) = du(x): the road cancels
+   exactly and du is identically zero off the bridge. Real axles differ: when du does not
+   cancel the road off the bridge of the REFERENCE pass (residual > ``eq_max_residual``), the
+   rear unsprung mass and tyre stiffness are fitted there (Nelder-Mead on the du residual) and
+   used for both passes.
+2. **Road fingerprint.** p(x) = (u_1 + u_2)/2 band-passed to 0.1-1 cycles/m (wavelengths that
+   survive 0.2 m of lateral wander) and high-passed at 3 Hz (the inversion is least exact near
+   the body anti-resonance) is correlated with the reference's (normalised per lag; bridge
+   span and window edges masked): accepted when rho >= 0.5, rho / best rival > 1.5 m away
+   >= 1.4 and the road has texture; "clear" at rho >= 0.65 and x1.8.
+3. **Bridge signal, coarse.** The smoothed log-energy of du in 20-100 Hz (temporal, so the
+   response scales with speed) is correlated with the reference's over its span.
+4. **Kinks** (:mod:`vbi_ros.dsp.transient`). A simply supported beam deflects as
+   theta(t) * (distance to the support) near each support, so du has a slope discontinuity at
+   both ends (the jerk step (k_u/m_u) v theta of the accelerations). du is high-passed at 6 Hz
+   CAUSALLY for the entry (the road before it stays free of bridge signal) and ANTI-causally
+   for the exit; the filtered kink model (nuisance polynomial + filtered one-sided powers of
+   s = x - x_k) is profiled over x_k around the fingerprint shift (+-0.4 m) or the envelope
+   shift (+-1 m, then 1 m either side). Entry and exit are chosen as a PAIR spaced by the
+   reference span (+- 0.08 m + 0.3 %), among kinks of the physical sign and the reference's
+   size (x0.2-4), refined locally (+-0.2 m); a vanished exit kink (free vibration can cancel
+   it) leaves the other end from the span. Accepted when each kink is a residual minimum, the
+   bridge side is active (du rms >= 1.5x the road side over 4 m) and, on a rough road, the
+   road side is uniformly quiet (no bridge on it).
+5. **Decision.** Kinks when accepted (the bridge itself overrules a non-clear fingerprint more
+   than 0.3 m away); otherwise the accepted fingerprint alone (when not clear, only with
+   bridge energy on the predicted span, du rms ratio >= 1.25); otherwise ``ok=False`` with the
+   reason. A non-clear fingerprint 1.5 m from a strong (>= 0.7) envelope is rejected.
+   ``method``: "fingerprint+transient", "transient", "fingerprint"; ``score`` 0.5-1 from the
+   deciding evidence; ``details`` holds every intermediate figure.
 
 Needs from the reference (``ReferenceLike``): ``window`` — the reference pass's S1/S2 on the
 same grid step with stamps, covering at least 20 m of road beyond each end (the fingerprint
 context; the detector stores entry - search - context .. exit + search + context) — and its
-``entry_m``/``exit_m`` on that grid. Derived signals of the reference (its wheel inputs and its
-own kink fits) are computed once and cached per reference object.
+``entry_m``/``exit_m`` on that grid. Derived signals of the reference (its wheel inputs, its
+own kink fits, the identified rear axle) are computed once and cached per reference object.
 
-Assumptions: the vehicle's Table I parameters (``config.vehicle``) describe the real axles;
-the odometer scale is the same in both passes to ~0.3 % (span check tolerance).
+Assumptions: the vehicle is the half-car of ``config.vehicle`` up to the rear axle's mass and
+tyre; the odometer scale agrees between passes to ~0.3 % for the span pairing (beyond, the
+single-end and fingerprint paths remain).
 """
 from __future__ import annotations
 
