@@ -118,6 +118,14 @@ def main() -> int:
         os.environ[k] = env[k]
     arrivals: list[tuple[float, dict]] = []
     listener = _Listener(lease.domain_id, "", lambda line: arrivals.append((time.time(), json.loads(line))))
+    from diagnostic_msgs.msg import DiagnosticArray
+    diag: dict = {}
+
+    def on_diag(msg) -> None:
+        for st in msg.status:
+            if st.hardware_id == "/detector_node":
+                diag.update({kv.key: kv.value for kv in st.values})
+    listener.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     det = procs.start(procs.node_command("detector_node", params_file=config_path("detector.yaml"),
                                          params={"references": [str(r) for r in refs],
                                                  **({"process_period_s": args.process_period}
@@ -188,6 +196,10 @@ def main() -> int:
         print("  event latency in detector_node (data completing the window arrives -> published): "
               + ", ".join(f"{float(a):.3f} s (of which detection core {float(b):.3f} s)" for a, b in node_lat[1::2])
               + "   [target <= 0.2 s]")
+    if diag:
+        print(f"  detector_node input: front {diag.get('front.received')} received / {diag.get('front.dropped')} "
+              f"dropped, rear {diag.get('rear.received')} / {diag.get('rear.dropped')}, odom "
+              f"{diag.get('odom.received')} / {diag.get('odom.dropped')}, gps {diag.get('gps.received')}")
     print(f"  events: {len(arrivals)} ({', '.join(e['bridge_id'] + ' ' + e['event'] for _, e in arrivals)})")
     d = stats["stamp_to_publish_delay"]
     print(f"  sim_node: real-time factor {stats['real_time_factor']:.3f} [>= 1], stamp-to-publish p50 "

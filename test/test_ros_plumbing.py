@@ -100,7 +100,8 @@ def test_every_sample_arrives_exactly(ros_session, namespace, remap):
             want[name][0].append(b.stamp_ns)
             want[name][1].append(b.values[field])
     n_front = sum(len(x) for x in want["front"][0])
-    assert wait_until(lambda: sum(len(x) for x in fake.imu["rear"][0]) >= n_front, 10.0)
+    assert wait_until(lambda: sum(len(x) for x in fake.imu["rear"][0]) >= n_front, 10.0), \
+        (n_front, {k: m.as_dict() for k, m in node.monitors.items()}, node.overflow_dropped, res.stderr[-1500:])
     got = {"front": fake.imu["front"], "rear": fake.imu["rear"], "odom": fake.odom, "gps": fake.gps}
     for name in want:
         ws, wv = _cat(want[name][0]), _cat(want[name][1])

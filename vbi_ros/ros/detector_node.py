@@ -155,6 +155,8 @@ class DetectorNode(Node):
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
+        self._poller: threading.Thread | None = None
+        self._poll_period = min(0.01, self._process_period)
         self.overflow_dropped = 0
         self._max_pending = int(g("max_pending_messages"))
         self.get_logger().info(f"listening on {', '.join(s.topic_name for s in self._subs.values())}; "
@@ -219,6 +221,10 @@ class DetectorNode(Node):
         self._stop.clear()
         self._worker = threading.Thread(target=self._work, name="detector-worker", daemon=True)
         self._worker.start()
+        if self._data_node is not None:
+            # its own thread: a long alignment in the worker must not stop the queues being emptied
+            self._poller = threading.Thread(target=self._poll_loop, name="detector-poller", daemon=True)
+            self._poller.start()
 
     def destroy_node(self) -> None:
         self.stop_worker()
@@ -241,8 +247,20 @@ class DetectorNode(Node):
             if got_all:
                 self._append(name, got_all)
 
+    def _poll_loop(self) -> None:
+        while not self._stop.wait(self._poll_period):
+            try:
+                self.poll_inputs()
+            except Exception as exc:  # e.g. the context shut down under us
+                if not self.context.ok():
+                    return
+                self.get_logger().error(f"taking input failed: {type(exc).__name__}: {exc}")
+
     def stop_worker(self) -> None:
         self._stop.set()
+        if self._poller is not None:
+            self._poller.join(timeout=5.0)
+            self._poller = None
         if self._worker is not None:
             self._worker.join(timeout=10.0)
             self._worker = None
@@ -251,8 +269,6 @@ class DetectorNode(Node):
         next_diag = time.monotonic() + self._diag_period
         while not self._stop.wait(self._process_period):
             try:
-                if self._data_node is not None:
-                    self.poll_inputs()
                 self.process()
                 if time.monotonic() >= next_diag:
                     next_diag += self._diag_period
