@@ -7,10 +7,16 @@ then times in the same run:
   (a) baseline: rosbags' AnyReader + ``deserialize_cdr`` per IMU message (the first
       ``--baseline-messages``, extrapolated), i.e. just getting the data out, the naive way;
   (b) ``vbi_ros.bag.reader.iter_batches`` alone (decode);
-  (c) the detector core alone on pre-decoded batches (``detect_batches``, including alignment);
+  (c0) the detector core on pre-decoded batches re-cut the previous way (2.5 s slices, IMU
+       first: ~4 x 240 feed calls), for comparison in the same run;
+  (c) the detector core alone on pre-decoded batches as ``detect_batches`` feeds them now
+      (``FEED_SLICE_S`` slices, GPS and odometry first), including alignment;
   (d) ``detect_bag`` end to end (what ``vbi-ros detect`` does per bag).
 
-    python bench/bench_detect.py [--duration-s 600] [--repeat 2]
+One untimed warm-up run first (numba kernels loaded from the cache or compiled, alignment
+imports). Target (issue 3): (d) >= 1 M IMU msg/s.
+
+    python bench/bench_detect.py [--duration-s 600] [--repeat 3]
 """
 from __future__ import annotations
 
@@ -26,8 +32,9 @@ from bench_bag_decode import baseline_rate, synthetic_drive  # noqa: E402
 
 from vbi_ros.bag.writer import write_drive_bag  # noqa: E402
 from vbi_ros.detector.core import Detector  # noqa: E402
-from vbi_ros.detector.offline import (DETECTOR_TOPICS, detect_bag, detect_batches,  # noqa: E402
-                                      gridded_batches, interleave_batches, iter_bag)
+from vbi_ros.detector.offline import (DETECTOR_TOPICS, FEED_ORDER, FEED_SLICE_S,  # noqa: E402
+                                      detect_bag, detect_batches, gridded_batches,
+                                      interleave_batches, iter_bag)
 from vbi_ros.detector.reference import make_reference  # noqa: E402
 
 
@@ -36,12 +43,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration-s", type=float, default=600.0)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--baseline-messages", type=int, default=50_000)
-    ap.add_argument("--repeat", type=int, default=2, help="best of N for (b)-(d)")
+    ap.add_argument("--repeat", type=int, default=3, help="best of N for (b)-(d)")
     args = ap.parse_args(argv)
     path = args.out or Path(f"/tmp/vbi_ros_bench_detect_{int(args.duration_s)}s")
     if not path.exists():
         write_drive_bag(synthetic_drive(args.duration_s), path)
-    batches = list(interleave_batches(iter_bag(path), DETECTOR_TOPICS, 2.5))
+    raw = list(iter_bag(path))
+    batches = list(interleave_batches(raw, DETECTOR_TOPICS, 2.5))
+    now = list(interleave_batches(raw, FEED_ORDER, FEED_SLICE_S))
     n_imu = sum(len(b.stamp_ns) for b in batches if b.kind == "imu")
     gp = gridded_batches(batches)
     mid = 0.5 * (gp.grid.x0_m + gp.grid.x_end_m)
@@ -51,22 +60,34 @@ def main(argv: list[str] | None = None) -> int:
     base, n_base = baseline_rate(path, args.baseline_messages)
 
     def best(fn):
-        times = []
+        """Best wall and best CPU (process) time of N runs: on a shared machine the CPU time is
+        the figure that does not depend on the other load."""
+        walls, cpus = [], []
         for _ in range(max(1, args.repeat)):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn()
-            times.append(time.perf_counter() - t0)
-        return min(times)
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+        return min(walls), min(cpus)
 
+    detect_batches(now, [ref], detector=Detector([ref]), interleave=False)   # warm-up
     t_dec = best(lambda: sum(len(b.stamp_ns) for b in iter_bag(path)))
-    t_core = best(lambda: detect_batches(batches, [ref], detector=Detector([ref]), interleave=False))
+    t_core0 = best(lambda: detect_batches(batches, [ref], detector=Detector([ref]), interleave=False))
+    t_core = best(lambda: detect_batches(now, [ref], detector=Detector([ref]), interleave=False))
     t_e2e = best(lambda: detect_bag(path, [ref], detector=Detector([ref])))
+    def line(label, t):
+        wall, cpu = t
+        return (f"{label:<46}: {n_imu / wall:12,.0f} IMU msg/s wall ({wall:.2f} s), "
+                f"{n_imu / cpu:12,.0f} per CPU s ({cpu:.2f} s)")
+
     print(f"bag: {path} ({n_imu} IMU messages, {args.duration_s:.0f} s of driving)")
-    print(f"(a) baseline rosbags per-message deserialise : {base:12,.0f} IMU msg/s  (first {n_base})")
-    print(f"(b) iter_batches decode only                  : {n_imu / t_dec:12,.0f} IMU msg/s  ({t_dec:.2f} s)")
-    print(f"(c) detector core on decoded batches          : {n_imu / t_core:12,.0f} IMU msg/s  ({t_core:.2f} s)")
-    print(f"(d) detect_bag end to end                     : {n_imu / t_e2e:12,.0f} IMU msg/s  ({t_e2e:.2f} s)"
-          f"  = {n_imu / t_e2e / base:.0f}x the baseline; 1 h of driving in {3600 / args.duration_s * t_e2e:.1f} s")
+    print(f"{'(a) baseline rosbags per-message deserialise':<46}: {base:12,.0f} IMU msg/s  (first {n_base})")
+    print(line("(b) iter_batches decode only", t_dec))
+    print(line(f"(c0) core, previous feeding (2.5 s, {len(batches)} calls)", t_core0))
+    print(line(f"(c) core, detect_batches feeding ({len(now)} calls)", t_core))
+    print(line("(d) detect_bag end to end", t_e2e))
+    print(f"(d) = {n_imu / t_e2e[0] / base:.0f}x the baseline; 1 h of driving in {3600 / args.duration_s * t_e2e[0]:.1f} s wall, "
+          f"{3600 / args.duration_s * t_e2e[1]:.1f} CPU s; target >= 1,000,000 IMU msg/s")
     return 0
 
 

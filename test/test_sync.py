@@ -226,3 +226,47 @@ def test_wheelbase_residual_from_front_rear_correlation():
     r, peak = wheelbase_residual_m(front, rear, 0.01)
     assert r == pytest.approx(r_true, abs=0.003) and peak > 0.9
     assert np.isnan(wheelbase_residual_m(np.zeros(x.size), rng.normal(0, 1, x.size), 0.01)[0])
+
+
+def test_compiled_kernels_match_the_numpy_references():
+    """The numba grid, collapse and odometry kernels give bit-identical results to the
+    vectorised numpy references (breaks, unusable samples, exact hits, a lone odometry sample)."""
+    from vbi_ros.dsp import odometry, sync
+    if sync._grid_kernel is None:
+        pytest.skip("numba not installed: the numpy path is the only one")
+    rng = np.random.default_rng(3)
+    n = 20_000
+    D = np.cumsum(rng.uniform(0.002, 0.03, n)) + 5.0
+    A, V = rng.normal(size=n), rng.uniform(5, 20, n)
+    T = np.cumsum(rng.integers(900_000, 1_100_000, n)).astype(np.int64)
+    B = rng.random(n) < 0.002
+    B[0] = True
+    k0, k_end = int(D[0] / 0.01) - 3, int(D[-1] / 0.01) - 1
+    for x, y in zip(sync.grid_values_numpy(D, A, V, T, B, k0, k_end, 0.01),
+                    sync._grid_kernel(D, A, V, T, B, k0, k_end, 0.01)):
+        assert np.array_equal(x, y, equal_nan=True)
+    # collapse, in three chunks, with stamp gaps and unusable samples
+    t = np.cumsum(rng.integers(500_000, 1_500_000, n)).astype(np.int64)
+    for g in rng.integers(0, n, 10):
+        t[g:] += 10_000_000
+    d = np.cumsum(rng.uniform(0, 0.006, n))
+    ok = rng.random(n) > 0.01
+    runs = []
+    for method in ("_collapse_numpy", "_collapse"):
+        r = AxleResampler(0.01)
+        r.gap_s = 0.005
+        parts = [getattr(r, method)(t[a:b], d[a:b], A[a:b], V[a:b], ok[a:b])
+                 for a, b in ((0, 9000), (9000, 9003), (9003, n))]
+        runs.append(([np.concatenate([p[i] for p in parts]) for i in range(5)], dict(r.counters),
+                     bool(r._pending_break), r._last_cell))
+    (a1, c1, p1, l1), (a2, c2, p2, l2) = runs
+    assert all(np.array_equal(x, y) for x, y in zip(a1, a2)) and c1 == c2 and c1["gaps"] == 10
+    assert p1 == p2 and l1 == l2
+    # odometry interpolation
+    for m in (1, 2, 500):
+        to = np.cumsum(rng.integers(1, 20_000_000, m)).astype(np.int64)
+        do, vo = np.cumsum(rng.uniform(0, 0.2, m)), rng.uniform(0, 20, m)
+        s = np.concatenate((np.sort(rng.integers(to[0] - 10**8, to[-1] + 1, 5000)), to[:10])).astype(np.int64)
+        for x, y in zip(odometry.resolve_numpy(s, to, do, vo, 0.005),
+                        odometry._resolve_kernel(s, to, do, vo, 0.005)):
+            assert np.array_equal(x, y)

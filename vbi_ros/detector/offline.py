@@ -28,6 +28,8 @@ TOPIC_REAR = "/vehicle/rear_axle/imu"
 TOPIC_GPS = "/gps/fix"
 TOPIC_ODOM = "/vehicle/odom"
 DETECTOR_TOPICS = (TOPIC_FRONT, TOPIC_REAR, TOPIC_GPS, TOPIC_ODOM)
+FEED_ORDER = (TOPIC_GPS, TOPIC_ODOM, TOPIC_FRONT, TOPIC_REAR)   # per slice: GPS ahead of the grid
+FEED_SLICE_S = 20.0
 log = logging.getLogger("vbi_ros.detector")
 
 
@@ -228,17 +230,19 @@ def _slice_batch(b, i0: int, i1: int) -> _Batch:
 
 
 def detect_batches(batches: Iterable, references, config: DetectorConfig | None = None,
-                   detector: Detector | None = None, interleave: bool = True) -> list[BridgeEvent]:
+                   detector: Detector | None = None, interleave: bool = True,
+                   slice_s: float = FEED_SLICE_S) -> list[BridgeEvent]:
     """Feed batches into a (new) detector; return all events (flush included).
 
-    ``interleave`` re-cuts them into slices of half the GPS dropout timeout (<= 2.5 s) across
-    the detector topics (see
-    :func:`interleave_batches`); pass False for batches already finely interleaved.
+    ``interleave`` re-cuts them into time slices of ``slice_s`` across the detector topics, each
+    slice fed GPS first, then odometry, then the IMUs (:func:`interleave_batches`, ``FEED_ORDER``):
+    with GPS ahead of the grid the detector's result does not depend on the slice length (see
+    :mod:`vbi_ros.detector.core`), and long slices keep the per-call overhead low. Pass False
+    for batches already interleaved.
     """
     det = detector or Detector(references, config)
     events: list[BridgeEvent] = []
-    slice_s = max(0.1, min(2.5, 0.5 * det.config.gps_dropout_timeout_s))
-    it = interleave_batches(batches, DETECTOR_TOPICS, slice_s) if interleave else batches
+    it = interleave_batches(batches, FEED_ORDER, slice_s) if interleave else batches
     for b in it:
         events += _feed(det, b)
     events += det.flush()

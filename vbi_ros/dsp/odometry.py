@@ -146,19 +146,10 @@ class OdometerInterpolator:
             return Resolved(0, np.zeros(0), np.zeros(0), np.zeros(0, bool))
         n = int(np.searchsorted(s, self._t[-1], side="right"))
         s = s[:n]
-        j = np.searchsorted(self._t, s, side="right")  # t[j-1] <= s < t[j]
-        before = j == 0
-        jj = np.clip(j, 1, self._t.size - 1) if self._t.size > 1 else np.zeros_like(j)
-        if self._t.size == 1:
-            exact = s == self._t[0]
-            return Resolved(n, np.full(n, self._d[0]), np.full(n, self._v[0]), exact)
-        t0, t1 = self._t[jj - 1], self._t[jj]
-        frac = np.clip((s - t0) / np.maximum(t1 - t0, 1).astype(float), 0.0, 1.0)
-        d = self._d[jj - 1] + frac * (self._d[jj] - self._d[jj - 1])
-        v = self._v[jj - 1] + frac * (self._v[jj] - self._v[jj - 1])
-        ok = (~before) & ((t1 - t0) * 1e-9 <= self.max_gap_s)
-        ok |= s == self._t[jj]  # exactly on a sample
-        return Resolved(n, d, v, ok)
+        if _resolve_kernel is not None:
+            d, v, ok = _resolve_kernel(s, self._t, self._d, self._v, float(self.max_gap_s))
+            return Resolved(n, d, v, ok)
+        return Resolved(n, *resolve_numpy(s, self._t, self._d, self._v, self.max_gap_s))
 
     def trim_before(self, stamp_ns: int) -> None:
         """Drop odometry not needed to resolve stamps >= ``stamp_ns`` (keeps one sample before)."""
@@ -167,3 +158,58 @@ class OdometerInterpolator:
         i = int(np.searchsorted(self._t, stamp_ns, side="right")) - 1
         if i > 0:
             self._t, self._d, self._v = self._t[i:], self._d[i:], self._v[i:]
+
+
+def resolve_numpy(s: np.ndarray, t: np.ndarray, d_: np.ndarray, v_: np.ndarray, max_gap_s: float):
+    """Linear interpolation of odometry (t, d_, v_) at stamps s (all <= t[-1]): (d, v, ok).
+    Vectorised reference of the compiled ``_resolve_kernel`` (bit-identical results)."""
+    n = s.size
+    j = np.searchsorted(t, s, side="right")  # t[j-1] <= s < t[j]
+    before = j == 0
+    if t.size == 1:
+        return np.full(n, d_[0]), np.full(n, v_[0]), s == t[0]
+    jj = np.clip(j, 1, t.size - 1)
+    t0, t1 = t[jj - 1], t[jj]
+    frac = np.clip((s - t0) / np.maximum(t1 - t0, 1).astype(float), 0.0, 1.0)
+    d = d_[jj - 1] + frac * (d_[jj] - d_[jj - 1])
+    v = v_[jj - 1] + frac * (v_[jj] - v_[jj - 1])
+    ok = (~before) & ((t1 - t0) * 1e-9 <= max_gap_s)
+    ok |= s == t[jj]  # exactly on a sample
+    return d, v, ok
+
+
+def _resolve_kernel_py(s, t, d_, v_, max_gap_s):
+    """Sample-by-sample :func:`resolve_numpy` (a moving bracket; same arithmetic)."""
+    n = s.size
+    m = t.size
+    d = np.empty(n)
+    v = np.empty(n)
+    ok = np.empty(n, np.bool_)
+    if m == 1:
+        for i in range(n):
+            d[i] = d_[0]
+            v[i] = v_[0]
+            ok[i] = s[i] == t[0]
+        return d, v, ok
+    j = 0
+    for i in range(n):
+        if i > 0 and s[i] < s[i - 1]:
+            j = 0
+        while j < m and t[j] <= s[i]:
+            j += 1
+        jj = min(max(j, 1), m - 1)
+        t0 = t[jj - 1]
+        t1 = t[jj]
+        frac = (s[i] - t0) / float(max(t1 - t0, 1))
+        frac = min(max(frac, 0.0), 1.0)
+        d[i] = d_[jj - 1] + frac * (d_[jj] - d_[jj - 1])
+        v[i] = v_[jj - 1] + frac * (v_[jj] - v_[jj - 1])
+        ok[i] = (j != 0 and (t1 - t0) * 1e-9 <= max_gap_s) or s[i] == t[jj]
+    return d, v, ok
+
+
+try:
+    from numba import njit as _njit
+    _resolve_kernel = _njit(cache=True)(_resolve_kernel_py)
+except ImportError:  # pragma: no cover - numba is a dependency (physics); numpy fallback
+    _resolve_kernel = None

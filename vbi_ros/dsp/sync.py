@@ -43,16 +43,158 @@ def empty_chunk(k0: int = 0) -> GridChunk:
     return GridChunk(k0, np.zeros(0), np.zeros(0, np.int64), np.zeros(0))
 
 
+def cubic4(x, x0, x1, x2, x3, y0, y1, y2, y3) -> np.ndarray:
+    """Cubic through (x0..x3, y0..y3) at x, elementwise (Lagrange form, 1-D arrays)."""
+    d0, d1, d2, d3 = x - x0, x - x1, x - x2, x - x3
+    x01, x02, x03 = x0 - x1, x0 - x2, x0 - x3
+    x12, x13, x23 = x1 - x2, x1 - x3, x2 - x3
+    d23 = d2 * d3
+    d01 = d0 * d1
+    return (y0 * (d1 * d23) / (x01 * x02 * x03) - y1 * (d0 * d23) / (x01 * x12 * x13)
+            + y2 * (d01 * d3) / (x02 * x12 * x23) - y3 * (d01 * d2) / (x03 * x13 * x23))
+
+
 def lagrange4(x: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     """Cubic through 4 points per row: xs, ys of shape (n, 4), x of shape (n,)."""
-    out = np.zeros(x.shape)
-    for i in range(4):
-        w = np.ones(x.shape)
-        for j in range(4):
-            if j != i:
-                w *= (x - xs[:, j]) / (xs[:, i] - xs[:, j])
-        out += w * ys[:, i]
-    return out
+    return cubic4(x, xs[:, 0], xs[:, 1], xs[:, 2], xs[:, 3], ys[:, 0], ys[:, 1], ys[:, 2], ys[:, 3])
+
+
+def grid_values_numpy(D, A, V, T, B, k0: int, k_end: int, step: float):
+    """Grid values k0..k_end-1 from the collapsed samples (D distance, A accel, V speed, T stamp,
+    B break before the sample): local cubic through j-1..j+2 inside a segment, linear next to a
+    break, NaN across one. Reference implementation of the compiled ``_grid_kernel``."""
+    n = D.size
+    x = np.arange(k0, k_end) * step
+    if n >= 2:
+        j = np.searchsorted(D, x, side="right") - 1   # D[j] <= x < D[j+1]
+        np.clip(j, 0, n - 2, out=j)
+        j1 = j + 1
+        Dj, Dj1, Aj, Aj1 = D[j], D[j1], A[j], A[j1]
+        dd = Dj1 - Dj
+        frac = (x - Dj) / np.where(dd > 0, dd, 1.0)
+        np.clip(frac, 0.0, 1.0, out=frac)
+        seg_ok = ~B[j1]                                # no break between j and j+1
+        if x[0] < D[0]:
+            seg_ok &= x >= D[0]
+        # local cubic through j-1 .. j+2 where all four are in one segment, else linear
+        jm, jp = np.maximum(j - 1, 0), np.minimum(j + 2, n - 1)
+        cubic_ok = seg_ok & (j >= 1) & (j <= n - 3) & ~B[j] & ~B[jp]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cub = cubic4(x, D[jm], Dj, Dj1, D[jp], A[jm], Aj, Aj1, A[jp])
+        lin = Aj + frac * (Aj1 - Aj)
+        val = np.where(cubic_ok, cub, np.where(seg_ok, lin, np.nan))
+        Vj = V[j]
+        spd = np.where(seg_ok, Vj + frac * (V[j1] - Vj), np.nan)
+        Tj = T[j]
+        stp = np.where(seg_ok, Tj + np.round(frac * (T[j1] - Tj).astype(float)).astype(np.int64), Tj)
+    else:
+        val = np.full(x.size, np.nan)
+        spd = np.full(x.size, np.nan)
+        stp = np.zeros(x.size, np.int64)
+        on = np.abs(x - D[0]) < 1e-9
+        val[on], spd[on], stp[on] = A[0], V[0], T[0]
+    return val, spd, stp
+
+
+def _grid_kernel_py(D, A, V, T, B, k0, k_end, step):
+    """Sample-by-sample version of :func:`grid_values_numpy` (same operations in the same
+    order, so bit-identical results); compiled with numba when available. Requires n >= 2."""
+    n = D.size
+    m = k_end - k0
+    val = np.empty(m)
+    spd = np.empty(m)
+    stp = np.empty(m, np.int64)
+    j = 0
+    d_first = D[0]
+    for i in range(m):
+        x = (k0 + i) * step
+        while j < n - 2 and D[j + 1] <= x:          # D[j] <= x < D[j+1], j in [0, n-2]
+            j += 1
+        j1 = j + 1
+        Dj = D[j]
+        Dj1 = D[j1]
+        Tj = T[j]
+        if B[j1] or x < d_first:                    # across a break / before the first sample
+            val[i] = np.nan
+            spd[i] = np.nan
+            stp[i] = Tj
+            continue
+        dd = Dj1 - Dj
+        frac = (x - Dj) / (dd if dd > 0 else 1.0)
+        frac = min(max(frac, 0.0), 1.0)
+        if j >= 1 and j <= n - 3 and not B[j] and not B[j + 2]:
+            x0 = D[j - 1]
+            x3 = D[j + 2]
+            d0 = x - x0
+            d1 = x - Dj
+            d2 = x - Dj1
+            d3 = x - x3
+            x01 = x0 - Dj
+            x02 = x0 - Dj1
+            x03 = x0 - x3
+            x12 = Dj - Dj1
+            x13 = Dj - x3
+            x23 = Dj1 - x3
+            d23 = d2 * d3
+            d01 = d0 * d1
+            val[i] = (A[j - 1] * (d1 * d23) / (x01 * x02 * x03) - A[j] * (d0 * d23) / (x01 * x12 * x13)
+                      + A[j1] * (d01 * d3) / (x02 * x12 * x23) - A[j + 2] * (d01 * d2) / (x03 * x13 * x23))
+        else:
+            val[i] = A[j] + frac * (A[j1] - A[j])
+        spd[i] = V[j] + frac * (V[j1] - V[j])
+        stp[i] = Tj + np.int64(np.round(frac * float(T[j1] - Tj)))
+    return val, spd, stp
+
+
+def _collapse_kernel_py(t, d, a, v, ok, last_t, gap_s, pending, last_cell, merge_m):
+    """Sample-by-sample collapse (see ``AxleResampler._collapse_numpy``): keep a usable sample
+    when its distance cell differs from the previous kept cell's or a break (stamp gap >
+    ``gap_s`` or unusable sample) precedes it. Returns the kept (d, a, v, t, brk), the new
+    pending-break flag and last cell, the gap count, the longest gap and the collapsed count."""
+    n = t.size
+    od = np.empty(n)
+    oa = np.empty(n)
+    ov = np.empty(n)
+    ot = np.empty(n, np.int64)
+    ob = np.empty(n, np.bool_)
+    k = 0
+    prev_t = last_t
+    n_gaps = 0
+    longest = 0.0
+    n_usable = 0
+    for i in range(n):
+        g = (t[i] - prev_t) * 1e-9
+        prev_t = t[i]
+        if g > gap_s:
+            n_gaps += 1
+            if g > longest:
+                longest = g
+            pending = True
+        if not ok[i]:
+            pending = True
+            continue
+        n_usable += 1
+        cell = np.int64(np.floor(d[i] / merge_m))
+        if cell != last_cell or pending:
+            od[k] = d[i]
+            oa[k] = a[i]
+            ov[k] = v[i]
+            ot[k] = t[i]
+            ob[k] = pending
+            k += 1
+        last_cell = cell
+        pending = False
+    if n_usable == 0:
+        pending = True
+    return od[:k], oa[:k], ov[:k], ot[:k], ob[:k], pending, last_cell, n_gaps, longest, n_usable - k
+
+
+try:
+    from numba import njit as _njit
+    _grid_kernel = _njit(cache=True)(_grid_kernel_py)
+    _collapse_kernel = _njit(cache=True)(_collapse_kernel_py)
+except ImportError:  # pragma: no cover - numba is a dependency (physics); numpy fallback
+    _grid_kernel = _collapse_kernel = None
 
 
 @dataclass
@@ -86,6 +228,22 @@ class AxleResampler:
     def _collapse(self, t: np.ndarray, d: np.ndarray, a: np.ndarray, v: np.ndarray,
                   ok: np.ndarray) -> tuple[np.ndarray, ...]:
         """Keep the first sample of each distance cell; flag breaks (gap or unusable sample)."""
+        if _collapse_kernel is None or t.size == 0:
+            return self._collapse_numpy(t, d, a, v, ok)
+        last_t = self._last_t if self._last_t is not None else int(t[0])
+        (d, a, v, t_out, brk, self._pending_break, self._last_cell, n_gaps, longest,
+         n_collapsed) = _collapse_kernel(t, d, a, v, ok, last_t, float(self.gap_s), bool(self._pending_break),
+                                         int(self._last_cell), float(self.merge_m))
+        if n_gaps:
+            self.counters["gaps"] += int(n_gaps)
+            self.counters["longest_gap_s"] = max(self.counters["longest_gap_s"], float(longest))
+        self.counters["collapsed"] += int(n_collapsed)
+        self._last_t = int(t[-1])
+        return d, a, v, t_out, brk
+
+    def _collapse_numpy(self, t: np.ndarray, d: np.ndarray, a: np.ndarray, v: np.ndarray,
+                        ok: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Vectorised reference of :meth:`_collapse` (same results as the compiled kernel)."""
         empty = (np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, np.int64), np.zeros(0, bool))
         n = t.size
         if n == 0:
@@ -185,34 +343,10 @@ class AxleResampler:
         if k_end <= k0:
             chunk = empty_chunk(k0)
         else:
-            ks = np.arange(k0, k_end)
-            x = ks * step
-            j = np.searchsorted(D, x, side="right") - 1   # D[j] <= x < D[j+1]
-            j = np.clip(j, 0, max(n - 2, 0))
-            val = np.full(x.size, np.nan)
-            spd = np.full(x.size, np.nan)
-            stp = np.zeros(x.size, np.int64)
-            inside = x >= D[0]
-            if n >= 2:
-                j1 = np.minimum(j + 1, n - 1)
-                seg_ok = inside & ~B[j1]           # no break between j and j+1
-                # exactly on the last sample (final)
-                frac = np.clip((x - D[j]) / np.where(D[j1] > D[j], D[j1] - D[j], 1.0), 0, 1)
-                lin = A[j] + frac * (A[j1] - A[j])
-                jm, jp = j - 1, j + 2
-                cubic_ok = seg_ok & (jm >= 0) & (jp <= n - 1)
-                cubic_ok &= ~B[np.clip(j, 0, n - 1)] & ~B[np.clip(jp, 0, n - 1)]
-                val[seg_ok] = lin[seg_ok]
-                if cubic_ok.any():
-                    idx = np.flatnonzero(cubic_ok)
-                    cols = np.stack([j[idx] - 1, j[idx], j[idx] + 1, j[idx] + 2], axis=1)
-                    val[idx] = lagrange4(x[idx], D[cols], A[cols])
-                spd[seg_ok] = (V[j] + frac * (V[j1] - V[j]))[seg_ok]
-                stp = T[j] + np.round(frac * (T[j1] - T[j]).astype(float)).astype(np.int64)
-                stp[~seg_ok] = T[j][~seg_ok]
+            if n >= 2 and _grid_kernel is not None:
+                val, spd, stp = _grid_kernel(D, A, V, T, B, k0, k_end, step)
             else:
-                on = np.abs(x - D[0]) < 1e-9
-                val[on], spd[on], stp[on] = A[0], V[0], T[0]
+                val, spd, stp = grid_values_numpy(D, A, V, T, B, k0, k_end, step)
             chunk = GridChunk(k0, val, stp, spd)
             self._next_k = k_end
         # keep the tail needed for later intervals: samples jmax .. n-1 plus one before
