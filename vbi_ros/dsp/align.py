@@ -17,7 +17,7 @@ Method ("auto", the hybrid of issue 3):
    survive 0.2 m of lateral wander) and high-passed at 3 Hz (the inversion is least exact near
    the body anti-resonance) is correlated with the reference's (normalised per lag; bridge
    span and window edges masked): accepted when rho >= 0.5, rho / best rival > 1.5 m away
-   >= 1.4 and the road has texture; "clear" at rho >= 0.65 and x1.8.
+   >= 1.4 and the road has texture; "clear" at rho >= 0.65 and x1.7.
 3. **Bridge signal, coarse.** The smoothed log-energy of du in 20-100 Hz (temporal, so the
    response scales with speed) is correlated with the reference's over its span.
 4. **Kinks** (:mod:`vbi_ros.dsp.transient`). A simply supported beam deflects as
@@ -26,7 +26,7 @@ Method ("auto", the hybrid of issue 3):
    CAUSALLY for the entry (the road before it stays free of bridge signal) and ANTI-causally
    for the exit; the filtered kink model (nuisance polynomial + filtered one-sided powers of
    s = x - x_k) is profiled over x_k around the fingerprint shift (+-0.4 m) or the envelope
-   shift (+-1 m, then 1 m either side). Entry and exit are chosen as a PAIR spaced by the
+   shift (+-1 m, then 1 and 2 m either side). Entry and exit are chosen as a PAIR spaced by the
    reference span (+- 0.08 m + 0.3 %), among kinks of the physical sign and the reference's
    size (x0.2-4), refined locally (+-0.2 m); a vanished exit kink (free vibration can cancel
    it) leaves the other end from the span. Accepted when each kink is a residual minimum, the
@@ -80,7 +80,7 @@ class AlignParams:
     fp_env_tol_m: float = 1.5            # ... and within this of the bridge-signal coarse shift
     env_veto_peak: float = 0.7           # ... when that envelope correlation is at least this
     fp_strong_peak: float = 0.65         # a strong fingerprint (same road, same path) is never
-    fp_strong_clarity: float = 1.8       # overruled by the bridge signal, only refined by it
+    fp_strong_clarity: float = 1.7       # overruled by the bridge signal, only refined by it
     fp_edge_m: float = 8.0               # window edges down-weighted (deconvolution start-up)
     fp_span_margin_m: float = 3.0        # bridge span +- this masked out of the road fingerprint
     fp_min_span_energy: float = 1.25     # fingerprint alone: du on the span / du on the road
@@ -612,7 +612,7 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
         guesses.append(("envelope", co.shift_m, p.tr_search_coarse_m))
         # the envelope can be off by a metre or two (speed-dependent bridge response): when the
         # kinks are not found around it, look on either side (every check still applies)
-        for k in (-1, 1):
+        for k in (-1, 1, -2, 2):
             guesses.append((f"envelope{k * p.tr_search_coarse_m:+.1f}",
                             co.shift_m + k * p.tr_search_coarse_m, p.tr_search_coarse_m))
 
