@@ -60,7 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vbi_ros.dsp.fingerprint import bandpass, fingerprint_shift, wheel_inputs_multi
-from vbi_ros.dsp.transient import KinkProfile, OnsetFit, fit_from_profile, kink_profile, onset_fit
+from vbi_ros.dsp.transient import OnsetFit, fit_from_profile, kink_profile
 from vbi_ros.dsp.window import AlignConfig, Alignment, DistanceWindow
 from vbi_ros.params import VehicleParams
 
@@ -536,19 +536,6 @@ def _joint_kinks(test: _Signals, reference, ref_fits: dict, guess: float, search
     return {"entry": fe, "exit": fx}, ""
 
 
-def _check_fit(fit: OnsetFit | None, ref_fit: OnsetFit | None, p: AlignParams) -> str:
-    """'' when the kink fit is acceptable, else why not."""
-    if fit is None:
-        return "kink-fit interval leaves the window"
-    if not (fit.sharpness >= p.tr_min_sharpness):
-        return f"kink not resolved (sharpness {fit.sharpness:.3f})"
-    if ref_fit is not None and ref_fit.slope_jump != 0.0:
-        ratio = fit.slope_jump / ref_fit.slope_jump
-        if not (p.tr_slope_ratio[0] <= ratio <= p.tr_slope_ratio[1]):
-            return f"kink slope {fit.slope_jump:.2e} unlike the reference's {ref_fit.slope_jump:.2e}"
-    return ""
-
-
 def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignConfig()) -> Alignment:
     """Find the bridge ends of ``reference`` in the live ``window`` (see module docstring)."""
     method = getattr(config, "method", "auto") or "auto"
@@ -707,6 +694,8 @@ def _tr_score(fits: dict, ref_fits: dict, span: float, p: AlignParams) -> float:
     a = float(np.clip(sh / (10 * p.tr_min_sharpness), 0, 1))
     fspan = fits["exit"].position_m - fits["entry"].position_m
     b = float(np.clip(1.0 - abs(fspan - span) / (p.span_tol_m + 0.003 * span), 0, 1))
+    if not all(math.isfinite(f.slope_jump) for f in fits.values()):
+        b = 0.0                      # one end only: the span was assumed, not measured
     return 0.5 + 0.25 * a + 0.25 * b
 
 
