@@ -274,7 +274,7 @@ def write_plots(results: list[CellResult], out: Path) -> list[Path]:
             ax.set_yticklabels([f"{y:g}" for y in ys])
             ax.set_xlabel("test speed (m/s)")
             ax.set_ylabel(ylab)
-            ax.set_title(f"{case}: {end} error (m, mean over seeds; blank = missed)")
+            ax.set_title(f"{case}: {end} error (m), mean over seeds", fontsize=10)
             fig.colorbar(im, ax=ax)
         p = out / f"heatmap_{case}.png"
         fig.savefig(p, dpi=110)
