@@ -270,3 +270,29 @@ def test_compiled_kernels_match_the_numpy_references():
         for x, y in zip(odometry.resolve_numpy(s, to, do, vo, 0.005),
                         odometry._resolve_kernel(s, to, do, vo, 0.005)):
             assert np.array_equal(x, y)
+
+
+def test_missing_imu_samples_are_counted_whatever_the_chunking():
+    """Holes in a 1 kHz stamp sequence count the lost samples (a hole of k periods = k - 1),
+    independently of chunking; NaN or duplicate samples are counted elsewhere, not as missing."""
+    from vbi_ros.dsp.subtraction import SpatialPipeline
+    rng = np.random.default_rng(5)
+    t = 1_000_000_000 + np.arange(20_000, dtype=np.int64) * 1_000_000
+    lost = rng.choice(np.arange(100, t.size - 100), 1500, replace=False)
+    lost = np.concatenate((lost, np.arange(5000, 5300)))       # and one 300-sample hole
+    keep = np.ones(t.size, bool)
+    keep[lost] = False
+    tk = t[keep]
+    a = np.full(tk.size, 9.81)
+    a[::97] = np.nan                                            # non-finite: not "missing"
+    expected = int((~keep).sum())
+    for chunks in ([tk.size], list(np.diff(np.unique(np.concatenate(([0, tk.size], rng.integers(0, tk.size, 40))))))):
+        p = SpatialPipeline()
+        i = 0
+        for c in chunks:
+            p.add_imu("front", tk[i:i + c], a[i:i + c])
+            i += c
+        p.add_imu("front", np.repeat(tk[-1], 3), np.full(3, 9.81))    # duplicates
+        c = p.axles["front"].counters
+        assert c.missing_samples == expected and c.duplicate_dropped == 3
+        assert c.nonfinite_dropped == np.count_nonzero(np.isnan(a))

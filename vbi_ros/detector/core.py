@@ -769,6 +769,7 @@ class Detector:
             d[f"{name}_no_odometry_dropped"] = c.no_odometry_dropped
             d[f"{name}_stuck_dropped"] = c.stuck_dropped
             d[f"{name}_saturated_dropped"] = c.saturated_dropped
+            d[f"{name}_missing_samples"] = c.missing_samples
             d[f"{name}_gaps"] = q.resampler.counters["gaps"]
             d[f"{name}_longest_gap_s"] = q.resampler.counters["longest_gap_s"]
             d[f"{name}_collapsed"] = q.resampler.counters["collapsed"]
@@ -781,7 +782,7 @@ class Detector:
         g = self.pipe.gps_counters
         d.update(gps_samples_in=g.samples_in, gps_invalid=g.nonfinite_dropped,
                  gps_out_of_order_dropped=g.out_of_order_dropped, gps_duplicate_dropped=g.duplicate_dropped,
-                 rear_unpaired=self.pipe.joiner.rear_missing, front_unpaired=self.pipe.joiner.front_missing)
+                 gps_missing_samples=g.missing_samples, rear_unpaired=self.pipe.joiner.rear_missing, front_unpaired=self.pipe.joiner.front_missing)
         return d
 
     def diagnostics(self) -> dict:

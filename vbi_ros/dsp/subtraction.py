@@ -181,6 +181,36 @@ class StreamCounters:
     no_odometry_dropped: int = 0
     stuck_dropped: int = 0
     saturated_dropped: int = 0
+    missing_samples: int = 0      # holes in the stamp sequence, in nominal sample periods
+
+
+@dataclass
+class MissingCounter:
+    """Samples missing from a stream (lost messages): stamp intervals of k nominal periods count
+    k - 1. The nominal period is the median of the first 16 intervals (chunk-invariant)."""
+
+    nominal_ns: float | None = None
+    last_ns: int | None = None
+    _first: list = field(default_factory=list)
+
+    def add(self, t: np.ndarray) -> int:
+        """Stamps (increasing) after the previous ones; returns the newly missing count."""
+        if t.size == 0:
+            return 0
+        if self.nominal_ns is None:
+            self._first.append(t)
+            seq = np.concatenate(self._first)
+            if seq.size < 17:
+                return 0
+            self._first = []
+            self.nominal_ns = float(np.median(np.diff(seq[:17])))
+            t = seq
+        seq = t if self.last_ns is None else np.concatenate(([self.last_ns], t))
+        self.last_ns = int(t[-1])
+        if self.nominal_ns <= 0 or seq.size < 2:
+            return 0
+        k = np.rint(np.diff(seq) / self.nominal_ns) - 1.0
+        return int(k[k > 0].sum())
 
 
 @dataclass
@@ -199,6 +229,7 @@ class _AxleQueue:
         self.seen = False
         self.last_value = np.nan
         self.run_len = 0
+        self.missing = MissingCounter()
 
 
 class SpatialPipeline:
@@ -232,6 +263,7 @@ class SpatialPipeline:
         self._gps_seen = False
         self._gps_last_resolved: int | None = None
         self.gps_counters = StreamCounters()
+        self._gps_missing = MissingCounter()
         self.gps_resolved: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
     # -- inputs ---------------------------------------------------------------------------------
@@ -252,6 +284,7 @@ class SpatialPipeline:
         if t.size:
             q.last_in_ns = max(q.last_in_ns, int(t.max()))
         t, a = t[keep], a[keep]
+        c.missing_samples += q.missing.add(t)
         fin = np.isfinite(a)
         c.nonfinite_dropped += int(np.count_nonzero(~fin))
         t, a = t[fin], a[fin]
@@ -301,6 +334,7 @@ class SpatialPipeline:
         if t.size:
             self._gps_last_in = max(self._gps_last_in, int(t.max()))
         t, lat, lon = t[keep], lat[keep], lon[keep]
+        c.missing_samples += self._gps_missing.add(t)
         bad = ~(np.isfinite(lat) & np.isfinite(lon) & (np.abs(lat) <= 90) & (np.abs(lon) <= 180))
         c.nonfinite_dropped += int(np.count_nonzero(bad))
         lat = np.where(bad, np.nan, lat)   # kept as "no fix" markers: they advance the GPS horizon
