@@ -19,6 +19,14 @@ distances, never on how the input was chunked:
 
 Deterministic ordering requires only that the streams be fed with a skew smaller than the GPS
 dropout timeout (true live and for time-ordered bag batches), or GPS before the other streams.
+
+Stream breaks (the same offline and live; ``DetectorConfig.break_*``): a stream's stamps
+jumping back (confirmed over ``break_confirm_samples`` samples), an IMU/odometry hole, or the
+odometer dropping between consecutive messages end the current stream state like ``flush()``
+(complete passes decided, the others dropped with a counted reason) and start a fresh one.
+After a back-jump the other streams keep feeding the old state until they jump as well (or
+``break_catchup_s`` of their stamps passed), so each state sees only its own clock's samples.
+Diagnostics stay cumulative over breaks.
 """
 from __future__ import annotations
 
