@@ -23,7 +23,7 @@ def spin_in_thread(executor) -> threading.Thread:
             if rclpy.ok():
                 import traceback
                 traceback.print_exc()
-                rclpy.try_shutdown()
+                _try_shutdown()
             else:
                 del exc
 
@@ -34,7 +34,7 @@ def spin_in_thread(executor) -> threading.Thread:
 
 def shutdown(executor=None, thread: threading.Thread | None = None, nodes=()) -> None:
     """Stop everything this process started, in the order rclpy needs."""
-    rclpy.try_shutdown()
+    _try_shutdown()
     if thread is not None:
         thread.join(timeout=2.0)
     if executor is not None:
@@ -48,3 +48,13 @@ def shutdown(executor=None, thread: threading.Thread | None = None, nodes=()) ->
                 node.destroy_node()
             except Exception:
                 pass
+
+
+def _try_shutdown() -> None:
+    """``rclpy.try_shutdown`` that tolerates rclpy's own SIGINT handler shutting the context down
+    at the same moment (``RCLError: rcl_shutdown already called``)."""
+    try:
+        rclpy.try_shutdown()
+    except Exception:
+        if rclpy.ok():
+            raise
