@@ -137,3 +137,29 @@ def test_bus_stop_minute_keeps_buffers_bounded():
     assert d["buffer_samples"] <= d["buffer_capacity"], d
     assert d["pending_samples"] < 2000, d
     assert d["front_collapsed"] >= 55_000, d
+
+
+def test_discovery_recovers_the_odometer_lag():
+    """Odometer +2 %: the front/rear lag residual is 2 % x 3.75 m = 7.5 cm; estimated to < 5 mm,
+    after which the bridge is found (without it, D keeps ~7 dB of road and nothing stands out)."""
+    from vbi_ros.dsp.discovery import lag_residual_m
+    drive, grid = rw._test_grid("odometer_2pct", 0)
+    scale = drive.metadata["scenario"]["sensors"]["odom"]["scale_error"]
+    lag = lag_residual_m(grid.front_mps2, grid.rear_mps2, grid.step_m, 0.25)
+    assert lag == pytest.approx(scale * drive.wheelbase_m, abs=0.005)
+    s = rw.discovery_scores_grid(drive, grid)
+    assert s["found"] == 1 and s["false"] == 0 and s["entry_loc_m"][0] < 1.0, s
+
+
+def test_discovery_ignores_braking_for_a_bus_stop():
+    """Braking to a stop and pulling away break the distance-domain cancellation (the axles pass
+    a point at different speeds): masked, so the stop is no candidate; the bridge still is."""
+    from vbi_ros.dsp.discovery import DiscoveryConfig, discover, speed_unreliable
+    drive, grid = rw._test_grid("bus_stop", 0)
+    assert speed_unreliable(grid).mean() > 0.1
+    cands = discover(grid)
+    (entry, exit_), = rw.surveyed_ends_odom(drive).values()
+    assert len(cands) == 1 and cands[0].start_m < exit_ and cands[0].end_m > entry, cands
+    # without the mask the stop itself lights up (> 30 dB) and swallows the bridge's start
+    loose = discover(grid, DiscoveryConfig(max_speed_change=10.0, min_speed_mps=0.01))
+    assert any(c.start_m < entry - 40.0 for c in loose), loose

@@ -15,6 +15,14 @@ widened while r > ``edge_db``, then narrowed by half the averaging window) to se
 build --near-odom``). Potholes and joints are seen by both axles and cancel in D; what remains
 of them is a short (< 1 m) burst that ``min_length_m`` rejects.
 
+Speed changes: the axles' responses to the road are temporal (wheel hop ~10 Hz, lightly
+damped), so when the front and rear axle pass the same point at different speeds (braking,
+accelerating) D no longer cancels: noise-free, 55-65 dB of cancellation at a constant 12 m/s
+fall to 0-8 dB while braking at 2 m/s^2 (5 % speed difference across the wheelbase). Such
+stretches (relative speed change > ``max_speed_change``) carry no statistic and cannot seed a
+candidate: a bridge crossed while braking is left to another pass (a false seed costs a
+reference build; a missed one is found on the next constant-speed pass).
+
 Public API: :class:`DiscoveryConfig`, :class:`Candidate`, :func:`energy_ratio_db`,
 :func:`discover`.
 """
@@ -42,9 +50,17 @@ class DiscoveryConfig:
     merge_m: float = 6.0           # candidates closer than this are one
     decimate_m: float = 0.1        # statistic computed on this grid
     road_normalise: bool = False   # divide by the local road (S1) energy (see energy_ratio_db)
+    wheelbase_m: float = 3.75
+    max_speed_change: float = 0.02 # |v(front at x) - v(rear at x)| / v above this: no statistic
+                                   #   there (the distance-domain cancellation breaks down when the
+                                   #   axles pass a point at different speeds; see module docstring)
+    min_speed_mps: float = 1.0     # and none below this speed
+    max_lag_m: float = 0.25        # re-align S2 by the front/rear lag residual within +- this
+                                   #   (odometer scale error x wheelbase; 0 = off)
 
     def validate(self) -> None:
-        for name in ("band_hi_cpm", "window_m", "floor_m", "min_length_m", "decimate_m"):
+        for name in ("band_hi_cpm", "window_m", "floor_m", "min_length_m", "decimate_m", "wheelbase_m",
+                     "max_speed_change", "min_speed_mps"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0):
                 raise ValueError(f"discovery.{name} must be > 0, got {v!r}")
@@ -111,12 +127,77 @@ def energy_ratio_db(d: np.ndarray, step_m: float, config: DiscoveryConfig = Disc
     return r, step_q
 
 
+def lag_residual_m(front_mps2: np.ndarray, rear_mps2: np.ndarray, step_m: float, max_m: float,
+                   mask: np.ndarray | None = None) -> float:
+    """Shift r (m; parabolic sub-sample peak) maximising the correlation of S1(x) with S2(x + r).
+
+    The grid puts S2 one odometer wheelbase behind S1; with an odometer scale error e the true
+    lag differs by e x wheelbase, which the road alone reveals (the road dominates S1 and S2)."""
+    f = np.asarray(front_mps2, float)
+    r = np.asarray(rear_mps2, float)
+    ok = np.isfinite(f) & np.isfinite(r)
+    if mask is not None:
+        ok &= ~mask
+    f = np.where(ok, f, 0.0)
+    r = np.where(ok, r, 0.0)
+    k = int(round(max_m / step_m))
+    if k < 1 or ok.sum() < 20 * k:
+        return 0.0
+    n = f.size
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    c = np.fft.irfft(np.fft.rfft(f, nfft) * np.conj(np.fft.rfft(r, nfft)), nfft)
+    lags = np.arange(-k, k + 1)
+    vals = c[lags % nfft]          # c[l] = sum_i f[i + l] r[i]  ->  S1(x) ~ S2(x - l)
+    i = int(np.argmax(vals))
+    frac = 0.0
+    if 0 < i < vals.size - 1:
+        a, b, cc = vals[i - 1], vals[i], vals[i + 1]
+        den = a - 2 * b + cc
+        if den < 0:
+            frac = float(np.clip(0.5 * (a - cc) / den, -0.5, 0.5))
+    return float(-(lags[i] + frac) * step_m)
+
+
+def _shifted(a: np.ndarray, s: float) -> np.ndarray:
+    """out[i] = a[i + s] (linear interpolation; NaN outside)."""
+    idx = np.arange(a.size, dtype=float)
+    return np.interp(idx + s, idx, a, left=np.nan, right=np.nan)
+
+
+def speed_unreliable(window: DistanceWindow, config: DiscoveryConfig = DiscoveryConfig()) -> np.ndarray:
+    """True where the axles passed x at speeds differing by more than ``max_speed_change``
+    (relative) or slower than ``min_speed_mps`` (the rear passes x when the front is at x + L)."""
+    v = np.asarray(window.speed_mps, float)
+    k = int(round(config.wheelbase_m / window.step_m))
+    vr = np.full(v.size, np.nan)
+    if 0 < k < v.size:
+        vr[:-k] = v[k:]
+    elif k == 0:
+        vr = v.copy()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = np.abs(v - vr) / np.maximum(v, config.min_speed_mps)
+    bad = ~(rel <= config.max_speed_change) | ~(v >= config.min_speed_mps)
+    # the statistic's averaging window must not reach into such a stretch either
+    w = max(1, int(round(config.window_m / window.step_m)))
+    return ndimage.maximum_filter1d(bad.astype(np.uint8), w, mode="nearest").astype(bool)
+
+
 def discover(window: DistanceWindow, config: DiscoveryConfig = DiscoveryConfig(),
              subtraction: np.ndarray | None = None) -> list[Candidate]:
     """Candidates along a gridded pass (``subtraction``: an equalised D instead of S1 - S2)."""
-    d = window.subtraction if subtraction is None else np.asarray(subtraction, float)
+    unreliable = speed_unreliable(window, config)
+    if subtraction is None:
+        rear = np.asarray(window.rear_mps2, float)
+        if config.max_lag_m > 0:
+            lag = lag_residual_m(window.front_mps2, rear, window.step_m, config.max_lag_m, unreliable)
+            if lag != 0.0:
+                rear = _shifted(rear, lag / window.step_m)
+        d = np.asarray(window.front_mps2, float) - rear
+    else:
+        d = np.asarray(subtraction, float)
     if d.size != len(window):
         raise ValueError(f"subtraction has {d.size} samples, the window {len(window)}")
+    d = np.where(unreliable, np.nan, d)
     sp = np.asarray(window.speed_mps, float)
     sp = sp[np.isfinite(sp) & (sp > 0.5)]
     speed = float(np.median(sp)) if sp.size else None
@@ -133,8 +214,8 @@ def discover(window: DistanceWindow, config: DiscoveryConfig = DiscoveryConfig()
         else:
             runs.append([a, b])
     half = 0.5 * config.window_m
-    out = []
     low = np.nan_to_num(r, nan=-np.inf) > min(config.edge_db, config.threshold_db)
+    wide: list[list[int]] = []
     for a, b in runs:
         if (b - a) * sq < config.min_length_m:
             continue
@@ -142,6 +223,12 @@ def discover(window: DistanceWindow, config: DiscoveryConfig = DiscoveryConfig()
             a -= 1
         while b < low.size and low[b]:
             b += 1
+        if wide and a <= wide[-1][1]:
+            wide[-1][1] = max(wide[-1][1], b)
+        else:
+            wide.append([a, b])
+    out = []
+    for a, b in wide:
         seg = r[a:b]
         seg = seg[np.isfinite(seg)]
         x0 = window.x0_m + a * sq + half
