@@ -19,7 +19,9 @@ The road cancellation off the bridge, in dB, is ``10 log10(P(S1) / P(S1 - H S2))
 ``S2`` itself for the plain subtraction), measured on a stretch not used for the fit.
 
 A fit in distance holds for the speed it was fitted at (the axle dynamics are temporal): fit
-on the stretch just before the bridge (the same pass, the same speed).
+on the stretch just before the bridge (the same pass, the same speed). With the body lags the
+fit has 3 (2 half_length_s / knot_s + 1) unknowns and needs 1.5 times as many knots, i.e.
+about 9 half_length_s = 3.2 s of driving off the bridge (64 m at 20 m/s).
 
 Public API: :class:`EqualiserConfig`, :class:`Equaliser`, :func:`fit_equaliser`,
 :func:`cancellation_db`, :func:`equalise_window`.
@@ -36,8 +38,9 @@ from vbi_ros.dsp.window import DistanceWindow
 @dataclass(frozen=True)
 class EqualiserConfig:
     knot_s: float = 0.004           # FIR knot spacing in time (x speed = metres), >= 1 grid step
-    half_length_s: float = 0.25     # taps over +- this time around each lag (the wheel-hop
-                                    #   response decays in ~1 / (zeta omega) ~ 0.25 s)
+    half_length_s: float = 0.35     # taps over +- this time around each lag (the wheel-hop
+                                    #   response decays in ~1 / (zeta omega) ~ 0.25 s; 0.25 s gave
+                                    #   min 19.8 dB over the suite's 20 mismatched pairs, 0.35 s 23.5)
     body_lags: bool = True          # also regress on S2(x -+ wheelbase) (body coupling)
     ridge: float = 1e-4             # Tikhonov weight relative to mean diagonal of A^T A
     min_fit_m: float = 15.0         # shortest usable fit stretch
