@@ -199,15 +199,17 @@ def test_dropped_messages_10pct_still_correct(world):
     assert_correct(drive, ev, det)
 
 
-@pytest.mark.xfail(strict=True, reason="detector diagnostics have no count of lost IMU samples: "
-                   "<gap-threshold holes (vbi_ros/dsp/sync.py AxleResampler) are interpolated silently; "
-                   "'front_gaps' counts only gaps > max_imu_gap_s")
 def test_dropped_messages_are_counted(world):
+    """The holes are counted per stream in nominal sample periods (a sample lost before the
+    first or after the last one received cannot be seen)."""
     drive, _, _ = world
-    ev, det = run(world, _dropped(drive))
+    s = _dropped(drive)
+    ev, det = run(world, s)
     d = det.diagnostics()
-    lost = [k for k, v in d.items() if ("missing" in k or "lost" in k) and k.startswith("front") and v]
-    assert lost, sorted(d)
+    full = drive_streams(drive)
+    for key, topic in (("front", TOPIC_FRONT), ("rear", TOPIC_REAR), ("gps", TOPIC_GPS)):
+        lost = full[topic][0].size - s[topic][0].size
+        assert lost - 2 <= d[f"{key}_missing_samples"] <= lost, (key, lost, d[f"{key}_missing_samples"])
 
 
 def test_out_of_order_messages_are_counted_and_harmless(world):
