@@ -320,3 +320,37 @@ def test_reference_for_another_vehicle_is_refused(world):
     with pytest.raises(UserError) as exc:
         Detector(refs, dataclasses.replace(cfg, vehicle=other, vehicle_id="bus-2"))
     assert "vehicle" in str(exc.value) and "axle_mass_front_kg" in str(exc.value)
+
+
+def test_crossing_in_the_opposite_direction_is_refused(world):
+    """The same bridge driven westwards (its exit first) with the eastbound reference: the GPS
+    track runs backwards along the reference, the pass is rejected with that reason."""
+    from vbi_ros.geo import chainage_to_latlon
+    drive, refs, cfg = world
+    span = drive.bridges[0].exit_chainage_m - drive.bridges[0].entry_chainage_m
+    lat0, lon0 = chainage_to_latlon(span, 36.08, 140.11, 90.0)   # westbound chainage 0 = old exit
+    d = _pass(12, bridges=[_bridge(damping=0.015)], road_seed=202, speed=12.0, start_m=-200.0, end_m=130.0)
+    d["route"] = {"origin_lat_deg": float(lat0), "origin_lon_deg": float(lon0), "heading_deg": 270.0}
+    west = simulate(scenario_from_dict(d))
+    det = Detector(refs, cfg)
+    ev = detect_batches(stream_batches(drive_streams(west), 1.0, west.t0_ns), refs, detector=det,
+                        interleave=False)
+    diag = det.diagnostics()
+    assert ev == [], [e.to_json() for e in ev]
+    assert diag["passes_rejected"] >= 1 and "opposite direction" in diag["last_reason"], diag
+
+
+def test_reversing_on_the_bridge_never_gives_a_wrong_event(world):
+    """Backing up 8 m on the deck (from 10 m past the entry), then driving on."""
+    drive, _, _ = world
+    s, shift, after_ns = _reversing(drive, at_m=10.0, back_m=8.0)
+    ev, det = run(world, s)
+    d = det.diagnostics()
+    assert d["odom_backwards_clamped"] > 0, d
+    t_rev = drive.t0_ns + int(float(np.interp(10.0, drive.truth.chainage_m, drive.truth.t_s)) * 1e9)
+    for e in ev:   # map stamps back to the forward drive: before the manoeuvre as is
+        true_ns = e.stamp_ns if e.stamp_ns < t_rev else e.stamp_ns - shift
+        end = drive.bridges[0].entry_chainage_m if e.event == "entry" else drive.bridges[0].exit_chainage_m
+        assert abs(float(true_chainage_at(drive, true_ns)) - end) <= WRONG_M, (e.event, d)
+    if not ev:
+        assert d["passes_rejected"] >= 1, d
