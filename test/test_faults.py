@@ -7,7 +7,6 @@ the precise reason (it flips to a failure, i.e. must be un-marked, once the owne
 from __future__ import annotations
 
 import dataclasses
-import shutil
 
 import numpy as np
 import pytest
