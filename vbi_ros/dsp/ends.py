@@ -51,6 +51,7 @@ class EndsParams:
     activity_m: float = 3.0        # du energy compared over this length on either side
     span_tol_m: float = 0.1        # with a given span: |exit - entry - span| tolerance
     quiet_factor: float = 3.0      # 'quiet road' = du energy within this factor of the floor
+    rough_min_activity: float = 2.5  # final check of each end on a rough road
     min_activity: float = 3.0      # energy ratio (bridge side / road side) that says 'bridge end'
 
 
@@ -153,7 +154,8 @@ def _activity_ends(sig, p, q: EndsParams, span_m: float | None) -> tuple[float, 
 def estimate_ends(window: DistanceWindow, config: AlignConfig = AlignConfig(),
                   span_m: float | None = None) -> EndEstimate:
     """Bridge entry/exit (front-axle odometer metres) from one pass (see module docstring)."""
-    from vbi_ros.dsp.align import (_activity_ratio, _kink, _params, _signals, fit_from_profile)
+    from vbi_ros.dsp.align import (_activity_ratio, _kink, _params, _road_side_uniformity, _signals,
+                                   bandpass, fit_from_profile)
 
     p = _params(config)
     q = _ends_params(config)
@@ -224,6 +226,20 @@ def estimate_ends(window: DistanceWindow, config: AlignConfig = AlignConfig(),
             why.append(f"{side} kink not resolved (sharpness {f.sharpness:.3f})")
         if not (act >= p.act_min_ratio):
             why.append(f"{side}: no bridge activity on the bridge side (ratio {act:.2f})")
+    # on a rough road the road side of a true end is uniformly quiet (no bridge on it)
+    x = sig.x
+    core = (x > x[0] + p.fp_edge_m) & (x < x[-1] - p.fp_edge_m) & ((x < fe.position_m - 5.0) | (x > fx.position_m + 5.0))
+    rough = bool(core.any()) and float(np.sqrt(np.mean(
+        bandpass(sig.profile, sig.step_m, p.fp_lo_cpm, p.fp_hi_cpm)[core] ** 2))) >= p.fp_min_road_rms_m
+    if rough:
+        # no reference to compare with: on a rough road ask for a clearly active bridge side
+        for side, act in (("entry", acts[0]), ("exit", acts[1])):
+            if act < q.rough_min_activity:
+                why.append(f"{side}: bridge side only x{act:.1f} above the road (rough road needs x{q.rough_min_activity})")
+        for side, f in (("entry", fe), ("exit", fx)):
+            u = _road_side_uniformity(sig, f.position_m, side, p)
+            if u > p.road_side_max_ratio:
+                why.append(f"{side}: the road side is not quiet (ratio {u:.2f})")
     if why:
         return EndEstimate(False, fe.position_m, fx.position_m, "transient", 0.0, "; ".join(why))
     score = float(np.clip(0.5 + 0.05 * min(acts) + 2.0 * min(fe.sharpness, fx.sharpness), 0.0, 1.0))
