@@ -726,8 +726,10 @@ def paper_xcorr_align(reference, window: DistanceWindow, config: AlignConfig = A
     k = int(np.argmax(np.where(ok, cc, -np.inf)))
     shift = float(shifts[k])
     denom = float(np.sqrt(np.sum(t * t) * np.sum(r * r))) or 1.0
+    # the paper has no acceptance test: report every pass (score 0.5-1 from the correlation)
+    rho = float(np.clip(cc[k] / denom, 0, 1))
     return Alignment(True, reference.entry_m + shift, reference.exit_m + shift, shift,
-                     float(np.clip(cc[k] / denom, 0, 1)), "paper", "")
+                     0.5 + 0.5 * rho, "paper", "", {"xcorr_rho": rho})
 
 
 def estimate_ends(window: DistanceWindow, config: AlignConfig = AlignConfig(), span_m: float | None = None):
