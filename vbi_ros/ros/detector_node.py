@@ -63,6 +63,18 @@ def _core():
     return core, reference
 
 
+def _drain(sub) -> list[bytes]:
+    """Every serialized message waiting in a raw subscription's queue (rclpy's own take call)."""
+    out: list[bytes] = []
+    take = sub.handle.take_message
+    with sub.handle:
+        while True:
+            got = take(sub.msg_type, True)
+            if got is None:
+                return out
+            out.append(got[0])
+
+
 def config_fields(config_cls) -> list[dataclasses.Field]:
     """The scalar fields of DetectorConfig that become ROS parameters (``core.<name>``)."""
     out = []
@@ -192,16 +204,7 @@ class DetectorNode(Node):
 
     def _make_callback(self, name: str):
         def callback(raw: bytes) -> None:
-            got_all = [raw]
-            sub = self._subs[name]
-            take = sub.handle.take_message
-            with sub.handle:
-                while True:
-                    got = take(sub.msg_type, True)
-                    if got is None:
-                        break
-                    got_all.append(got[0])
-            self._append(name, got_all)
+            self._append(name, [raw] + _drain(self._subs[name]))
         return callback
 
     def _append(self, name: str, msgs: list[bytes]) -> None:
@@ -236,14 +239,7 @@ class DetectorNode(Node):
     def poll_inputs(self) -> None:
         """Take everything waiting in the input subscriptions' queues (poll mode)."""
         for name, sub in self._subs.items():
-            got_all = []
-            take = sub.handle.take_message
-            with sub.handle:
-                while True:
-                    got = take(sub.msg_type, True)
-                    if got is None:
-                        break
-                    got_all.append(got[0])
+            got_all = _drain(sub)
             if got_all:
                 self._append(name, got_all)
 
