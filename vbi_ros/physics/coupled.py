@@ -399,6 +399,20 @@ def _initial_state(dyn, Mv, Cs, Ks, kt, ct, W, R0, Rd0, ab0, phin0, off, om2, cm
     return q[:nv], a[:nv], q[nv:], a[nv:]
 
 
+def _prepare(vehicle: VehicleParams, bridges, x_front_m, road_front_m, road_rear_m, dt_s: float):
+    """Checked inputs and the pieces both solvers share: axle positions (n, 2), road elevation and
+    velocity under each axle (n, 2), vehicle suspension and tyre matrices, static loads, beam models."""
+    bridges, x_front, road_f, road_r = _check_inputs(vehicle, bridges, x_front_m, road_front_m, road_rear_m, dt_s)
+    x_axle = np.column_stack([x_front, x_front - vehicle.wheelbase_m])
+    R = np.column_stack([road_f, road_r])
+    suspension = suspension_matrices(vehicle)
+    kt, ct = tyre_properties(vehicle)
+    Rd = np.column_stack([_road_velocity(road_f, dt_s, ct[0] > 0), _road_velocity(road_r, dt_s, ct[1] > 0)])
+    W = np.array(vehicle.static_axle_loads_n)
+    models = [assemble_beam(b) for b in bridges]
+    return bridges, x_axle, R, Rd, suspension, (kt, ct), W, models
+
+
 def simulate_coupled(vehicle: VehicleParams, bridges: Sequence[BridgeParams], x_front_m, road_front_m,
                      road_rear_m, dt_s: float, *, vehicle_dynamics: bool = True,
                      record_bridge_states: bool = False) -> CoupledResult:
@@ -412,16 +426,10 @@ def simulate_coupled(vehicle: VehicleParams, bridges: Sequence[BridgeParams], x_
     forces; vehicle arrays are zero). ``record_bridge_states`` adds each bridge's free-DOF
     displacement, velocity and acceleration history (memory n_steps x n_dof x 3).
     """
-    bridges, x_front, road_f, road_r = _check_inputs(vehicle, bridges, x_front_m, road_front_m, road_rear_m, dt_s)
+    bridges, x_axle, R, Rd, (Mv, Cs, Ks), (kt, ct), W, models = _prepare(
+        vehicle, bridges, x_front_m, road_front_m, road_rear_m, dt_s)
     dyn = bool(vehicle_dynamics)
-    n = x_front.size
-    x_axle = np.column_stack([x_front, x_front - vehicle.wheelbase_m])
-    R = np.column_stack([road_f, road_r])
-    Mv, Cs, Ks = suspension_matrices(vehicle)
-    kt, ct = tyre_properties(vehicle)
-    Rd = np.column_stack([_road_velocity(road_f, dt_s, ct[0] > 0), _road_velocity(road_r, dt_s, ct[1] > 0)])
-    W = np.array(vehicle.static_axle_loads_n)
-    models = [assemble_beam(b) for b in bridges]
+    n = x_axle.shape[0]
     n_br = len(models)
     nb_dof = np.array([m.n_dof for m in models], dtype=np.int64)
     off = np.concatenate([[0], np.cumsum(nb_dof)[:-1]]).astype(np.int64) if n_br else np.zeros(0, np.int64)
@@ -505,16 +513,10 @@ def simulate_coupled_dense(vehicle: VehicleParams, bridges: Sequence[BridgeParam
     """Reference implementation of :func:`simulate_coupled`: assembles M, C(t), K(t), F(t) of the
     whole system (vehicle + every bridge, physical DOFs) and solves it densely every step.
     Slow (O(N^3) per step); used by tests and the benchmark baseline. Always records bridge states."""
-    bridges, x_front, road_f, road_r = _check_inputs(vehicle, bridges, x_front_m, road_front_m, road_rear_m, dt_s)
+    bridges, x_axle, R, Rd, (Mv, Cs, Ks), (kt, ct), W, models = _prepare(
+        vehicle, bridges, x_front_m, road_front_m, road_rear_m, dt_s)
     dyn = bool(vehicle_dynamics)
-    n = x_front.size
-    x_axle = np.column_stack([x_front, x_front - vehicle.wheelbase_m])
-    R = np.column_stack([road_f, road_r])
-    Mv, Cs, Ks = suspension_matrices(vehicle)
-    kt, ct = tyre_properties(vehicle)
-    Rd = np.column_stack([_road_velocity(road_f, dt_s, ct[0] > 0), _road_velocity(road_r, dt_s, ct[1] > 0)])
-    W = np.array(vehicle.static_axle_loads_n)
-    models = [assemble_beam(b) for b in bridges]
+    n = x_axle.shape[0]
     nv = 4
     offs = np.cumsum([nv] + [m.n_dof for m in models])
     N = int(offs[-1])
