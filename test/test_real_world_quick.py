@@ -153,13 +153,13 @@ def test_discovery_recovers_the_odometer_lag():
 
 def test_discovery_ignores_braking_for_a_bus_stop():
     """Braking to a stop and pulling away break the distance-domain cancellation (the axles pass
-    a point at different speeds): masked, so the stop is no candidate; the bridge still is."""
+    a point at different speeds): masked, so the stop is no candidate; nor is the bridge, whose
+    entry is crossed while still accelerating (its rise is hidden, it could not be located)."""
     from vbi_ros.dsp.discovery import DiscoveryConfig, discover, speed_unreliable
     drive, grid = rw._test_grid("bus_stop", 0)
     assert speed_unreliable(grid).mean() > 0.1
-    cands = discover(grid)
     (entry, exit_), = rw.surveyed_ends_odom(drive).values()
-    assert len(cands) == 1 and cands[0].start_m < exit_ and cands[0].end_m > entry, cands
+    assert discover(grid) == []
     # without the mask the stop itself lights up (> 30 dB) and swallows the bridge's start
     loose = discover(grid, DiscoveryConfig(max_speed_change=10.0, min_speed_mps=0.01))
     assert any(c.start_m < entry - 40.0 for c in loose), loose

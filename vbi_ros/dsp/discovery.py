@@ -20,7 +20,8 @@ damped), so when the front and rear axle pass the same point at different speeds
 accelerating) D no longer cancels: noise-free, 55-65 dB of cancellation at a constant 12 m/s
 fall to 0-8 dB while braking at 2 m/s^2 (5 % speed difference across the wheelbase). Such
 stretches (relative speed change > ``max_speed_change``) carry no statistic and cannot seed a
-candidate: a bridge crossed while braking is left to another pass (a false seed costs a
+candidate, nor can a stretch whose rise is hidden in one (it cannot be located): a bridge
+crossed while braking is left to another pass (a false seed costs a
 reference build; a missed one is found on the next constant-speed pass).
 
 Public API: :class:`DiscoveryConfig`, :class:`Candidate`, :func:`energy_ratio_db`,
@@ -203,6 +204,7 @@ def discover(window: DistanceWindow, config: DiscoveryConfig = DiscoveryConfig()
     speed = float(np.median(sp)) if sp.size else None
     r, sq = energy_ratio_db(d, window.step_m, config, front=window.front_mps2 if config.road_normalise else None,
                             speed_mps=speed)
+    q = max(1, int(round(config.decimate_m / window.step_m)))
     on = np.nan_to_num(r, nan=-np.inf) > config.threshold_db
     edges = np.diff(np.concatenate(([0], on.astype(np.int8), [0])))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
@@ -228,7 +230,11 @@ def discover(window: DistanceWindow, config: DiscoveryConfig = DiscoveryConfig()
         else:
             wide.append([a, b])
     out = []
+    bad_q = unreliable[::q][:r.size]
+    ctx = max(1, int(round(config.window_m / sq)))
     for a, b in wide:
+        if bad_q[max(0, a - ctx):a + 1].any():
+            continue        # its rise is hidden in a masked (speed-change) stretch: unlocatable
         seg = r[a:b]
         seg = seg[np.isfinite(seg)]
         x0 = window.x0_m + a * sq + half
