@@ -264,8 +264,8 @@ def _gps_degraded(rng, seed):
 
 def _sampling(fs_hz):
     def build(rng, seed):
-        # the default max_imu_gap_s (5 ms) is below a 100/200 Hz sample period: scale it
-        return _std_pair(rng, seed, fs_hz=fs_hz, detector={"max_imu_gap_s": 2.5 / fs_hz})
+        # default detector settings: the IMU break threshold follows the stream's nominal rate
+        return _std_pair(rng, seed, fs_hz=fs_hz)
     return build
 
 
