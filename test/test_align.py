@@ -286,3 +286,80 @@ def test_bad_input_gives_reasons_not_crashes(smooth_ref):
     tiny = w.slice_m(e, e + 5.0)
     al = align_window(ref, tiny, AlignConfig())
     assert not al.ok and al.reason
+
+
+# ------------------------------------------------------------------------------------------
+# choice among the kink candidates of the different coarse guesses
+# ------------------------------------------------------------------------------------------
+class _RefEnds:
+    entry_m, exit_m = 100.0, 130.0
+
+
+def _cand(src, shift, sharp_e, sharp_x, single=False):
+    from vbi_ros.dsp.transient import OnsetFit
+    e = OnsetFit(100.0 + shift, 1e-3, float("nan"), sharp_e, 0.01, 1.0)
+    x = OnsetFit(130.0 + shift, float("nan") if single else -1e-3, float("nan"), sharp_x, 0.01, 1.0)
+    return (src, {"entry": e, "exit": x}, single, {})
+
+
+def test_pick_candidate_rejects_contradictions_and_uncorroborated_single_ends():
+    """Rival kink pairs 2.8 m apart, both resolved: no answer (ok=False); a resolved pair against
+    unresolved ones wins; a single end needs a fingerprint or a strong envelope at its shift;
+    a pair outranks a single end; one cluster of agreeing candidates is taken as is."""
+    from vbi_ros.dsp.align import _pick_candidate
+    from vbi_ros.dsp.fingerprint import FingerprintResult
+    p = AlignParams()
+    weak_env = FingerprintResult(2.7, 0.5, 0.2, 60.0)
+    strong_env = FingerprintResult(2.7, 0.9, 0.2, 60.0)
+    both = [_cand("envelope", 2.78, 0.03, 0.02), _cand("envelope-2.0", -0.01, 0.014, 0.05)]
+    fits, why, _ = _pick_candidate(both, _RefEnds, None, weak_env, p)
+    assert fits is None and "contradicting" in why
+    # the fingerprint confirms one of them
+    fits, _, _ = _pick_candidate(both, _RefEnds, 0.05, weak_env, p)
+    assert fits is both[1][1]
+    # a resolved pair against an unresolved one (an end forced by the pairing)
+    mixed = [_cand("envelope", 2.78, 0.001, 0.04), _cand("envelope-2.0", -0.01, 0.014, 0.05)]
+    fits, _, _ = _pick_candidate(mixed, _RefEnds, None, weak_env, p)
+    assert fits is mixed[1][1]
+    # single ends
+    single = [_cand("envelope", 2.94, 0.06, 0.06, single=True)]
+    fits, why, _ = _pick_candidate(single, _RefEnds, None, weak_env, p)
+    assert fits is None and "not corroborated" in why
+    fits, _, _ = _pick_candidate(single, _RefEnds, None, strong_env, p)
+    assert fits is single[0][1]
+    fits, _, _ = _pick_candidate(single, _RefEnds, 2.9, weak_env, p)
+    assert fits is single[0][1]
+    pair_and_single = single + [_cand("envelope-2.0", -0.01, 0.014, 0.05)]
+    fits, _, _ = _pick_candidate(pair_and_single, _RefEnds, None, strong_env, p)
+    assert fits is pair_and_single[1][1]
+    agree = [_cand("envelope", 0.01, 0.03, 0.02), _cand("envelope-1.0", 0.02, 0.04, 0.02)]
+    fits, _, _ = _pick_candidate(agree, _RefEnds, None, weak_env, p)
+    assert fits is agree[0][1]
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_patched_road_never_gives_a_wrong_event(seed):
+    """Class B/C patches laid since the reference pass (suite scenario ``patched``): these seeds
+    once gave events 2.9 / 3.4 m off (a single kink at a patch edge, a kink pair inside the
+    bridge found around an envelope guess 3 m off). Every event must now lie within 0.3 m of
+    the truth, or there is none."""
+    from vbi_ros.suites import real_world as rw
+    r = rw.run_case("patched", seed)
+    assert r.false_events == 0
+    for b in r.bridges:
+        if b.detected:
+            assert abs(b.entry_err_m) <= 0.3 and abs(b.exit_err_m) <= 0.3
+
+
+def test_stop_and_go_before_the_bridge_keeps_the_odometer_scale():
+    """Stop, creep and go before the bridge (suite scenario ``stop_and_go``, seed 5): the
+    front/rear lag measured while accelerating once read as a 1.8 % odometer scale error,
+    which stretched the window against the reference and destroyed the road fingerprint (no
+    event). The lag is now measured on the steady-speed stretch only: the ends are found."""
+    from vbi_ros.suites import real_world as rw
+    r = rw.run_case("stop_and_go", 5)
+    assert r.false_events == 0
+    est = r.diagnostics["odometer_scale_error_est"]
+    assert not (abs(est) > 0.005)          # nan (no steady stretch) or small: the truth is 0
+    b = r.bridges[0]
+    assert b.detected and abs(b.entry_err_m) <= 0.3 and abs(b.exit_err_m) <= 0.3

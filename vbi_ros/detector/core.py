@@ -185,6 +185,27 @@ class _Pass:
         return float(np.median(np.asarray(self.estimates)))
 
 
+LAG_STEADY_SPEED_FRAC = 0.05   # lag residual only over a stretch within 5 % of the last speed
+
+
+def _steady_tail(win: DistanceWindow) -> DistanceWindow:
+    """The end of ``win`` driven at a steady speed (within LAG_STEADY_SPEED_FRAC of its last
+    speed). The front/rear lag in distance measures the odometer scale only at constant speed:
+    while accelerating the two axles cross each road point at different speeds (the half-car is
+    time-, not distance-invariant) and the apparent lag moved by 1.2-1.8 % of the wheelbase
+    (suite scenario stop_and_go), read as an odometer scale error."""
+    sp = np.asarray(win.speed_mps, float)
+    fin = np.flatnonzero(np.isfinite(sp))
+    if fin.size == 0:
+        return win
+    v_end = sp[fin[-1]]
+    tol = LAG_STEADY_SPEED_FRAC * max(abs(v_end), 1e-6)
+    off = np.flatnonzero(np.isfinite(sp) & (np.abs(sp - v_end) > tol))
+    if off.size == 0:
+        return win
+    return win.slice_m(win.x_m[off[-1] + 1] if off[-1] + 1 < len(win) else win.x_m[-1], win.x_m[-1])
+
+
 class Detector:
     """Streaming detector; see the module docstring. API as in DESIGN.md."""
 
@@ -746,7 +767,7 @@ class Detector:
         re-shift the rear by r and return the odometer scale relative to the reference pass."""
         c = self.config
         step = win.step_m
-        pre = win.slice_m(win.x0_m, pred - c.search_m - 2.0)
+        pre = _steady_tail(win.slice_m(win.x0_m, pred - c.search_m - 2.0))
         resid, peak = float("nan"), 0.0
         if len(pre) >= 1000:
             resid, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, step)

@@ -26,7 +26,12 @@ Method ("auto", the hybrid of issue 3):
    CAUSALLY for the entry (the road before it stays free of bridge signal) and ANTI-causally
    for the exit; the filtered kink model (nuisance polynomial + filtered one-sided powers of
    s = x - x_k) is profiled over x_k around the fingerprint shift (+-0.4 m) or the envelope
-   shift (+-1 m, then 1 and 2 m either side). Entry and exit are chosen as a PAIR spaced by the
+   shift (+-1 m, then 1 and 2 m either side; up to 4 m when the envelope peak is below 0.7).
+   Every guess is tried and the accepted candidates compared: a pair outranks a single end;
+   pairs at shifts more than 0.25 m apart contradict each other and give ``ok=False`` unless
+   one agrees with an accepted fingerprint or is the only resolved one (each end a residual
+   minimum, sharpness >= 0.01 and >= 3x every rival's); a single end counts only when an accepted
+   fingerprint or a strong envelope (>= 0.7) confirms its shift. Entry and exit are chosen as a PAIR spaced by the
    reference span (+- 0.08 m + 0.3 %), among kinks of the physical sign and the reference's
    size (x0.2-4), refined locally (+-0.2 m); a vanished exit kink (free vibration can cancel
    it) leaves the other end from the span. Accepted when each kink is a residual minimum, the
@@ -102,6 +107,12 @@ class AlignParams:
     act_len_m: float = 4.0
     act_min_ratio: float = 1.5           # bridge side / road side
     road_side_max_ratio: float = 1.6     # road side next to the end / further out
+    tr_single_min_env_peak: float = 0.7  # one end only: the coarse shift must be corroborated
+                                         # (this envelope peak, or an accepted fingerprint)
+    tr_coarse_steps: int = 2             # kink searches either side of the envelope shift, in
+    tr_coarse_steps_weak: int = 4        # tr_search_coarse_m steps (weak envelope: further)
+    tr_resolved_sharpness: float = 0.01  # rival candidates: a resolved one (this) beats ones at
+    tr_dominance_ratio: float = 3.0      # most 1/this as sharp (ends barely residual minima)
     tr_rival_m: float = 0.25             # a rival kink pair is one farther than this
     tr_min_margin: float = float("-inf")  # (rival - best) joint residual, % of best (off: not discriminating)      # residual rise 5 cm off the optimum
     tr_slope_ratio: tuple[float, float] = (0.2, 4.0)    # |c1 / c1_ref| admissible
@@ -536,6 +547,87 @@ def _joint_kinks(test: _Signals, reference, ref_fits: dict, guess: float, search
     return {"entry": fe, "exit": fx}, ""
 
 
+def _check_ends(test: _Signals, fits: dict, road_rms: float, p: AlignParams, d: dict):
+    """Activity and road-side checks of fitted ends: (fits or None, reason)."""
+    acts = {side: _activity_ratio(test, f.position_m, side, p) for side, f in fits.items()}
+    d.update(act_entry=acts["entry"], act_exit=acts["exit"])
+    weak = [f"{k} {v:.1f}" for k, v in acts.items() if not (v >= p.act_min_ratio)]
+    unif = {side: _road_side_uniformity(test, f.position_m, side, p) for side, f in fits.items()}
+    d.update(unif_entry=unif["entry"], unif_exit=unif["exit"])
+    # (on a rough road only: on a smooth one the road side is nearly noise-free and the
+    #  filtered kink's own tail dominates it)
+    busy = ([f"{k} {v:.1f}" for k, v in unif.items() if v > p.road_side_max_ratio]
+            if road_rms >= p.fp_min_road_rms_m else [])
+    if weak:
+        return None, "no bridge activity on the bridge side of the fitted end(s) (" + ", ".join(weak) + ")"
+    if busy:
+        return None, "the road side of the fitted end(s) is not quiet (" + ", ".join(busy) + ")"
+    return fits, ""
+
+
+def _min_sharpness(fits: dict) -> float:
+    return min(f.sharpness for f in fits.values())
+
+
+def _pick_candidate(cands: list, reference, fp_shift: float | None, env, p: AlignParams):
+    """Choose among the kink candidates accepted around the different guesses.
+
+    A pair (both kinks, spaced by the span) outranks a single end (the other end assumed). A
+    single end has no span to confirm it (any kink of du within the search range, e.g. the
+    inversion error at a patch edge, would do): it is kept only when its shift is corroborated
+    by an accepted fingerprint or a strong bridge envelope (``tr_single_min_env_peak``). Two
+    candidates of the best rank at shifts more than ``tr_rival_m`` apart contradict each other:
+    ``ok=False`` unless exactly one of them agrees with an accepted fingerprint (two independent
+    measurements). Returns (fits or None, reason, summary)."""
+    if not cands:
+        return None, "", ""
+
+    def shift(f):
+        return 0.5 * ((f["entry"].position_m - reference.entry_m) + (f["exit"].position_m - reference.exit_m))
+
+    summary = ", ".join(f"{src}:{'single' if single else 'pair'}@{shift(f):+.2f}"
+                        f"(sharpness {_min_sharpness(f):.3f})" for src, f, single, _ in cands)
+    pairs = [c for c in cands if not c[2]]
+    if pairs:
+        pool = pairs
+    else:
+        def corroborated(f):
+            s_ = shift(f)
+            if fp_shift is not None and abs(s_ - fp_shift) <= p.fp_transient_tol_m:
+                return True
+            return bool(env.peak >= p.tr_single_min_env_peak and math.isfinite(env.shift_m)
+                        and abs(s_ - env.shift_m) <= p.tr_search_coarse_m)
+        pool = [c for c in cands if corroborated(c[1])]
+        if not pool:
+            return None, (f"single kink not corroborated ({summary}; envelope peak {env.peak:.2f} "
+                          f"< {p.tr_single_min_env_peak}, no fingerprint within {p.fp_transient_tol_m} m)"), summary
+    first = pool[0][1]
+    rivals = [c for c in pool if abs(shift(c[1]) - shift(first)) > p.tr_rival_m]
+    if not rivals:
+        return first, "", summary
+    if fp_shift is not None:
+        agree = [c for c in pool if abs(shift(c[1]) - fp_shift) <= p.fp_transient_tol_m]
+        if agree and all(abs(shift(c[1]) - shift(agree[0][1])) <= p.tr_rival_m for c in agree):
+            return agree[0][1], "", summary
+    # rivals: one cluster of resolved kinks (each end a clear minimum of its own residual)
+    # against only barely resolved ones (an end forced by the pairing, hardly a minimum) decides
+    clusters: list[list] = []
+    for c in pool:
+        for cl in clusters:
+            if abs(shift(c[1]) - shift(cl[0][1])) <= p.tr_rival_m:
+                cl.append(c)
+                break
+        else:
+            clusters.append([c])
+    sharp = [max(_min_sharpness(c[1]) for c in cl) for cl in clusters]
+    b = int(np.argmax(sharp))
+    if sharp[b] >= p.tr_resolved_sharpness and all(
+            v * p.tr_dominance_ratio <= sharp[b] for k, v in enumerate(sharp) if k != b):
+        return max(clusters[b], key=lambda c: _min_sharpness(c[1]))[1], "", summary
+    kind = "kink pairs" if pairs else "single kinks"
+    return None, f"{kind} at contradicting shifts ({summary})", summary
+
+
 def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignConfig()) -> Alignment:
     """Find the bridge ends of ``reference`` in the live ``window`` (see module docstring)."""
     method = getattr(config, "method", "auto") or "auto"
@@ -599,7 +691,8 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
         guesses.append(("envelope", co.shift_m, p.tr_search_coarse_m))
         # the envelope can be off by a metre or two (speed-dependent bridge response): when the
         # kinks are not found around it, look on either side (every check still applies)
-        for k in (-1, 1, -2, 2):
+        nk = p.tr_coarse_steps if co.peak >= p.env_veto_peak else p.tr_coarse_steps_weak
+        for k in [j for m in range(1, nk + 1) for j in (-m, m)]:
             guesses.append((f"envelope{k * p.tr_search_coarse_m:+.1f}",
                             co.shift_m + k * p.tr_search_coarse_m, p.tr_search_coarse_m))
 
@@ -608,30 +701,29 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
             f"envelope peak {co.peak:.2f} < {p.env_min_peak}")
         return Alignment(False, method=method, details=details, reason=why)
 
-    tr_ok, fits, reasons = False, None, []
+    # every guess is tried (a kink found around a far-off envelope guess must not pre-empt the
+    # true pair around another one); the accepted candidates are then compared
+    cands: list[tuple[str, dict, bool, dict]] = []
+    reasons: list[str] = []
+    failed: dict = {}                # figures of the guesses without a candidate (diagnostics)
     for source, guess, srch in guesses:
         d: dict = {}
         fits, reason = _joint_kinks(test, reference, ref_fits, guess, srch, span, p, d)
         if fits is not None:
-            acts = {side: _activity_ratio(test, f.position_m, side, p) for side, f in fits.items()}
-            d.update(act_entry=acts["entry"], act_exit=acts["exit"])
-            weak = [f"{k} {v:.1f}" for k, v in acts.items() if not (v >= p.act_min_ratio)]
-            unif = {side: _road_side_uniformity(test, f.position_m, side, p) for side, f in fits.items()}
-            d.update(unif_entry=unif["entry"], unif_exit=unif["exit"])
-            # (on a rough road only: on a smooth one the road side is nearly noise-free and the
-            #  filtered kink's own tail dominates it)
-            busy = ([f"{k} {v:.1f}" for k, v in unif.items() if v > p.road_side_max_ratio]
-                    if road_rms >= p.fp_min_road_rms_m else [])
-            if weak:
-                fits = None
-                reason = "no bridge activity on the bridge side of the fitted end(s) (" + ", ".join(weak) + ")"
-            elif busy:
-                fits = None
-                reason = "the road side of the fitted end(s) is not quiet (" + ", ".join(busy) + ")"
-        details.update(d)
+            fits, reason = _check_ends(test, fits, road_rms, p, d)
         if fits is None:
             reasons.append(f"around the {source} shift: {reason}")
+            failed.update(d)
             continue
+        single = not all(math.isfinite(f.slope_jump) for f in fits.values())
+        cands.append((source, fits, single, d))
+    fits, pick_reason, summary = _pick_candidate(cands, reference, fp.shift_m if fp_ok else None, co, p)
+    if summary:
+        details["tr_candidates"] = summary
+    tr_ok = fits is not None
+    if tr_ok:
+        source, _, _, d = next(c for c in cands if c[1] is fits)
+        details.update(d)
         details["tr_guess"] = source
         if fp_ok:
             dev = max(abs(fits["entry"].position_m - (reference.entry_m + fp.shift_m)),
@@ -642,8 +734,13 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
                 fp_ok = False
                 details["fp_ok"] = False
                 details["fp_rejected"] = f"bridge kinks {dev:.2f} m from the fingerprint's ends"
-        tr_ok = True
-        break
+    else:
+        details.update(failed)
+    if not tr_ok and pick_reason:
+        reasons.append(pick_reason)
+        if fp_ok:
+            # kinks contradicting each other: the bridge signal does not confirm the fingerprint
+            details["tr_ambiguous"] = pick_reason
     reason = "; ".join(reasons)
     details["tr_ok"] = tr_ok
     if tr_ok:
