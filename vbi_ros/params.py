@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from vbi_ros.validation import require_non_negative, require_positive
+
 GRAVITY_MPS2 = 9.81
 
 
@@ -63,15 +65,9 @@ class VehicleParams:
             "suspension_stiffness_rear_npm", "axle_mass_front_kg", "axle_mass_rear_kg",
             "tyre_stiffness_front_npm", "tyre_stiffness_rear_npm", "d1_m", "d2_m",
         ]
-        for name in positive:
-            value = getattr(self, name)
-            if not (value > 0.0):
-                raise ValueError(f"vehicle.{name} must be > 0, got {value!r}")
-        for name in ["suspension_damping_front_nspm", "suspension_damping_rear_nspm",
-                     "tyre_damping_front_nspm", "tyre_damping_rear_nspm"]:
-            value = getattr(self, name)
-            if not (value >= 0.0):
-                raise ValueError(f"vehicle.{name} must be >= 0, got {value!r}")
+        require_positive(self, "vehicle", positive)
+        require_non_negative(self, "vehicle", ["suspension_damping_front_nspm", "suspension_damping_rear_nspm",
+                                               "tyre_damping_front_nspm", "tyre_damping_rear_nspm"])
 
 
 @dataclass(frozen=True)
@@ -95,10 +91,7 @@ class BridgeParams:
         return self.start_chainage_m + self.span_m
 
     def validate(self, where: str = "bridge") -> None:
-        for name in ["span_m", "mass_per_length_kgpm", "flexural_rigidity_nm2"]:
-            value = getattr(self, name)
-            if not (value > 0.0):
-                raise ValueError(f"{where}.{name} must be > 0, got {value!r}")
+        require_positive(self, where, ["span_m", "mass_per_length_kgpm", "flexural_rigidity_nm2"])
         if not (isinstance(self.n_elements, int) and self.n_elements >= 1):
             raise ValueError(f"{where}.n_elements must be an integer >= 1, got {self.n_elements!r}")
         if not (0.0 <= self.damping_ratio < 1.0):

@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 
 from vbi_ros.params import GRAVITY_MPS2, VehicleParams
+from vbi_ros.validation import require_non_negative, require_positive
 
 
 @dataclass(frozen=True)
@@ -60,17 +61,12 @@ class DetectorConfig:
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first invalid field."""
-        for name in ("wheelbase_m", "step_m", "search_m", "max_imu_gap_s", "max_odom_gap_s",
-                     "gps_dropout_timeout_s", "max_cross_track_m"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and value > 0):
-                raise ValueError(f"detector.{name} must be > 0, got {value!r}")
-        for name in ("context_m", "max_window_gap_m", "flush_min_after_m", "min_speed_mps",
-                     "stuck_samples", "saturation_mps2", "break_backjump_s", "break_gap_s",
-                     "break_odom_drop_m", "break_catchup_s", "break_confirm_samples"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and value >= 0):
-                raise ValueError(f"detector.{name} must be >= 0, got {value!r}")
+        require_positive(self, "detector", ("wheelbase_m", "step_m", "search_m", "max_imu_gap_s",
+                                            "max_odom_gap_s", "gps_dropout_timeout_s", "max_cross_track_m"))
+        require_non_negative(self, "detector", ("context_m", "max_window_gap_m", "flush_min_after_m",
+                                                "min_speed_mps", "stuck_samples", "saturation_mps2",
+                                                "break_backjump_s", "break_gap_s", "break_odom_drop_m",
+                                                "break_catchup_s", "break_confirm_samples"))
         if not (0.0 <= self.min_score <= 1.0):
             raise ValueError(f"detector.min_score must be in [0, 1], got {self.min_score!r}")
         if self.step_m > 0.1:

@@ -35,6 +35,7 @@ import numpy as np
 from scipy import ndimage, signal
 
 from vbi_ros.dsp.window import DistanceWindow
+from vbi_ros.validation import require_non_negative, require_positive
 
 
 @dataclass(frozen=True)
@@ -60,13 +61,9 @@ class DiscoveryConfig:
                                    #   (odometer scale error x wheelbase; 0 = off)
 
     def validate(self) -> None:
-        for name in ("band_hi_cpm", "window_m", "floor_m", "min_length_m", "decimate_m", "wheelbase_m",
-                     "max_speed_change", "min_speed_mps"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v > 0):
-                raise ValueError(f"discovery.{name} must be > 0, got {v!r}")
-        if not self.merge_m >= 0:
-            raise ValueError(f"discovery.merge_m must be >= 0, got {self.merge_m!r}")
+        require_positive(self, "discovery", ("band_hi_cpm", "window_m", "floor_m", "min_length_m",
+                                             "decimate_m", "wheelbase_m", "max_speed_change", "min_speed_mps"))
+        require_non_negative(self, "discovery", ("merge_m",))
 
 
 @dataclass(frozen=True)

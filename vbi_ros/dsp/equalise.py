@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vbi_ros.dsp.window import DistanceWindow
+from vbi_ros.validation import require_non_negative, require_positive
 
 
 @dataclass(frozen=True)
@@ -46,12 +47,8 @@ class EqualiserConfig:
     min_fit_m: float = 15.0         # shortest usable fit stretch
 
     def validate(self) -> None:
-        for name in ("knot_s", "half_length_s", "min_fit_m"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v > 0):
-                raise ValueError(f"equaliser.{name} must be > 0, got {v!r}")
-        if not self.ridge >= 0:
-            raise ValueError(f"equaliser.ridge must be >= 0, got {self.ridge!r}")
+        require_positive(self, "equaliser", ("knot_s", "half_length_s", "min_fit_m"))
+        require_non_negative(self, "equaliser", ("ridge",))
 
 
 @dataclass(frozen=True)
