@@ -51,6 +51,19 @@ def monotonic_keep(stamp_ns: np.ndarray, last_ns: int) -> tuple[np.ndarray, int,
     return keep, dup, int(s.size - np.count_nonzero(keep) - dup)
 
 
+def screen_stamps(stamp_ns: np.ndarray, last_ns: int, counters) -> tuple[np.ndarray, int]:
+    """Count a chunk into ``counters`` (``samples_in``, ``duplicate_dropped``,
+    ``out_of_order_dropped``) and return (keep mask, new running-maximum stamp) from
+    :func:`monotonic_keep`: the first step every input stream takes."""
+    counters.samples_in += int(stamp_ns.size)
+    keep, dup, ooo = monotonic_keep(stamp_ns, last_ns)
+    counters.duplicate_dropped += dup
+    counters.out_of_order_dropped += ooo
+    if stamp_ns.size:
+        last_ns = max(last_ns, int(stamp_ns.max()))
+    return keep, last_ns
+
+
 @dataclass
 class OdometerInterpolator:
     """Streaming odometry buffer; ``resolve(stamps)`` interpolates distance and speed.
@@ -85,12 +98,7 @@ class OdometerInterpolator:
             raise ValueError(f"odometry arrays differ in length: stamp {t.shape}, distance {d.shape}, "
                              f"speed {v.shape}")
         c = self.counters
-        c.samples_in += int(t.size)
-        keep, dup, ooo = monotonic_keep(t, self._last_ns)
-        c.duplicate_dropped += dup
-        c.out_of_order_dropped += ooo
-        if t.size:
-            self._last_ns = max(self._last_ns, int(t.max()))
+        keep, self._last_ns = screen_stamps(t, self._last_ns, c)
         t, d, v = t[keep], d[keep], v[keep]
         usable = np.isfinite(d) | np.isfinite(v)
         c.nonfinite_dropped += int(np.count_nonzero(~usable))

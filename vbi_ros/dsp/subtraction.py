@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vbi_ros.dsp.odometry import OdometerInterpolator, monotonic_keep
+from vbi_ros.dsp.odometry import OdometerInterpolator, screen_stamps
 from vbi_ros.dsp.sync import AxleResampler, GridChunk
 from vbi_ros.dsp.window import DistanceWindow
 
@@ -277,12 +277,7 @@ class SpatialPipeline:
             raise ValueError(f"{axle} IMU: {t.size} stamps but {a.size} accelerations")
         q.seen = True
         c = q.counters
-        c.samples_in += int(t.size)
-        keep, dup, ooo = monotonic_keep(t, q.last_in_ns)
-        c.duplicate_dropped += dup
-        c.out_of_order_dropped += ooo
-        if t.size:
-            q.last_in_ns = max(q.last_in_ns, int(t.max()))
+        keep, q.last_in_ns = screen_stamps(t, q.last_in_ns, c)
         t, a = t[keep], a[keep]
         c.missing_samples += q.missing.add(t)
         fin = np.isfinite(a)
@@ -327,12 +322,7 @@ class SpatialPipeline:
             raise ValueError("GPS arrays differ in length")
         self._gps_seen = True
         c = self.gps_counters
-        c.samples_in += int(t.size)
-        keep, dup, ooo = monotonic_keep(t, self._gps_last_in)
-        c.duplicate_dropped += dup
-        c.out_of_order_dropped += ooo
-        if t.size:
-            self._gps_last_in = max(self._gps_last_in, int(t.max()))
+        keep, self._gps_last_in = screen_stamps(t, self._gps_last_in, c)
         t, lat, lon = t[keep], lat[keep], lon[keep]
         c.missing_samples += self._gps_missing.add(t)
         bad = ~(np.isfinite(lat) & np.isfinite(lon) & (np.abs(lat) <= 90) & (np.abs(lon) <= 180))
