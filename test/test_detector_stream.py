@@ -330,6 +330,58 @@ def test_gps_dropout_after_trigger_dead_reckons(syn_ref):
     assert [e.to_json() for e in ev1] == [e.to_json() for e in ev]
 
 
+def _gps_filtered(d, keep_chainage):
+    """The drive's batches with GPS fixes kept only where ``keep_chainage(c)`` (optionally
+    displaced: keep_chainage may return (keep, north_m))."""
+    out = []
+    for b in d.batches:
+        if b.topic == TOPIC_GPS:
+            c = np.interp(b.stamp_ns, d.t_ns, d.chainage_m)
+            res = keep_chainage(c)
+            keep, north = res if isinstance(res, tuple) else (res, np.zeros(c.size))
+            if not keep.any():
+                continue
+            vals = {k: v[keep] for k, v in b.values.items()}
+            vals["latitude_deg"] = vals["latitude_deg"] + north[keep] / 111_320.0
+            b = _Batch(b.topic, b.kind, b.stamp_ns[keep], vals)
+        out.append(b)
+    return out
+
+
+@pytest.mark.parametrize("after", [True, False], ids=["fixes-after", "silent-to-the-end"])
+def test_gps_dropout_over_the_whole_search_region_dead_reckons(syn_ref, after):
+    """No fix at all within [entry - 60, exit + 55] m (a 10 s dropout at 14 m/s): the fixes on the
+    approach (and after the bridge, when GPS returns) dead-reckon the entry by the odometer."""
+    d = make_drive(speed_mps=14.0, gps_offset_m=-9.0, start_c=700.0, end_c=1250.0, seed=21)
+    out = _gps_filtered(d, (lambda c: (c < 940.0) | (c > 1085.0)) if after else (lambda c: c < 940.0))
+    ev, det = run(_Holder(out), [syn_ref])
+    diag = det.diagnostics()
+    assert diag["passes_dead_reckoned"] == 1 and diag["passes_opened"] == 1
+    err = errors(d, ev)
+    assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05
+    det1 = Detector([syn_ref], align=placeholder_align)
+    ev1 = detect_batches(_one_chunk(out), [syn_ref], detector=det1, interleave=False)
+    assert [e.to_json() for e in ev1] == [e.to_json() for e in ev]
+
+
+def test_dead_reckoning_stops_when_gps_shows_another_road(syn_ref):
+    """Approach fixes, then a dropout, then fixes 200 m off the bridge axis (a parallel road):
+    no pass is decided on dead reckoning, no event, no alignment attempted."""
+    d = make_drive(speed_mps=14.0, start_c=700.0, end_c=1250.0, seed=22)
+    out = _gps_filtered(d, lambda c: ((c < 940.0) | (c > 1000.0), np.where(c > 1000.0, 200.0, 0.0)))
+    ev, det = run(_Holder(out), [syn_ref])
+    diag = det.diagnostics()
+    assert ev == [] and diag["passes_rejected"] == 0 and diag["passes_dead_reckoned"] == 0
+
+
+def test_approach_off_gives_no_pass_across_the_dropout(syn_ref):
+    """approach_m = 0 restores 'only fixes in the search region open a pass'."""
+    d = make_drive(speed_mps=14.0, start_c=700.0, end_c=1250.0, seed=21)
+    out = _gps_filtered(d, lambda c: (c < 940.0) | (c > 1085.0))
+    ev, det = run(_Holder(out), [syn_ref], DetectorConfig(approach_m=0.0))
+    assert ev == [] and det.diagnostics()["passes_opened"] == 0
+
+
 def test_no_gps_at_all_gives_no_event_and_counts_dropout(syn_ref):
     d = make_drive(speed_mps=12.0, seed=11)
     ev, det = run(_Holder([b for b in d.batches if b.topic != TOPIC_GPS]), [syn_ref])

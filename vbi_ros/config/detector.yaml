@@ -10,6 +10,7 @@
     step_m: 0.01               # distance grid, m
     search_m: 30.0             # look for a referenced bridge when GPS is within this, m
     context_m: 20.0            # extra window on both sides for the road fingerprint, m
+    approach_m: 250.0          # no fix in the search region (dropout): dead-reckon from fixes this far before/after it, m
     min_score: 0.5             # no event below this alignment score
     align_method: auto
     # --- live plumbing ---

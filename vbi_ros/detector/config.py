@@ -14,7 +14,10 @@ class DetectorConfig:
     Geometry: ``wheelbase_m`` (front to rear axle), ``step_m`` (distance grid).
     Search: a referenced bridge is looked for when GPS puts the vehicle within ``search_m`` of
     it (consumer GNSS errors reach 10-40 m); the window handed to the alignment extends
-    ``context_m`` further on both sides (road fingerprint context).
+    ``context_m`` further on both sides (road fingerprint context). When no fix lands in that
+    search region (a dropout, 1 Hz fixes at speed), the last fix within ``approach_m`` before it
+    dead-reckons the entry by the odometer (a fix within ``approach_m`` after the region, while
+    the window is still undecided, may refine it); 0 = only fixes in the region open a pass.
     Robustness: IMU stamp gaps > ``max_imu_gap_s`` split the signal (never interpolated);
     a NaN run longer than ``max_window_gap_m`` inside the signature window rejects the pass;
     GPS silent for ``gps_dropout_timeout_s`` (in data time) lets the detector proceed without it;
@@ -47,6 +50,7 @@ class DetectorConfig:
     max_window_gap_m: float = 0.2
     gps_dropout_timeout_s: float = 5.0
     max_cross_track_m: float = 50.0
+    approach_m: float = 250.0
     flush_min_after_m: float = 5.0
     min_speed_mps: float = 0.5
     stuck_samples: int = 0
@@ -64,7 +68,7 @@ class DetectorConfig:
         require_positive(self, "detector", ("wheelbase_m", "step_m", "search_m", "max_imu_gap_s",
                                             "max_odom_gap_s", "gps_dropout_timeout_s", "max_cross_track_m"))
         require_non_negative(self, "detector", ("context_m", "max_window_gap_m", "flush_min_after_m",
-                                                "min_speed_mps", "stuck_samples", "saturation_mps2",
+                                                "min_speed_mps", "approach_m", "stuck_samples", "saturation_mps2",
                                                 "break_backjump_s", "break_gap_s", "break_odom_drop_m",
                                                 "break_catchup_s", "break_confirm_samples"))
         if not (0.0 <= self.min_score <= 1.0):

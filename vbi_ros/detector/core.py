@@ -179,10 +179,20 @@ class _Pass:
     estimates: collections.deque = field(default_factory=lambda: collections.deque(maxlen=_MAX_ESTIMATES))
     along: collections.deque = field(default_factory=lambda: collections.deque(maxlen=_MAX_ESTIMATES))
     odom: collections.deque = field(default_factory=lambda: collections.deque(maxlen=_MAX_ESTIMATES))
+    # fixes outside the search region, each (distance to the bridge m, entry estimate m): used
+    # only when no fix landed in the region (dead reckoning by the odometer across a dropout)
+    dead_reckoned: list = field(default_factory=list)
 
     @property
     def pred_entry_m(self) -> float:
-        return float(np.median(np.asarray(self.estimates)))
+        if self.estimates:
+            return float(np.median(np.asarray(self.estimates)))
+        return float(min(self.dead_reckoned)[1])
+
+
+def _distance_to_span_m(along_m: float, span_m: float) -> float:
+    """How far an along-track position lies outside the bridge [0, span] (0 on it)."""
+    return max(-along_m, along_m - span_m, 0.0)
 
 
 LAG_STEADY_SPEED_FRAC = 0.05   # lag residual only over a stretch within 5 % of the last speed
@@ -260,6 +270,9 @@ class Detector:
         self._fixes: collections.deque = collections.deque()
         self._passes: dict[str, _Pass | None] = {r.bridge_id: None for r in refs}
         self._armed: dict[str, bool] = {r.bridge_id: True for r in refs}
+        # fixes on the approach (within approach_m before the search region) of an armed bridge
+        # with no pass: dead-reckoning estimates should no fix land in the region (dropout)
+        self._approach: dict[str, list] = {r.bridge_id: [] for r in refs}   # [(stamp, (dist, estimate))]
         self._in_dropout = False
         self._flushed = False
         self._last_consumed: tuple[int, float] | None = None
@@ -527,7 +540,7 @@ class Detector:
         h = self.pipe.gps_resolved_until_ns
         fixes = self._fixes
         while True:
-            # fixes outside every bridge region only (re)arm bridges: no need to sync the grid
+            # fixes far from every bridge region only (re)arm bridges: no need to sync the grid
             while fixes and fixes[0][0] <= limit and not fixes[0][4][1]:
                 self._apply_fix(*fixes.popleft())
             tf = fixes[0][0] if fixes else None
@@ -554,19 +567,24 @@ class Detector:
         return events
 
     def _fix_geometry(self, lat: np.ndarray, lon: np.ndarray) -> list:
-        """Per fix: (per-reference (along_m, cross_m, in_region), any in region)."""
+        """Per fix: (per-reference (along_m, cross_m, in_region), near any region). A fix near
+        a region (within ``approach_m``, or in it) is applied in stamp order with the grid; the
+        others only (re)arm bridges and need no sync."""
         c = self.config
         per_ref = []
+        near = np.zeros(np.size(lat), bool)
         for ref in self.references:
             with np.errstate(invalid="ignore"):
                 along, cross = ref.along_cross_m(lat, lon)
-                inr = ((along >= -c.search_m - c.context_m) & (along <= ref.span_m + c.search_m)
-                       & (np.abs(cross) <= c.max_cross_track_m))
+                on_road = np.abs(cross) <= c.max_cross_track_m
+                lo, hi = -c.search_m - c.context_m, ref.span_m + c.search_m
+                inr = (along >= lo) & (along <= hi) & on_road
+                near |= (along >= lo - c.approach_m - 5.0) & (along <= hi + c.approach_m + c.context_m + 5.0)
             per_ref.append((np.asarray(along, float), np.asarray(cross, float), np.asarray(inr, bool)))
         out = []
         for i in range(np.size(lat)):
             g = tuple((float(a[i]), float(x[i]), bool(r[i])) for a, x, r in per_ref)
-            out.append((g, any(r for _, _, r in g)))
+            out.append((g, bool(near[i])))
         return out
 
     def _consume_until(self, staged: JoinedChunk, pos: int, stop: int) -> list[BridgeEvent]:
@@ -603,35 +621,106 @@ class Detector:
         self._last_consumed = (int(block.stamp_ns[-1]), 0.0)
 
     def _apply_fix(self, stamp_ns: int, odom_m: float, lat: float, lon: float, geo=None) -> None:
+        """One GPS fix, per reference: in the search region it opens a pass (armed bridge) or
+        adds an entry estimate; within ``approach_m`` before or after the region it is kept for
+        dead reckoning (a fix after the region with no fix in it opens the pass retroactively)."""
         if not (math.isfinite(lat) and math.isfinite(lon)):
             self.counts["gps_no_fix"] += 1
             return
         c = self.config
         for ref, (along, cross, in_region) in zip(self.references, geo[0]):
-            p = self._passes[ref.bridge_id]
+            bid = ref.bridge_id
+            p = self._passes[bid]
+            on_road = abs(cross) <= c.max_cross_track_m
+            zone = self._zone(along, ref.span_m) if on_road else ""
+            estimate = (_distance_to_span_m(along, ref.span_m), odom_m - along)
             if p is not None:
                 if in_region:
                     p.estimates.append(odom_m - along)
                     p.along.append(along)
                     p.odom.append(odom_m)
-            elif in_region and self._armed[ref.bridge_id]:
-                p = _Pass(ref, stamp_ns)
+                elif p.estimates:
+                    pass
+                elif zone:
+                    if len(p.dead_reckoned) < _MAX_ESTIMATES:
+                        p.dead_reckoned.append(estimate)
+                elif not on_road and -c.search_m - c.context_m <= along <= ref.span_m + c.search_m:
+                    # opened by dead reckoning, but GPS puts the vehicle on another road
+                    self._passes[bid] = None
+                    self.counts["passes_abandoned"] += 1
+                    self.log.info("bridge %s: GPS %.0f m off the bridge axis: the pass opened by dead "
+                                  "reckoning is dropped", bid, abs(cross))
+                continue
+            approach = self._approach[bid]
+            if in_region and self._armed[bid]:
+                p = self._open(ref, approach[0][0] if approach else stamp_ns)
                 p.estimates.append(odom_m - along)
                 p.along.append(along)
                 p.odom.append(odom_m)
-                self._passes[ref.bridge_id] = p
-                self._armed[ref.bridge_id] = False
-                self.counts["passes_opened"] += 1
-                self.log.info("approaching bridge %s (GPS: %.1f m to the entry)", ref.bridge_id, -along)
+                self.log.info("approaching bridge %s (GPS: %.1f m to the entry)", bid, -along)
+            elif zone == "before" and self._armed[bid]:
+                if len(approach) < _MAX_ESTIMATES:
+                    approach.append((stamp_ns, estimate))
+            elif zone == "after" and self._armed[bid] and approach:
+                p = self._open(ref, approach[0][0])
+                p.dead_reckoned.append(estimate)
+                self.counts["passes_dead_reckoned"] += 1
+                self.log.warning("bridge %s: no GPS fix in its search region; entry dead-reckoned by the "
+                                 "odometer from the fixes before and after it", bid)
             elif not in_region:
+                approach.clear()          # left the approach without reaching the region
                 far = (along < -c.search_m - c.context_m - 5.0 or along > ref.span_m + c.search_m +
-                       c.context_m + 5.0 or abs(cross) > c.max_cross_track_m)
+                       c.context_m + 5.0 or not on_road)
                 if far:
-                    self._armed[ref.bridge_id] = True
+                    self._armed[bid] = True
+
+    def _zone(self, along_m: float, span_m: float) -> str:
+        """"before" / "after" when within ``approach_m`` of the search region, else ""."""
+        c = self.config
+        lo, hi = -c.search_m - c.context_m, span_m + c.search_m
+        if c.approach_m <= 0:
+            return ""
+        if lo - c.approach_m <= along_m < lo:
+            return "before"
+        if hi < along_m <= hi + c.approach_m:
+            return "after"
+        return ""
+
+    def _open(self, ref: ReferenceSignature, first_stamp_ns: int) -> _Pass:
+        """Open a pass; the approach fixes seen so far become its dead-reckoning estimates."""
+        p = _Pass(ref, first_stamp_ns)
+        approach = self._approach[ref.bridge_id]
+        p.dead_reckoned.extend(e for _, e in approach)
+        approach.clear()
+        self._passes[ref.bridge_id] = p
+        self._armed[ref.bridge_id] = False
+        self.counts["passes_opened"] += 1
+        return p
+
+    def _open_dead_reckoned(self) -> None:
+        """An armed bridge whose approach was seen by GPS but whose search region got no fix
+        (a dropout): open the pass when the grid passes the region by odometry, while the ring
+        still holds the window."""
+        if self.ring.k_next is None:
+            return
+        c = self.config
+        end_m = (self.ring.k_next - 1) * c.step_m
+        for ref in self.references:
+            bid = ref.bridge_id
+            approach = self._approach[bid]
+            if not approach or self._passes[bid] is not None or not self._armed[bid]:
+                continue
+            dist_m, entry_m = min(e for _, e in approach)
+            if end_m >= entry_m + ref.span_m + c.search_m:
+                self._open(ref, approach[0][0])
+                self.counts["passes_dead_reckoned"] += 1
+                self.log.warning("bridge %s: no GPS fix in its search region; entry dead-reckoned by the "
+                                 "odometer from a fix %.0f m before it", bid, dist_m)
 
     def _check_decisions(self) -> list[BridgeEvent]:
         if self.ring.k_next is None:
             return []
+        self._open_dead_reckoned()
         c = self.config
         end_m = (self.ring.k_next - 1) * c.step_m
         events: list[BridgeEvent] = []
@@ -836,6 +925,8 @@ class Detector:
                  sum(len(s) for s in self._staged), references_loaded=len(self.references),
                  passes_open=sum(p is not None for p in self._passes.values()),
                  passes_opened=self.counts["passes_opened"], passes_detected=self.counts["passes_detected"],
+                 passes_dead_reckoned=self.counts["passes_dead_reckoned"],
+                 passes_abandoned=self.counts["passes_abandoned"],
                  streams_restarted=self.counts["streams_restarted"],
                  wheelbase_lag_corrected=self.counts["wheelbase_lag_corrected"],
                  passes_rejected=self.counts["passes_rejected"], events=self.counts["events"],
