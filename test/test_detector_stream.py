@@ -382,6 +382,19 @@ def test_approach_off_gives_no_pass_across_the_dropout(syn_ref):
     assert ev == [] and det.diagnostics()["passes_opened"] == 0
 
 
+@pytest.mark.parametrize("gps_offset_m,start_c,end_c", [(-27.0, 955.0, 1060.0), (27.0, 975.0, 1090.0)],
+                         ids=["gps-behind-short-tail", "gps-ahead-short-lead"])
+def test_short_recording_with_a_large_gps_error(syn_ref, gps_offset_m, start_c, end_c):
+    """A recording that starts 25 m before the bridge or ends 30 m after it (like the shared
+    drives) with GPS 27 m off: the prediction's window runs past the data, but the bridge is
+    inside it, so the pass is decided (not dropped as incomplete)."""
+    d = make_drive(speed_mps=13.0, gps_offset_m=gps_offset_m, start_c=start_c, end_c=end_c, seed=23)
+    ev, det = run(d, [syn_ref])
+    err = errors(d, ev)
+    assert set(err) == {"entry", "exit"}, det.diagnostics()["last_reason"]
+    assert max(map(abs, err.values())) < 0.05
+
+
 def test_no_gps_at_all_gives_no_event_and_counts_dropout(syn_ref):
     d = make_drive(speed_mps=12.0, seed=11)
     ev, det = run(_Holder([b for b in d.batches if b.topic != TOPIC_GPS]), [syn_ref])

@@ -247,6 +247,10 @@ class Detector:
         self.last_method = ""
         self._still_ns = 0
         self.last_wheelbase_residual_m = float("nan")
+        # road cancellation off the bridge in the last aligned window (alignment details), dB:
+        # after the axle equalisation the alignment uses, and of the plain D = S1 - S2
+        self.last_road_cancellation_db = float("nan")
+        self.last_road_cancellation_plain_db = float("nan")
         self.last_break_reason = ""
         self._end_reason = "recording ends before the bridge signature is complete"
         self._clocks = {name: _Clock() for name in _STREAMS}
@@ -478,6 +482,8 @@ class Detector:
         events = old.flush()
         if self.counts["alignments"] != n_align:
             self.last_score, self.last_method = old.last_score, old.last_method
+            self.last_road_cancellation_db = old.last_road_cancellation_db
+            self.last_road_cancellation_plain_db = old.last_road_cancellation_plain_db
         if old.last_reason != self.last_reason and old.last_reason:
             self.last_reason = old.last_reason
         self._carry(old)
@@ -503,7 +509,9 @@ class Detector:
         for bid, p in list(self._passes.items()):
             if p is None:
                 continue
-            need = p.pred_entry_m + p.ref.span_m + self.config.flush_min_after_m
+            # the bridge can be anywhere within +- search_m of the prediction: decide once the
+            # data reaches the earliest possible exit (GPS behind on a short recording)
+            need = p.pred_entry_m - self.config.search_m + p.ref.span_m + self.config.flush_min_after_m
             if end_m is None or end_m < need:
                 if self._end_reason.startswith("stream break"):
                     self.counts["passes_dropped_at_break"] += 1
@@ -750,7 +758,10 @@ class Detector:
         k1 = int(np.floor(end_m / step + 1e-9)) + 1
         win = self.ring.window(k0, k1)
         margin = c.flush_min_after_m
-        if win is None or win.x0_m > pred - margin or win.x_end_m < pred + ref.span_m + margin:
+        # (a recording may start or end inside the search range: the alignment looks within the
+        # data; the window must hold at least the latest possible entry and earliest exit)
+        if (win is None or win.x0_m > pred + c.search_m - margin
+                or win.x_end_m < pred - c.search_m + ref.span_m + margin):
             return self._reject(p, "distance window around the bridge is incomplete")
         odom = np.asarray(p.odom)
         if odom.size >= 3 and np.ptp(odom) > 10.0:
@@ -788,6 +799,7 @@ class Detector:
         self.counts["alignments"] += 1
         self.last_score = float(al.score)
         self.last_method = al.method
+        self._note_cancellation(al)
         if not al.ok:
             return self._reject(p, f"alignment not convincing ({al.method}): {al.reason}")
         if not (al.score >= c.min_score):
@@ -810,9 +822,19 @@ class Detector:
         self.counts["passes_detected"] += 1
         self.counts["events"] += 2
         self.last_reason = "ok"
-        self.log.info("bridge %s: entry at %.3f m, exit at %.3f m (score %.2f, %s, GPS offset %+.2f m)",
-                      ref.bridge_id, al.entry_m, al.exit_m, al.score, al.method, offset)
+        self.log.info("bridge %s: entry at %.3f m, exit at %.3f m (score %.2f, %s, GPS offset %+.2f m, "
+                      "road cancellation %.1f dB equalised / %.1f dB plain)", ref.bridge_id, al.entry_m,
+                      al.exit_m, al.score, al.method, offset, self.last_road_cancellation_db,
+                      self.last_road_cancellation_plain_db)
         return out
+
+    def _note_cancellation(self, al: Alignment) -> None:
+        """Keep the alignment's road-cancellation figures (dB) for the diagnostics."""
+        det = al.details if isinstance(al.details, dict) else {}
+        for key, attr in (("road_cancellation_db", "last_road_cancellation_db"),
+                          ("road_cancellation_plain_db", "last_road_cancellation_plain_db")):
+            v = det.get(key)
+            setattr(self, attr, float(v) if isinstance(v, (int, float)) and math.isfinite(v) else float("nan"))
 
     def _indicator(self, win: DistanceWindow, al: Alignment, bridge_id: str) -> dict:
         """Bridge indicators of the exit event over the aligned on-bridge stretch of the live
@@ -933,6 +955,8 @@ class Detector:
                  alignment_errors=self.counts["alignment_errors"], last_score=self.last_score,
                  last_method=self.last_method, last_reason=self.last_reason,
                  last_wheelbase_residual_m=self.last_wheelbase_residual_m,
+                 last_road_cancellation_db=self.last_road_cancellation_db,
+                 last_road_cancellation_plain_db=self.last_road_cancellation_plain_db,
                  odometer_scale_error_est=-self.last_wheelbase_residual_m / self.config.wheelbase_m,
                  odometer_m=None if self.ring.k_next is None else (self.ring.k_next - 1) * self.config.step_m)
         return d
