@@ -123,6 +123,13 @@ class AlignParams:
     env_smooth_m: float = 1.0
     env_margin_m: float = 8.0            # reference envelope used over the span +- this
     env_min_peak: float = 0.4
+    co_lo_hz: float = 6.0                # coarse bridge locator: log-energy envelope of du in this
+    co_hi_hz: float = 40.0               # band (the bridge's own band; 20-100 Hz misses most of it)
+    lag_refine: bool = True              # re-measure the wheelbase lag on the WHEEL INPUTS (below)
+    lag_min_peak: float = 0.9            # u_1/u_2 correlation needed to trust the lag
+    lag_max_m: float = 0.25              # lag search range
+    lag_min_m: float = 0.002             # smaller lags are left alone
+    cancel_margin_m: float = 5.0         # road cancellation measured |x - end| > this off the bridge
 
 
 def _params(config: AlignConfig) -> AlignParams:
@@ -140,6 +147,7 @@ class _Signals:
     step_m: float
     profile: np.ndarray     # (u1 + u2) / 2, fingerprint high-pass
     du_env: np.ndarray      # u1 - u2, zero-phase high-pass (coarse envelope)
+    u1_env: np.ndarray      # u1, the same high-pass (road cancellation reference)
     du_entry: np.ndarray    # u1 - u2, causal high-pass (the road before the entry stays clean)
     du_exit: np.ndarray     # u1 - u2, anti-causal high-pass (clean after the exit)
     speed_x: np.ndarray     # speed when the front axle was at each grid point
@@ -188,7 +196,7 @@ def _signals(window: DistanceWindow, wheelbase_m: float, vehicle: VehicleParams,
     spx = np.asarray(window.speed_mps, float)
     okv = np.isfinite(spx)
     speed_x = (np.interp(xs, window.x_m[okv], spx[okv]) if okv.sum() >= 2 else np.full(len(xs), v))
-    return _Signals(x0, window.step_m, 0.5 * (u1 + u2), z1 - z2, c1 - c2, a1 - a2, speed_x, v,
+    return _Signals(x0, window.step_m, 0.5 * (u1 + u2), z1 - z2, z1, c1 - c2, a1 - a2, speed_x, v,
                     p.tr_highpass_hz / max(v, 0.1))
 
 
@@ -198,17 +206,29 @@ _CACHE_LOCK = threading.Lock()
 
 def _reference_signals(reference, wheelbase_m: float, vehicle: VehicleParams,
                        p: AlignParams) -> tuple[_Signals, dict]:
-    """Signals and own kink fits of a reference (cached per reference object)."""
+    """Signals and own kink fits of a reference (cached per reference object).
+
+    The rear axle is identified (:func:`identify_rear_axle`) and the wheelbase lag of the pass
+    measured on its wheel inputs (:func:`wheel_input_lag_m`); a lag above ``lag_min_m`` is
+    removed from the rear channel and the axle identified again on the corrected pass."""
     key = (id(reference), wheelbase_m, dataclasses.astuple(vehicle), dataclasses.astuple(p))
     with _CACHE_LOCK:
         hit = _CACHE.get(key)
         if hit is not None and hit[0] is reference:
             _CACHE.move_to_end(key)
             return hit[1], hit[2]
-    veh, cancel = identify_rear_axle(reference.window, wheelbase_m, vehicle, p,
-                                     (reference.entry_m, reference.exit_m))
-    sig = _signals(reference.window, wheelbase_m, veh, p)
-    fits = {"vehicle": veh, "cancellation": cancel}
+    bridge = (reference.entry_m, reference.exit_m)
+    rwin = reference.window
+    veh, cancel = identify_rear_axle(rwin, wheelbase_m, vehicle, p, bridge)
+    lag, peak = (wheel_input_lag_m(rwin, wheelbase_m, veh, p, (bridge[0] - 5.0, bridge[1] + 5.0))
+                 if p.lag_refine else (float("nan"), 0.0))
+    lag_ok = bool(math.isfinite(lag) and peak >= p.lag_min_peak)
+    if lag_ok and abs(lag) > p.lag_min_m:
+        rwin = shift_rear(rwin, lag)
+        veh, cancel = identify_rear_axle(rwin, wheelbase_m, vehicle, p, bridge)
+    sig = _signals(rwin, wheelbase_m, veh, p)
+    fits = {"vehicle": veh, "cancellation": cancel, "lag_m": lag if lag_ok else float("nan"),
+            "lag_peak": peak}
     for side, x in (("entry", reference.entry_m), ("exit", reference.exit_m)):
         fits[side] = _kink(sig, side, x, 0.1, p)
     with _CACHE_LOCK:
@@ -216,6 +236,136 @@ def _reference_signals(reference, wheelbase_m: float, vehicle: VehicleParams,
         while len(_CACHE) > 64:
             _CACHE.popitem(last=False)
     return sig, fits
+
+
+def shift_rear(window: DistanceWindow, lag_m: float) -> DistanceWindow:
+    """The window with its rear channel moved by ``lag_m`` (S2'(x) = S2(x - lag), cubic), so that
+    a rear measured as S2(x) = S1(x + lag) lines up with the front."""
+    from scipy.interpolate import CubicSpline
+
+    x = window.x_m
+    r = np.asarray(window.rear_mps2, float)
+    ok = np.isfinite(r)
+    rs = CubicSpline(x[ok], r[ok])(np.clip(x - lag_m, x[ok][0], x[ok][-1]))
+    rs[~ok] = np.nan
+    return DistanceWindow(window.x0_m, window.step_m, window.front_mps2, rs, window.speed_mps,
+                          window.stamp_ns)
+
+
+def rescale_window(window: DistanceWindow, k: float) -> DistanceWindow:
+    """The window resampled so that new metres w relate to its own u by u = x0 + (w - x0) k
+    (anchored at the window start; speeds / k)."""
+    step = window.step_m
+    n = int(np.floor((window.x_end_m - window.x0_m) / k / step)) + 1
+    u = window.x0_m + (step * np.arange(n)) * k
+    xs = window.x_m
+    return DistanceWindow(window.x0_m, step, np.interp(u, xs, window.front_mps2),
+                          np.interp(u, xs, window.rear_mps2), np.interp(u, xs, window.speed_mps) / k,
+                          np.round(np.interp(u, xs, window.stamp_ns.astype(float))).astype(np.int64))
+
+
+def wheel_input_lag_m(window: DistanceWindow, wheelbase_m: float, vehicle: VehicleParams,
+                      p: AlignParams, exclude: tuple[float, float] | None = None) -> tuple[float, float]:
+    """Residual wheelbase lag r (u_2(x) = u_1(x + r)) from the correlation of the two WHEEL
+    INPUTS (Eqs. 8-9 inverted through Eqs. 1-4) in the axle-hop band (5-40 Hz), off
+    ``exclude`` and the window edges. Unlike the front/rear correlation of the accelerations it
+    is not biased by axles that differ (their transfer functions are inverted, not compared).
+    An odometer reading (1 + e) x the true distance gives r = -e * wheelbase. Returns
+    (r in metres, peak correlation); (nan, peak) when no clear peak."""
+    f, r, ts, _ = _clean(window)
+    x0, out = wheel_inputs_multi(window.x0_m, window.step_m, f, r, _strict(ts), wheelbase_m,
+                                 vehicle, ((p.fp_highpass_hz, "zero"),))
+    u1, u2 = out[0]
+    x = x0 + window.step_m * np.arange(len(u1))
+    m = (x > x[0] + p.fp_edge_m) & (x < x[-1] - p.fp_edge_m)
+    if exclude is not None:
+        m2 = m & ((x < exclude[0]) | (x > exclude[1]))
+        m = m2 if np.count_nonzero(m2) * window.step_m >= 15.0 else m
+    if np.count_nonzero(m) * window.step_m < 15.0:
+        return float("nan"), 0.0
+    sp = np.asarray(window.speed_mps, float)
+    v = float(np.nanmedian(sp)) if np.isfinite(sp).any() else 10.0
+    hi = min(40.0 / max(v, 0.5), 0.4 / window.step_m)
+    b1 = bandpass(u1, window.step_m, 5.0 / max(v, 0.5), hi)
+    b2 = bandpass(u2, window.step_m, 5.0 / max(v, 0.5), hi)
+    w = m.astype(float)
+    k = int(round(p.lag_max_m / window.step_m))
+    n = len(b1)
+    lags = np.arange(-k, k + 1)
+    c = np.zeros(len(lags))
+    for i, lg in enumerate(lags):
+        a = b1[max(0, lg):n + min(0, lg)]
+        b = b2[max(0, -lg):n - max(0, lg)]
+        ww = w[max(0, -lg):n - max(0, lg)]
+        den = np.sqrt(np.sum(a * a * ww) * np.sum(b * b * ww))
+        c[i] = np.sum(a * b * ww) / den if den > 0 else 0.0
+    j = int(np.argmax(c))
+    if j in (0, len(c) - 1):
+        return float("nan"), float(c[j])
+    y0, y1, y2 = c[j - 1], c[j], c[j + 1]
+    den = y0 - 2 * y1 + y2
+    frac = 0.5 * (y0 - y2) / den if den < 0 else 0.0
+    return float((lags[j] + frac) * window.step_m), float(y1)
+
+
+def _applied_residual_m(config: AlignConfig, reference, step_m: float) -> float:
+    """The rear re-shift the detector applied before the call (contract: ``config.extra``).
+
+    ``wheelbase_residual_applied_m`` when given; otherwise inferred from the detector's rule
+    (shift applied when its scale is (1 - r / L) / (1 + e_ref) and |r| >= step / 2)."""
+    extra = dict(getattr(config, "extra", {}) or {})
+    if "wheelbase_residual_applied_m" in extra:
+        v = float(extra["wheelbase_residual_applied_m"])
+        return v if math.isfinite(v) else 0.0
+    resid = float(extra.get("wheelbase_residual_m", float("nan")))
+    scale = float(extra.get("odometer_scale", 1.0))
+    if not math.isfinite(resid):
+        return 0.0
+    meta = getattr(reference, "meta", None) or {}
+    e_ref = meta.get("odometer_scale_error_est", 0.0)
+    e_ref = float(e_ref) if isinstance(e_ref, (int, float)) and math.isfinite(e_ref) else 0.0
+    clear = abs(scale * (1.0 + e_ref) - (1.0 - resid / float(config.wheelbase_m))) < 1e-9
+    return resid if clear and abs(resid) >= step_m / 2 else 0.0
+
+
+def _refine_lag(window: DistanceWindow, reference, ref_fits: dict, config: AlignConfig,
+                vehicle: VehicleParams, p: AlignParams, details: dict):
+    """Re-measure the wheelbase lag of the live window on its wheel inputs and correct the rear
+    shift and the odometer scale the detector derived from the (axle-biased) acceleration lag.
+
+    Live odometer = (1 + E_live) x true distance gives a total lag r_live = -E_live L; the
+    detector re-shifted the rear by its r and resampled by its scale s; the lag left in the
+    window, r_w, gives r_live = r_applied + s r_w. With E_ref from the reference's own wheel-
+    input lag the right scale is (1 + E_live) / (1 + E_ref); the window is resampled by the
+    remaining factor k. Returns (window, k): window metres w map back by x0 + (w - x0) k."""
+    L = float(config.wheelbase_m)
+    pe = reference.entry_m + float(config.prior_shift_m)
+    search = float(config.search_m)
+    lag, peak = wheel_input_lag_m(window, L, vehicle, p,
+                                  (pe - search - 2.0, pe + reference.span_m + search + 2.0))
+    details.update(lag_live_m=lag, lag_live_peak=peak, lag_ref_m=ref_fits["lag_m"])
+    if not (math.isfinite(lag) and peak >= p.lag_min_peak):
+        return window, 1.0
+    extra = dict(getattr(config, "extra", {}) or {})
+    scale = float(extra.get("odometer_scale", 1.0))
+    scale = scale if math.isfinite(scale) and scale > 0 else 1.0
+    applied = _applied_residual_m(config, reference, window.step_m)
+    e_live = -(applied + scale * lag) / L
+    if math.isfinite(ref_fits["lag_m"]):
+        e_ref = -ref_fits["lag_m"] / L
+    else:
+        meta = getattr(reference, "meta", None) or {}
+        e_ref = meta.get("odometer_scale_error_est", 0.0)
+        e_ref = float(e_ref) if isinstance(e_ref, (int, float)) and math.isfinite(e_ref) else 0.0
+    k = (1.0 + e_live) / (1.0 + e_ref) / scale
+    details.update(odometer_scale_live_est=1.0 + e_live, scale_correction=k)
+    if abs(lag) > p.lag_min_m:
+        window = shift_rear(window, lag)
+    if abs(k - 1.0) > 2e-4:
+        window = rescale_window(window, k)
+    else:
+        k = 1.0
+    return window, k
 
 
 def road_residual(window: DistanceWindow, wheelbase_m: float, vehicle: VehicleParams,
@@ -339,10 +489,13 @@ def _road_rms(sig: _Signals, reference, shift: float, p: AlignParams) -> float:
     return float(np.sqrt(np.mean(b[m] ** 2)))
 
 
-def _log_envelope(du: np.ndarray, step_m: float, speed_mps: float, p: AlignParams) -> np.ndarray:
-    """Smoothed log-energy of band-passed du: high on the bridge, the noise floor elsewhere."""
+def _log_envelope(du: np.ndarray, step_m: float, speed_mps: float, p: AlignParams,
+                  band_hz: tuple[float, float] | None = None) -> np.ndarray:
+    """Smoothed log-energy of band-passed du (``band_hz``, default ``p.env_lo_hz``-``env_hi_hz``):
+    high on the bridge, the noise floor elsewhere."""
     v = max(speed_mps, 0.5)
-    b = bandpass(du, step_m, p.env_lo_hz / v, min(p.env_hi_hz / v, 0.4 / step_m))
+    lo, hi = band_hz if band_hz is not None else (p.env_lo_hz, p.env_hi_hz)
+    b = bandpass(du, step_m, lo / v, min(hi / v, 0.4 / step_m))
     k = max(1, int(round(p.env_smooth_m / step_m)))
     e = np.convolve(b * b, np.ones(k) / k, mode="same")
     floor = max(float(np.median(e)) * 1e-3, 1e-30)
@@ -357,8 +510,9 @@ def _coarse_envelope(test: _Signals, ref: _Signals, reference, prior: float, sea
     rmask = (~_span_mask(rx, reference.entry_m, reference.exit_m, p.env_margin_m)).astype(float)
     edge = int(round(p.fp_edge_m / test.step_m))
     tmask = _edge_weight(len(test.x), edge)
-    return fingerprint_shift(_log_envelope(test.du_env, test.step_m, test.speed_mps, p), test.x0_m,
-                             _log_envelope(ref.du_env, ref.step_m, ref.speed_mps, p), ref.x0_m, test.step_m,
+    band = (p.co_lo_hz, p.co_hi_hz)
+    return fingerprint_shift(_log_envelope(test.du_env, test.step_m, test.speed_mps, p, band), test.x0_m,
+                             _log_envelope(ref.du_env, ref.step_m, ref.speed_mps, p, band), ref.x0_m, test.step_m,
                              test_mask=tmask, ref_mask=rmask, lo_cpm=0.004, hi_cpm=2.0,
                              search=(prior - search, prior + search),
                              min_overlap_m=reference.span_m, exclusion_m=10.0)
@@ -645,21 +799,75 @@ def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignC
     nbad = int(np.count_nonzero(~window.valid))
     if nbad > 0.02 * len(window):
         return Alignment(False, method=method, reason=f"{nbad} of {len(window)} samples missing")
+    details: dict = {"prior_shift_m": float(config.prior_shift_m), "missing_samples": nbad}
     try:
         ref, ref_fits = _reference_signals(reference, L, vehicle, p)
         vehicle = ref_fits["vehicle"]        # the same vehicle drove both passes
-        test = _signals(window, L, vehicle, p)
+        details["road_residual_ref"] = ref_fits["cancellation"]
+        awin, k = (_refine_lag(window, reference, ref_fits, config, vehicle, p, details)
+                   if p.lag_refine else (window, 1.0))
+        test = _signals(awin, L, vehicle, p)
     except ValueError as exc:
-        return Alignment(False, method=method, reason=str(exc))
-    prior = float(config.prior_shift_m)
-    search = float(config.search_m)
-    span = float(reference.span_m)
-    details: dict = {"prior_shift_m": prior, "speed_mps": test.speed_mps, "missing_samples": nbad,
-                     "road_residual_ref": ref_fits["cancellation"]}
+        return Alignment(False, method=method, reason=str(exc), details=details)
+    details["speed_mps"] = test.speed_mps
     if vehicle is not config.vehicle:
         details.update(rear_axle_mass_kg=vehicle.axle_mass_rear_kg,
                        rear_tyre_stiffness_npm=vehicle.tyre_stiffness_rear_npm)
+    prior = float(config.prior_shift_m)
+    if k != 1.0:                      # the prior in the resampled window's metres
+        prior = window.x0_m + (reference.entry_m + prior - window.x0_m) / k - reference.entry_m
+    al = _align_signals(reference, test, ref, ref_fits, prior, float(config.search_m), method, p, details)
+    _road_cancellation(awin, test, reference, al, prior, p, details)
+    if k != 1.0 and al.ok:
+        def back(w):
+            return window.x0_m + (w - window.x0_m) * k
+        e, x = back(al.entry_m), back(al.exit_m)
+        al = dataclasses.replace(al, entry_m=float(e), exit_m=float(x), shift_m=float(e - reference.entry_m))
+    return al
 
+
+def _road_cancellation(awin: DistanceWindow, test: _Signals, reference, al: Alignment, prior: float,
+                       p: AlignParams, details: dict) -> None:
+    """``road_cancellation_db``: -10 log10 of the du / u_1 power (the wheel inputs with the
+    identified rear axle, i.e. the equalisation the alignment uses) and
+    ``road_cancellation_plain_db``: 10 log10 P(S1) / P(S1 - S2) of the plain subtraction, both
+    in the axle-hop band 5-40 Hz over the window off the bridge (|x - end| > ``cancel_margin_m``
+    around the aligned ends, else the best guess) and away from the window edges (dB)."""
+    if al.ok:
+        e, src = al.entry_m, "aligned"
+    elif details.get("fp_ok"):
+        e, src = reference.entry_m + details["fp_shift_m"], "fingerprint"
+    elif details.get("env_ok"):
+        e, src = reference.entry_m + details["env_shift_m"], "envelope"
+    else:
+        e, src = reference.entry_m + prior, "prior"
+    x_ = e + reference.span_m
+    mg = p.cancel_margin_m
+    v = max(test.speed_mps, 0.5)
+    lo, hi = 5.0 / v, min(40.0 / v, 0.4 / test.step_m)
+    x = test.x
+    m = ((x < e - mg) | (x > x_ + mg)) & (x > x[0] + p.fp_edge_m) & (x < x[-1] - p.fp_edge_m)
+    details["road_cancellation_ends"] = src
+    if np.count_nonzero(m) * test.step_m < 10.0:
+        details.update(road_cancellation_db=float("nan"), road_cancellation_plain_db=float("nan"))
+        return
+    b1 = bandpass(test.u1_env, test.step_m, lo, hi)
+    bd = bandpass(test.du_env, test.step_m, lo, hi)
+    res = float(np.mean(bd[m] ** 2) / max(np.mean(b1[m] ** 2), 1e-300))
+    f, r, _, _ = _clean(awin)
+    xw = awin.x_m
+    mw = np.interp(xw, x, m.astype(float), left=0.0, right=0.0) > 0.5
+    s1 = bandpass(f, awin.step_m, lo, hi)
+    sd = bandpass(f - r, awin.step_m, lo, hi)
+    plain = float(np.mean(s1[mw] ** 2) / max(np.mean(sd[mw] ** 2), 1e-300))
+    details.update(road_cancellation_db=float(-10.0 * np.log10(max(res, 1e-30))),
+                   road_cancellation_plain_db=float(10.0 * np.log10(max(plain, 1e-30))))
+
+
+def _align_signals(reference, test: _Signals, ref: _Signals, ref_fits: dict, prior: float,
+                   search: float, method: str, p: AlignParams, details: dict) -> Alignment:
+    """The hybrid on the derived signals (steps 2-5 of the module docstring)."""
+    span = float(reference.span_m)
     fp = _fingerprint(test, ref, reference, prior, search, p) if method in ("auto", "fingerprint") else None
     road_rms = min(_road_rms(test, reference, prior, p), _road_rms(ref, reference, 0.0, p))
     details["road_rms_m"] = road_rms
