@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("vbi_ros.commands.simulate", "simulate a drive over the VBI model and write a rosbag2 MCAP"),
     "reference": ("vbi_ros.commands.reference", "build or inspect bridge reference signatures"),
     "detect": ("vbi_ros.commands.detect", "detect bridge entry/exit events in bags (JSON lines)"),
+    "discover": ("vbi_ros.commands.discover", "find candidate bridges in bags without a reference"),
     "sweep": ("vbi_ros.commands.sweep", "the paper's speed x noise experiment and accuracy suites"),
     "plot": ("vbi_ros.commands.plot", "draw the paper's per-pass figures for a bag"),
     "demo": ("vbi_ros.commands.demo", "live demo: sim_node + detector over ROS 2 on an isolated domain"),

@@ -74,7 +74,8 @@ class DiscoveryConfig:
     block_m: float = 2000.0        # processed in blocks of this length ...
     overlap_m: float = 200.0       # ... overlapping by this much on each side (the inversion's
                                    #   edge transients reach ~100 m)
-    edge_m: float = 5.0            # no statistic this close to the ends of the pass (inversion start-up)
+    edge_m: float = 15.0           # no statistic this close to the ends of a moving stretch (start-up
+                                   #   transient of the inversion's 1 Hz high-pass, ~1.5 s)
     fit_rear_axle: bool = True     # fit the rear axle's mass and tyre when the road does not cancel
     max_residual: float = 3e-3     # ... i.e. when du/u1 power off the bridge (5-40 Hz) exceeds this
     fit_m: float = 200.0           # fit stretch length
@@ -93,8 +94,10 @@ class DiscoveryConfig:
     # --- both
     window_m: float = 4.0          # energy averaging length
     floor_m: float = 400.0         # running-median floor length
+    floor_quantile: float = 0.3    # wheel_inputs: the floor is this running quantile (a bridge may
+                                   #   fill half of a short recording; the subtraction uses the median)
     threshold_db: float = 16.0     # r above this ...
-    edge_db: float = 6.0           # (a candidate's ends: where r falls back below this)
+    edge_db: float = 10.0          # (a candidate's ends: where r falls back below this)
     min_length_m: float = 6.0      # ... for at least this long
     merge_m: float = 6.0           # candidates closer than this are one
     decimate_m: float = 0.1        # statistic computed on this grid
@@ -111,6 +114,8 @@ class DiscoveryConfig:
                                              "band_lo_hz", "band_hi_hz", "inversion_highpass_hz", "stand_gap_s", "block_m", "fit_m", "n_fit"))
         require_non_negative(self, "discovery", ("merge_m", "overlap_m", "edge_m", "max_residual",
                                                  "fit_exclude_m", "max_lag_m"))
+        if not 0.0 < self.floor_quantile < 1.0:
+            raise ValueError(f"discovery.floor_quantile must be in (0, 1), got {self.floor_quantile!r}")
         if not self.band_hi_hz > self.band_lo_hz:
             raise ValueError(f"discovery.band_hi_hz must be > band_lo_hz, got {self.band_hi_hz!r} "
                              f"<= {self.band_lo_hz!r}")
@@ -494,8 +499,9 @@ def _temporal_band(du: np.ndarray, t_s: np.ndarray, config: DiscoveryConfig) -> 
     return np.interp(t, tt, yb)
 
 
-def _running_floor(e: np.ndarray, step_m: float, floor_m: float) -> np.ndarray:
-    """Running median of ``e`` over ``floor_m`` (NaN ignored), computed on a ~1 m grid."""
+def _running_floor(e: np.ndarray, step_m: float, floor_m: float, quantile: float = 0.5) -> np.ndarray:
+    """Running ``quantile`` of ``e`` over ``floor_m`` (NaN ignored), computed on a ~1 m grid
+    (medians of 1 m cells); a stretch without data takes the overall median."""
     ok = np.isfinite(e)
     if not ok.any():
         return np.full(e.size, np.nan)
@@ -513,8 +519,10 @@ def _running_floor(e: np.ndarray, step_m: float, floor_m: float) -> np.ndarray:
     fill = float(np.median(coarse[good]))
     coarse = np.where(good, coarse, fill)
     nf = max(3, int(round(floor_m / (step_m * q))) | 1)
-    fl = ndimage.median_filter(coarse, size=nf, mode="nearest") if coarse.size > nf else \
-        np.full(coarse.size, float(np.median(coarse[good])))
+    if coarse.size > nf:
+        fl = ndimage.percentile_filter(coarse, 100.0 * quantile, size=nf, mode="nearest")
+    else:
+        fl = np.full(coarse.size, float(np.quantile(coarse[good], quantile)))
     xc = (np.arange(coarse.size) + 0.5) * q - 0.5
     return np.interp(np.arange(e.size), xc, fl)
 
@@ -532,7 +540,7 @@ def wheel_input_ratio_db(window: DistanceWindow, config: DiscoveryConfig = Disco
     nobad = ndimage.maximum_filter1d(nobad.astype(np.uint8), w, mode="nearest").astype(bool)
     num = ndimage.uniform_filter1d(np.where(nobad, 0.0, np.nan_to_num(du) ** 2), w, mode="nearest")
     ew = np.where(nobad, np.nan, num)[::q]
-    floor = _running_floor(ew, step * q, config.floor_m)
+    floor = _running_floor(ew, step * q, config.floor_m, config.floor_quantile)
     with np.errstate(invalid="ignore", divide="ignore"):
         r = 10.0 * np.log10(np.maximum(ew, 1e-300) / np.maximum(floor, 1e-300))
     r[~np.isfinite(ew)] = np.nan
@@ -557,10 +565,12 @@ def _candidates(window: DistanceWindow, r: np.ndarray, sq: float, masked: np.nda
             runs.append([a, b])
     half = 0.5 * config.window_m
     low = np.nan_to_num(r, nan=-np.inf) > min(config.edge_db, config.threshold_db)
-    wide: list[list[int]] = []
+    wide: list[list[int]] = []            # [start, stop, start of the first run above threshold]
+    ctx = max(1, int(round(config.window_m / sq)))
     for a, b in runs:
         if (b - a) * sq < config.min_length_m:
             continue
+        a_run = a
         while a > 0 and low[a - 1]:          # hysteresis: widen to the lower edge level
             a -= 1
         while b < low.size and low[b]:
@@ -568,11 +578,10 @@ def _candidates(window: DistanceWindow, r: np.ndarray, sq: float, masked: np.nda
         if wide and a <= wide[-1][1]:
             wide[-1][1] = max(wide[-1][1], b)
         else:
-            wide.append([a, b])
+            wide.append([a, b, a_run])
     out = []
-    ctx = max(1, int(round(config.window_m / sq)))
-    for a, b in wide:
-        if masked[max(0, a - ctx):a + 1].any():
+    for a, b, a_run in wide:
+        if masked[max(0, a_run - ctx):a_run + 1].any():
             continue        # its rise is hidden in a stretch without a statistic: unlocatable
         seg = r[a:b]
         seg = seg[np.isfinite(seg)]
