@@ -76,6 +76,8 @@ class DiscoveryConfig:
                                    #   edge transients reach ~100 m)
     edge_m: float = 15.0           # no statistic this close to the ends of a moving stretch (start-up
                                    #   transient of the inversion's 1 Hz high-pass, ~1.5 s)
+    end_trim_s: float = 0.06       # candidate ends moved inwards by this x speed (the band-pass's
+                                   #   smear of du beyond the bridge ends, ~1 / (3 band_lo_hz))
     fit_rear_axle: bool = True     # fit the rear axle's mass and tyre when the road does not cancel
     max_residual: float = 3e-3     # ... i.e. when du/u1 power off the bridge (5-40 Hz) exceeds this
     fit_m: float = 200.0           # fit stretch length
@@ -112,7 +114,7 @@ class DiscoveryConfig:
         require_positive(self, "discovery", ("band_hi_cpm", "window_m", "floor_m", "min_length_m",
                                              "decimate_m", "wheelbase_m", "max_speed_change", "min_speed_mps",
                                              "band_lo_hz", "band_hi_hz", "inversion_highpass_hz", "stand_gap_s", "block_m", "fit_m", "n_fit"))
-        require_non_negative(self, "discovery", ("merge_m", "overlap_m", "edge_m", "max_residual",
+        require_non_negative(self, "discovery", ("merge_m", "overlap_m", "edge_m", "max_residual", "end_trim_s",
                                                  "fit_exclude_m", "max_lag_m"))
         if not 0.0 < self.floor_quantile < 1.0:
             raise ValueError(f"discovery.floor_quantile must be in (0, 1), got {self.floor_quantile!r}")
@@ -551,7 +553,7 @@ def wheel_input_ratio_db(window: DistanceWindow, config: DiscoveryConfig = Disco
 # candidates
 # ------------------------------------------------------------------------------------------
 def _candidates(window: DistanceWindow, r: np.ndarray, sq: float, masked: np.ndarray,
-                config: DiscoveryConfig) -> list[Candidate]:
+                config: DiscoveryConfig, trim_s: float = 0.0) -> list[Candidate]:
     """Runs of r > threshold_db (>= min_length_m, merged within merge_m), widened to edge_db."""
     on = np.nan_to_num(r, nan=-np.inf) > config.threshold_db
     edges = np.diff(np.concatenate(([0], on.astype(np.int8), [0])))
@@ -587,6 +589,9 @@ def _candidates(window: DistanceWindow, r: np.ndarray, sq: float, masked: np.nda
         seg = seg[np.isfinite(seg)]
         x0 = window.x0_m + a * sq + half
         x1 = window.x0_m + (b - 1) * sq - half
+        if trim_s > 0:          # the band-pass smears du by ~trim_s beyond each end
+            x0 += trim_s * max(float(np.nan_to_num(window.speed_at(x0))), 0.0)
+            x1 -= trim_s * max(float(np.nan_to_num(window.speed_at(x1))), 0.0)
         if x1 <= x0:
             x0 = x1 = window.x0_m + 0.5 * (a + b - 1) * sq
         x0 = float(min(max(x0, window.x0_m), window.x_end_m))
@@ -613,7 +618,8 @@ def discover_with_info(window: DistanceWindow, config: DiscoveryConfig = Discove
     else:
         info = DiscoveryInfo("wheel_inputs")
         r, sq, masked = wheel_input_ratio_db(window, config, info)
-    return _candidates(window, r, sq, masked, config), info
+    trim = config.end_trim_s if info.method == "wheel_inputs" else 0.0
+    return _candidates(window, r, sq, masked, config, trim), info
 
 
 def discover(window: DistanceWindow, config: DiscoveryConfig = DiscoveryConfig(),

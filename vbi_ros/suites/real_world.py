@@ -494,6 +494,8 @@ def run_case(scenario: SuiteScenario | str, seed: int, *, extras: bool = False) 
     if extras:
         grid = gridded_batches(drive_batches(drive), cfg, where="test pass").grid
         disc = discovery_scores_grid(drive, grid)
+        disc_d = discovery_scores_grid(drive, grid, method="subtraction")
+        disc.update({f"sub_{k}": v for k, v in disc_d.items()})
         if sc.equalise:
             eqr = equalisation_row_grid(drive, grid)
             disc_eq = discovery_scores_grid(drive, grid, equalised=True)
@@ -649,18 +651,25 @@ def equalisation_row(seed: int, name: str = "mismatched_axles") -> dict:
     return {"seed": seed, **equalisation_row_grid(drive, grid)}
 
 
-def discovery_scores_grid(drive: Drive, grid, config=None, equalised: bool = False) -> dict:
+def discovery_scores_grid(drive: Drive, grid, config=None, equalised: bool = False,
+                          method: str | None = None) -> dict:
     """Candidates of :func:`vbi_ros.dsp.discovery.discover` on one gridded pass vs its bridges.
 
-    ``equalised``: discover on S1 - H S2 with H fitted on the first 20-100 m of the pass (which
-    the suite's passes start off any bridge)."""
+    ``method``: override ``config.method`` ("wheel_inputs", the default, or "subtraction": the
+    plain D). ``equalised``: discover on S1 - H S2 (subtraction statistic) with H fitted on the
+    first 20-100 m of the pass (which the suite's passes start off any bridge). Found = a
+    candidate overlaps the bridge's [entry, exit]; false = a candidate overlapping none."""
+    import dataclasses as _dc
     from vbi_ros.dsp.discovery import DiscoveryConfig, discover
+    config = config or DiscoveryConfig()
+    if method is not None:
+        config = _dc.replace(config, method=method)
     sub = None
     if equalised:
         from vbi_ros.dsp.equalise import equalise_window
         _, w = equalise_window(grid, grid.x0_m + 20.0, grid.x0_m + 100.0, wheelbase_m=drive.wheelbase_m)
         sub = w.subtraction
-    cands = discover(grid, config or DiscoveryConfig(), subtraction=sub)
+    cands = discover(grid, config, subtraction=sub)
     ends = surveyed_ends_odom(drive)
     used = set()
     found, loc = 0, []
@@ -675,9 +684,9 @@ def discovery_scores_grid(drive: Drive, grid, config=None, equalised: bool = Fal
             "entry_loc_m": loc}
 
 
-def discovery_scores(name: str, seed: int, config=None) -> dict:
+def discovery_scores(name: str, seed: int, config=None, method: str | None = None) -> dict:
     drive, grid = _test_grid(name, seed)
-    return discovery_scores_grid(drive, grid, config)
+    return discovery_scores_grid(drive, grid, config, method=method)
 
 
 def equalisation_table(results: list[tuple[Summary, list[CaseResult]]]) -> str:
@@ -704,31 +713,49 @@ def equalisation_table(results: list[tuple[Summary, list[CaseResult]]]) -> str:
 
 
 def discovery_table(results: list[tuple[Summary, list[CaseResult]]]) -> str:
-    """Markdown: reference-free discovery per scenario (found bridges, false candidates / 10 km)."""
+    """Markdown: reference-free discovery per scenario (found bridges, false candidates / 10 km),
+    the wheel-input statistic next to the plain-D statistic measured on the same passes."""
     from vbi_ros.dsp.discovery import DiscoveryConfig
     c = DiscoveryConfig()
+
+    def pick(r: CaseResult, prefix: str) -> dict:
+        if prefix:
+            return {k[len(prefix):]: v for k, v in r.discovery.items() if k.startswith(prefix)}
+        return {k: v for k, v in r.discovery.items() if not k.startswith(("eq_", "sub_"))}
+
+    def agg(ds: list[dict]):
+        b = sum(d["bridges"] for d in ds)
+        f = sum(d["found"] for d in ds)
+        fa = sum(d["false"] for d in ds)
+        km = sum(d["km"] for d in ds)
+        det = f"{f}/{b} ({100 * f / b:.0f} %)" if b else "–"
+        return det, fa, km, (f"{10 * fa / km:.2f}" if km > 0 else "–")
+
     rows = []
     for s, rs in results:
         for prefix, label in (("", s.scenario), ("eq_", f"{s.scenario} (equalised D)")):
-            ds = [{k[len(prefix):]: v for k, v in r.discovery.items() if k.startswith(prefix)
-                   and (prefix or not k.startswith("eq_"))} for r in rs if r.discovery]
-            ds = [d for d in ds if d]
+            ds = [d for d in (pick(r, prefix) for r in rs if r.discovery) if d]
             if not ds:
                 continue
-            b = sum(d["bridges"] for d in ds)
-            f = sum(d["found"] for d in ds)
-            fa = sum(d["false"] for d in ds)
-            km = sum(d["km"] for d in ds)
+            det, fa, km, per = agg(ds)
             loc = [v for d in ds for v in d["entry_loc_m"]]
             locs = f"{np.median(loc):.1f} / {np.max(loc):.1f}" if loc else "–"
-            det = f"{f}/{b} ({100 * f / b:.0f} %)" if b else "–"
-            rows.append(f"| {label} | {len(ds)} | {det} | {locs} | {fa} | {km:.1f} | {10 * fa / km:.2f} |")
+            plain = [d for d in (pick(r, "sub_") for r in rs if r.discovery) if d] if not prefix else []
+            if plain:
+                pdet, _, _, pper = agg(plain)
+            else:
+                pdet, pper = "–", "–"
+            rows.append(f"| {label} | {len(ds)} | {det} | {locs} | {fa} | {km:.1f} | {per} | {pdet} | {pper} |")
     if not rows:
         return ""
     return ("## Bridge discovery without a reference (vbi_ros.dsp.discovery)\n\n"
-            f"Energy of D low-passed to {c.band_hi_cpm:g} cycles/m over {c.window_m:g} m relative to a "
-            f"{c.floor_m:g} m running median; > {c.threshold_db:g} dB for >= {c.min_length_m:g} m is a "
-            "candidate. Found = a candidate overlaps the bridge; false = a candidate overlapping none.\n\n"
+            f"Wheel-input statistic: du = u1 - u2 of the half-car inverted on a time grid, band-passed to "
+            f"{c.band_lo_hz:g}-{c.band_hi_hz:g} Hz, energy over {c.window_m:g} m relative to the running "
+            f"{100 * c.floor_quantile:.0f} % quantile over {c.floor_m:g} m; > {c.threshold_db:g} dB for >= "
+            f"{c.min_length_m:g} m is a candidate. Plain D: the earlier statistic (energy of S1 - S2 low-passed "
+            f"to {c.band_hi_cpm:g} cycles/m, median floor; speed-change stretches blanked), same passes. "
+            "Found = a candidate overlaps the bridge; false = a candidate overlapping none.\n\n"
             "| scenario | seeds | bridges found | candidate start - entry, median / max (m) | false "
-            "candidates | km driven | false / 10 km |\n|---|---|---|---|---|---|---|\n"
+            "candidates | km driven | false / 10 km | plain D found | plain D false / 10 km |\n"
+            "|---|---|---|---|---|---|---|---|---|\n"
             + "\n".join(rows) + "\n")
