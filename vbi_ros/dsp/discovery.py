@@ -6,36 +6,47 @@ statistics of that difference are implemented (``DiscoveryConfig.method``):
 
 ``"wheel_inputs"`` (default). The half-car is time-invariant, not distance-invariant: both axle
 accelerations are put on a uniform TIME grid and inverted through the 2x2 transfer matrix of
-Eqs. 1-4 to the wheel inputs u_1, u_2 (Eqs. 8-9; :func:`vbi_ros.dsp.fingerprint.wheel_inputs_multi`),
-each mapped back to its own axle's position. du(x) = u_1(x) - u_2(x) cancels the road whatever
-the speed profile (braking, accelerating, stop-and-go) and is the bridge deflection difference
-y(x, t_1) - y(x, t_2) on a deck, zero off it. du is band-passed in TEMPORAL frequency
-(``band_lo_hz``-``band_hi_hz``, 5-20 Hz: the bridge's response scales with speed; the wheel-hop
-band where the road cancels best, below the IMU noise band) by the difference of two zero-phase
-high-passes of the inversion. The pass is processed in blocks of ``block_m`` (overlapping by
-``overlap_m``) so that FFT lengths stay bounded on long drives; a block whose time grid would be
-too long (the vehicle parked inside it) carries no statistic (counted in ``DiscoveryInfo``).
+Eqs. 1-4 to the wheel inputs u_1, u_2 (Eqs. 8-9; :func:`vbi_ros.dsp.fingerprint.wheel_inputs_multi`,
+zero-phase high-pass ``inversion_highpass_hz`` = 1 Hz to keep them finite), each mapped back to
+its own axle's position. du(x) = u_1(x) - u_2(x) cancels the road whatever the speed profile
+(braking, accelerating, stop-and-go) and is the bridge deflection difference y(x, t_1) - y(x, t_2)
+on a deck, zero off it. Only then is du band-passed in TEMPORAL frequency (the front axle's time
+at x; ``band_lo_hz``-``band_hi_hz`` = 5-20 Hz, where the bridge response stands highest above
+the road residual and the IMU noise, and below 100 Hz sampling's Nyquist): band-passing u_1 and
+u_2 in time separately would not cancel when the speed changes (the axles pass a point at
+different speeds, so one temporal filter is two spatial filters): a bus braking at 2 m/s^2
+then leaves the road 15-30 dB above the floor (the suite's bus_stop). The pass is cut where the grid
+stamps jump by more than ``stand_gap_s`` (standing: the grid holds no sample of the standing
+time, and a held value would ring through H^-1) and processed in blocks of ``block_m``
+overlapping by ``overlap_m`` (the inversion's edge transients reach ~100 m); the first and
+last wheelbase + ``edge_m`` of each moving stretch carry no statistic. A block the inversion
+refuses (e.g. too long in time) carries none either (``DiscoveryInfo.blocks_failed``).
 
 Real axles differ (20-45 % in mass and tyre stiffness): when du does not cancel the road with
-the nominal vehicle (road residual, du/u_1 power in 5-40 Hz, above ``max_residual``), the rear
-unsprung mass and tyre stiffness are fitted (:func:`vbi_ros.dsp.align.identify_rear_axle`) on
-up to ``n_fit`` stretches of ``fit_m`` spread along the pass, each with its 40 m of highest
-du energy left out (a bridge is short compared with the stretch); the fit with the lowest
-median residual over all stretches is used for the whole pass. An odometer scale error e
-shifts the rear by e x wheelbase in odometer metres: the lag residual (front/rear road
-correlation, :func:`lag_residual_m`) re-shifts the rear grid and the wheelbase used.
+the nominal vehicle (road residual of :func:`vbi_ros.dsp.align.road_residual`, du/u_1 power in
+5-40 Hz, above ``max_residual``), the rear unsprung mass and tyre stiffness are fitted
+(:func:`vbi_ros.dsp.align.identify_rear_axle`) on up to ``n_fit`` stretches of ``fit_m`` spread
+along the pass, each with its ``fit_exclude_m`` of highest du energy left out (a bridge is short
+compared with the stretch); the fit with the lowest median residual over all stretches is used
+for the whole pass. An odometer scale error e shifts the rear by e x wheelbase in odometer
+metres: the lag residual (front/rear road correlation on constant-speed road,
+:func:`lag_residual_m`) re-shifts the rear grid and the wheelbase used — kept only when the
+road cancels better with it (an axle mismatch biases the correlation by up to 0.2 m).
 
 The statistic is the energy of the band-passed du averaged over ``window_m`` relative to a
-robust floor (the median energy over a running ``floor_m``):
+robust floor, the running ``floor_quantile`` (30 %) over ``floor_m`` (a bridge may fill half of
+a short recording):
 
-    r(x) = 10 log10( E_W[du_band^2](x) / median_{floor}(E_W) )
+    r(x) = 10 log10( E_W[du_band^2](x) / Q30_{floor}(E_W) )
 
 Stretches with r > ``threshold_db`` for at least ``min_length_m`` are candidates (merged across
 gaps shorter than ``merge_m``); each gives an approximate entry/exit (the stretch widened while
-r > ``edge_db``, then narrowed by half the averaging window) to seed a reference (``vbi-ros
-reference build --near-odom``). Potholes and joints are seen by both wheels and cancel in du;
-what remains of them is a short burst that ``min_length_m`` rejects. Below ``min_speed_mps``
-(standing, creeping: the grid holds too few samples per second) there is no statistic.
+r > ``edge_db``, then narrowed by half the averaging window and by ``end_trim_s`` x speed, the
+band-pass's smear) to seed a reference (``vbi-ros reference build --near-odom``). A candidate
+whose threshold crossing follows a stretch without a statistic within ``window_m`` is dropped
+(it cannot be located). Potholes and joints are seen by both wheels and cancel in du; what
+remains of them is a short burst that ``min_length_m`` rejects. Below ``min_speed_mps`` there
+is no statistic.
 
 ``"subtraction"`` (the earlier statistic, also used when an explicit ``subtraction`` such as
 the FIR-equalised D of :mod:`vbi_ros.dsp.equalise` is passed): the energy of D = S1 - S2
@@ -113,7 +124,8 @@ class DiscoveryConfig:
             raise ValueError(f"discovery.method must be one of {', '.join(METHODS)}, got {self.method!r}")
         require_positive(self, "discovery", ("band_hi_cpm", "window_m", "floor_m", "min_length_m",
                                              "decimate_m", "wheelbase_m", "max_speed_change", "min_speed_mps",
-                                             "band_lo_hz", "band_hi_hz", "inversion_highpass_hz", "stand_gap_s", "block_m", "fit_m", "n_fit"))
+                                             "band_lo_hz", "band_hi_hz", "inversion_highpass_hz", "stand_gap_s",
+                                             "block_m", "fit_m", "n_fit"))
         require_non_negative(self, "discovery", ("merge_m", "overlap_m", "edge_m", "max_residual", "end_trim_s",
                                                  "fit_exclude_m", "max_lag_m"))
         if not 0.0 < self.floor_quantile < 1.0:
@@ -158,6 +170,7 @@ class DiscoveryInfo:
     blocks: int = 0
     blocks_failed: int = 0                # blocks without a statistic (reason in ``notes``)
     covered_m: float = 0.0                # metres of the pass with a statistic
+    filled_samples: int = 0               # non-finite grid samples filled (their surroundings carry none)
     notes: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -394,6 +407,7 @@ def wheel_input_difference(window: DistanceWindow, config: DiscoveryConfig = Dis
     front, fbad = _finite_copy(window.front_mps2)
     rear, rbad = _finite_copy(window.rear_mps2)
     bad = fbad | rbad
+    info.filled_samples = int(np.count_nonzero(bad))
     if n < 16 or bad.all():
         info.notes.append("no finite samples" if n >= 16 else "window too short")
         return out
