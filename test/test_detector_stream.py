@@ -168,9 +168,11 @@ def test_events_emitted_as_soon_as_window_is_past(syn_ref):
             got_at = int(b.stamp_ns[-1])
             break
     assert got_at is not None, "no event before the end of input"
-    # predicted exit = 1030 + 5 (GPS 5 m behind) ; decision at +30 +20 for the rear axle
+    # predicted exit = 1030 + 5 (GPS 5 m behind); decision at + search + context for the rear axle
+    c = DetectorConfig()
     x_front_at = d.x_true(got_at)
-    assert 1030 + 5 + 50 + 3.75 - 1.5 < x_front_at < 1030 + 5 + 50 + 3.75 + 13.0
+    after = c.search_m + c.context_m
+    assert 1030 + 5 + after + 3.75 - 1.5 < x_front_at < 1030 + 5 + after + 3.75 + 13.0
 
 
 def test_no_event_on_a_pass_that_misses_the_bridge(syn_ref):
@@ -348,12 +350,19 @@ def _gps_filtered(d, keep_chainage):
     return out
 
 
+def _search_region(d, margin_m=15.0):
+    """Chainage of the default config's GPS search region of the synthetic bridge, widened."""
+    c = DetectorConfig()
+    return d.entry_c - c.search_m - c.context_m - margin_m, d.exit_c + c.search_m + margin_m
+
+
 @pytest.mark.parametrize("after", [True, False], ids=["fixes-after", "silent-to-the-end"])
 def test_gps_dropout_over_the_whole_search_region_dead_reckons(syn_ref, after):
-    """No fix at all within [entry - 60, exit + 55] m (a 10 s dropout at 14 m/s): the fixes on the
-    approach (and after the bridge, when GPS returns) dead-reckon the entry by the odometer."""
-    d = make_drive(speed_mps=14.0, gps_offset_m=-9.0, start_c=700.0, end_c=1250.0, seed=21)
-    out = _gps_filtered(d, (lambda c: (c < 940.0) | (c > 1085.0)) if after else (lambda c: c < 940.0))
+    """No fix at all within the search region +- 15 m (a 14 s dropout at 14 m/s): the fixes on
+    the approach (and after the bridge, when GPS returns) dead-reckon the entry by the odometer."""
+    d = make_drive(speed_mps=14.0, gps_offset_m=-9.0, start_c=600.0, end_c=1300.0, seed=21)
+    lo, hi = _search_region(d)
+    out = _gps_filtered(d, (lambda c: (c < lo) | (c > hi)) if after else (lambda c: c < lo))
     ev, det = run(_Holder(out), [syn_ref])
     diag = det.diagnostics()
     assert diag["passes_dead_reckoned"] == 1 and diag["passes_opened"] == 1
@@ -367,8 +376,9 @@ def test_gps_dropout_over_the_whole_search_region_dead_reckons(syn_ref, after):
 def test_dead_reckoning_stops_when_gps_shows_another_road(syn_ref):
     """Approach fixes, then a dropout, then fixes 200 m off the bridge axis (a parallel road):
     no pass is decided on dead reckoning, no event, no alignment attempted."""
-    d = make_drive(speed_mps=14.0, start_c=700.0, end_c=1250.0, seed=22)
-    out = _gps_filtered(d, lambda c: ((c < 940.0) | (c > 1000.0), np.where(c > 1000.0, 200.0, 0.0)))
+    d = make_drive(speed_mps=14.0, start_c=600.0, end_c=1300.0, seed=22)
+    lo, _ = _search_region(d)
+    out = _gps_filtered(d, lambda c: ((c < lo) | (c > 1000.0), np.where(c > 1000.0, 200.0, 0.0)))
     ev, det = run(_Holder(out), [syn_ref])
     diag = det.diagnostics()
     assert ev == [] and diag["passes_rejected"] == 0 and diag["passes_dead_reckoned"] == 0
@@ -376,8 +386,9 @@ def test_dead_reckoning_stops_when_gps_shows_another_road(syn_ref):
 
 def test_approach_off_gives_no_pass_across_the_dropout(syn_ref):
     """approach_m = 0 restores 'only fixes in the search region open a pass'."""
-    d = make_drive(speed_mps=14.0, start_c=700.0, end_c=1250.0, seed=21)
-    out = _gps_filtered(d, lambda c: (c < 940.0) | (c > 1085.0))
+    d = make_drive(speed_mps=14.0, start_c=600.0, end_c=1300.0, seed=21)
+    lo, hi = _search_region(d)
+    out = _gps_filtered(d, lambda c: (c < lo) | (c > hi))
     ev, det = run(_Holder(out), [syn_ref], DetectorConfig(approach_m=0.0))
     assert ev == [] and det.diagnostics()["passes_opened"] == 0
 

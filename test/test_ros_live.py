@@ -37,7 +37,7 @@ DRIVE_YAML = """
 name: live-drive
 seed: 9
 start_m: -50.0
-end_m: 90.0
+end_m: 110.0
 bridges: [{bridge_id: T1, span_m: 30.0, start_chainage_m: 0.0}]
 road: {type: iso, class: A, seed: 3}
 speed: 14.0

@@ -13,6 +13,7 @@ import logging
 import sys
 from pathlib import Path
 
+from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.errors import UserError
 
 
@@ -23,14 +24,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", default=None, help="events JSON-lines file (default stdout)")
     p.add_argument("--vehicle-id", default="vehicle", help="vehicle id stamped on events")
     p.add_argument("--wheelbase-m", type=float, default=3.75, help="front-to-rear axle distance (m)")
-    p.add_argument("--search-m", type=float, default=30.0, help="GPS search window (m, default 30)")
+    p.add_argument("--search-m", type=float, default=DetectorConfig.search_m,
+                   help=f"GPS search window (m, default {DetectorConfig.search_m:g})")
     p.add_argument("--min-score", type=float, default=0.5, help="reject alignments scoring below")
     p.add_argument("--diagnostics", action="store_true", help="print detector counters per bag to stderr")
     p.add_argument("-v", "--verbose", action="store_true", help="log passes and reasons to stderr")
 
 
 def run(args: argparse.Namespace) -> int:
-    from vbi_ros.detector.config import DetectorConfig
     from vbi_ros.detector.core import Detector
     from vbi_ros.detector.offline import detect_bag
     from vbi_ros.detector.reference import load_library

@@ -13,7 +13,7 @@ class DetectorConfig:
 
     Geometry: ``wheelbase_m`` (front to rear axle), ``step_m`` (distance grid).
     Search: a referenced bridge is looked for when GPS puts the vehicle within ``search_m`` of
-    it (consumer GNSS errors reach 10-40 m); the window handed to the alignment extends
+    it (consumer GNSS errors reach 10-40 m, plus speed x fix lag; 45 m covers +-40 m offsets); the window handed to the alignment extends
     ``context_m`` further on both sides (road fingerprint context). When no fix lands in that
     search region (a dropout, 1 Hz fixes at speed), the last fix within ``approach_m`` before it
     dead-reckons the entry by the odometer (a fix within ``approach_m`` after the region, while
@@ -41,7 +41,7 @@ class DetectorConfig:
     wheelbase_m: float = 3.75
     step_m: float = 0.01
     gravity_mps2: float = GRAVITY_MPS2
-    search_m: float = 30.0
+    search_m: float = 45.0
     context_m: float = 20.0
     min_score: float = 0.5
     align_method: str = "auto"

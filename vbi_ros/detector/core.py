@@ -509,9 +509,12 @@ class Detector:
         for bid, p in list(self._passes.items()):
             if p is None:
                 continue
-            # the bridge can be anywhere within +- search_m of the prediction: decide once the
-            # data reaches the earliest possible exit (GPS behind on a short recording)
-            need = p.pred_entry_m - self.config.search_m + p.ref.span_m + self.config.flush_min_after_m
+            # end of the recording: the bridge can be anywhere within +- search_m of the
+            # prediction, so decide once the data reaches the earliest possible exit (GPS behind
+            # on a short recording). At a stream break the drive goes on in the fresh stream:
+            # only a window complete around the prediction is decided here.
+            slack = 0.0 if self._end_reason.startswith("stream break") else self.config.search_m
+            need = p.pred_entry_m - slack + p.ref.span_m + self.config.flush_min_after_m
             if end_m is None or end_m < need:
                 if self._end_reason.startswith("stream break"):
                     self.counts["passes_dropped_at_break"] += 1
