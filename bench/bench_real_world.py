@@ -34,6 +34,8 @@ def main(argv=None) -> int:
     p.add_argument("--verbose", action="store_true", help="one line per seed")
     p.add_argument("--out", default=str(ROOT / "bench" / "results_real_world.md"))
     p.add_argument("--no-extras", action="store_true", help="skip the equalisation and discovery figures")
+    p.add_argument("--update-readme", action="store_true",
+                   help="also copy the tables into README.md between the real-world markers")
     a = p.parse_args(argv)
     seeds = a.seeds if a.seeds is not None else (5 if a.quick else 20)
     names = a.scenarios.split(",") if a.scenarios else None
@@ -67,7 +69,26 @@ def main(argv=None) -> int:
     print(md)
     Path(a.out).write_text(md, encoding="utf-8")
     print(f"wrote {a.out} ({total:.0f} s)")
+    if a.update_readme:
+        update_readme(ROOT / "README.md", md)
     return 0
+
+
+README_BEGIN = "<!-- real-world tables: begin (bench/bench_real_world.py --update-readme) -->"
+README_END = "<!-- real-world tables: end -->"
+
+
+def update_readme(readme: Path, md: str) -> None:
+    """Replace the text between the README's real-world markers by ``md`` (its headings one
+    level down); the markers must exist."""
+    text = readme.read_text(encoding="utf-8")
+    i, j = text.find(README_BEGIN), text.find(README_END)
+    if i < 0 or j < i:
+        raise SystemExit(f"{readme}: markers not found ({README_BEGIN!r} ... {README_END!r})")
+    body = "\n".join(("##" + line[1:]) if line.startswith("#") else line for line in md.splitlines()
+                     if not line.startswith("# "))
+    readme.write_text(text[:i + len(README_BEGIN)] + "\n" + body.strip() + "\n" + text[j:], encoding="utf-8")
+    print(f"updated {readme}")
 
 
 if __name__ == "__main__":
