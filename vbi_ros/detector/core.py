@@ -181,7 +181,7 @@ class _Pass:
     odom: collections.deque = field(default_factory=lambda: collections.deque(maxlen=_MAX_ESTIMATES))
     # fixes outside the search region, each (distance to the bridge m, entry estimate m): used
     # only when no fix landed in the region (dead reckoning by the odometer across a dropout)
-    dead_reckoned: list = field(default_factory=list)
+    dead_reckoned: collections.deque = field(default_factory=lambda: collections.deque(maxlen=_MAX_ESTIMATES))
 
     @property
     def pred_entry_m(self) -> float:
@@ -276,7 +276,8 @@ class Detector:
         self._armed: dict[str, bool] = {r.bridge_id: True for r in refs}
         # fixes on the approach (within approach_m before the search region) of an armed bridge
         # with no pass: dead-reckoning estimates should no fix land in the region (dropout)
-        self._approach: dict[str, list] = {r.bridge_id: [] for r in refs}   # [(stamp, (dist, estimate))]
+        self._approach: dict[str, collections.deque] = {   # (stamp, (distance m, entry estimate m))
+            r.bridge_id: collections.deque(maxlen=_MAX_ESTIMATES) for r in refs}
         self._in_dropout = False
         self._flushed = False
         self._last_consumed: tuple[int, float] | None = None
@@ -651,10 +652,9 @@ class Detector:
                     p.along.append(along)
                     p.odom.append(odom_m)
                 elif p.estimates:
-                    pass
+                    continue                  # the region's own fixes decide
                 elif zone:
-                    if len(p.dead_reckoned) < _MAX_ESTIMATES:
-                        p.dead_reckoned.append(estimate)
+                    p.dead_reckoned.append(estimate)
                 elif not on_road and -c.search_m - c.context_m <= along <= ref.span_m + c.search_m:
                     # opened by dead reckoning, but GPS puts the vehicle on another road
                     self._passes[bid] = None
@@ -670,8 +670,7 @@ class Detector:
                 p.odom.append(odom_m)
                 self.log.info("approaching bridge %s (GPS: %.1f m to the entry)", bid, -along)
             elif zone == "before" and self._armed[bid]:
-                if len(approach) < _MAX_ESTIMATES:
-                    approach.append((stamp_ns, estimate))
+                approach.append((stamp_ns, estimate))
             elif zone == "after" and self._armed[bid] and approach:
                 p = self._open(ref, approach[0][0])
                 p.dead_reckoned.append(estimate)
