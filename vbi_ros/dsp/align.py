@@ -13,13 +13,29 @@ Method ("auto", the hybrid of issue 3):
    cancel the road off the bridge of the REFERENCE pass (residual > ``eq_max_residual``), the
    rear unsprung mass and tyre stiffness are fitted there (Nelder-Mead on the du residual) and
    used for both passes.
+   **Wheelbase lag.** The detector re-shifts the rear and resamples the window by a lag it
+   measures on the ACCELERATIONS, which differing axles bias (their responses differ in phase;
+   up to 7 cm seen). The lag is measured again on the wheel inputs (:func:`wheel_input_lag_m`,
+   u_1/u_2 correlation in 5-40 Hz off the search region; unbiased, ~1 mm), on the reference
+   (rear corrected and the axle re-identified when > ``lag_min_m``) and on the live window:
+   its rear is re-shifted and the window resampled by the remaining odometer-scale factor k
+   (live scale (1 - r_live/L) / (1 - r_ref/L), r_live = the detector's applied shift + its
+   scale x the lag left; the applied shift is ``extra["wheelbase_residual_applied_m"]`` when
+   given, else inferred from the detector's rule, see :func:`_applied_residual_m`); the ends are mapped back to the window's metres. Only when the
+   correlation peak is >= ``lag_min_peak`` (a smooth road keeps the detector's values).
+   ``details``: ``lag_live_m``, ``lag_ref_m``, ``scale_correction``, ``road_cancellation_db``
+   (-10 log10 P(du)/P(u_1), the cancellation with the identified axle) and
+   ``road_cancellation_plain_db`` (10 log10 P(S1)/P(S1 - S2)), both in 5-40 Hz off the bridge
+   (|x - end| > 5 m around the aligned ends, else the best guess: ``road_cancellation_ends``).
 2. **Road fingerprint.** p(x) = (u_1 + u_2)/2 band-passed to 0.1-1 cycles/m (wavelengths that
    survive 0.2 m of lateral wander) and high-passed at 3 Hz (the inversion is least exact near
    the body anti-resonance) is correlated with the reference's (normalised per lag; bridge
    span and window edges masked): accepted when rho >= 0.5, rho / best rival > 1.5 m away
    >= 1.4 and the road has texture; "clear" at rho >= 0.65 and x1.7.
-3. **Bridge signal, coarse.** The smoothed log-energy of du in 20-100 Hz (temporal, so the
-   response scales with speed) is correlated with the reference's over its span.
+3. **Bridge signal, coarse.** The smoothed log-energy of du in 6-40 Hz (temporal, so the
+   response scales with speed; the bridge's own band: at 20-100 Hz most of its signal is
+   missed and the locator was metres off on a new surface) is correlated with the reference's
+   over its span +- 8 m.
 4. **Kinks** (:mod:`vbi_ros.dsp.transient`). A simply supported beam deflects as
    theta(t) * (distance to the support) near each support, so du has a slope discontinuity at
    both ends (the jerk step (k_u/m_u) v theta of the accelerations). du is high-passed at 6 Hz
@@ -114,6 +130,7 @@ class AlignParams:
     tr_resolved_sharpness: float = 0.01  # rival candidates: a resolved one (this) beats ones at
     tr_dominance_ratio: float = 3.0      # most 1/this as sharp (ends barely residual minima)
     tr_rival_m: float = 0.25             # a rival kink pair is one farther than this
+    tr_pair_minima_first: bool = True    # pair kinks that are each a residual minimum first
     tr_min_margin: float = float("-inf")  # (rival - best) joint residual, % of best (off: not discriminating)      # residual rise 5 cm off the optimum
     tr_slope_ratio: tuple[float, float] = (0.2, 4.0)    # |c1 / c1_ref| admissible
     span_tol_m: float = 0.08             # |fitted span - reference span| (plus 0.3 % of span)
@@ -125,6 +142,8 @@ class AlignParams:
     env_min_peak: float = 0.4
     co_lo_hz: float = 6.0                # coarse bridge locator: log-energy envelope of du in this
     co_hi_hz: float = 40.0               # band (the bridge's own band; 20-100 Hz misses most of it)
+    co_clip: float = 3.0                 # log-energy clipped to [0, this] (a box: the span's edges
+                                         # count, not the speed-dependent humps on the deck)
     lag_refine: bool = True              # re-measure the wheelbase lag on the WHEEL INPUTS (below)
     lag_min_peak: float = 0.9            # u_1/u_2 correlation needed to trust the lag
     lag_max_m: float = 0.25              # lag search range
@@ -511,8 +530,11 @@ def _coarse_envelope(test: _Signals, ref: _Signals, reference, prior: float, sea
     edge = int(round(p.fp_edge_m / test.step_m))
     tmask = _edge_weight(len(test.x), edge)
     band = (p.co_lo_hz, p.co_hi_hz)
-    return fingerprint_shift(_log_envelope(test.du_env, test.step_m, test.speed_mps, p, band), test.x0_m,
-                             _log_envelope(ref.du_env, ref.step_m, ref.speed_mps, p, band), ref.x0_m, test.step_m,
+    te = _log_envelope(test.du_env, test.step_m, test.speed_mps, p, band)
+    re_ = _log_envelope(ref.du_env, ref.step_m, ref.speed_mps, p, band)
+    if math.isfinite(p.co_clip):
+        te, re_ = np.clip(te, 0.0, p.co_clip), np.clip(re_, 0.0, p.co_clip)
+    return fingerprint_shift(te, test.x0_m, re_, ref.x0_m, test.step_m,
                              test_mask=tmask, ref_mask=rmask, lo_cpm=0.004, hi_cpm=2.0,
                              search=(prior - search, prior + search),
                              min_overlap_m=reference.span_m, exclusion_m=10.0)
@@ -639,15 +661,27 @@ def _joint_kinks(test: _Signals, reference, ref_fits: dict, guess: float, search
     ce = np.where(adm["entry"], ce, np.inf)
     cx = np.where(adm["exit"], cx, np.inf)
     tol = p.span_tol_m + 0.003 * span
-    joint = np.full(len(ce), np.inf)
-    pair = np.full(len(ce), -1)
-    for i in np.flatnonzero(np.isfinite(ce)):
-        lo = np.searchsorted(px.x_m, pe.x_m[i] + span - tol - 1e-9)
-        hi = np.searchsorted(px.x_m, pe.x_m[i] + span + tol + 1e-9)
-        if hi <= lo:
-            continue
-        j = lo + int(np.argmin(cx[lo:hi]))
-        joint[i], pair[i] = ce[i] + cx[j], j
+
+    def pairing(ce, cx):
+        joint = np.full(len(ce), np.inf)
+        pair = np.full(len(ce), -1)
+        for i in np.flatnonzero(np.isfinite(ce)):
+            lo = np.searchsorted(px.x_m, pe.x_m[i] + span - tol - 1e-9)
+            hi = np.searchsorted(px.x_m, pe.x_m[i] + span + tol + 1e-9)
+            if hi <= lo or not np.any(np.isfinite(cx[lo:hi])):
+                continue
+            j = lo + int(np.argmin(cx[lo:hi]))
+            joint[i], pair[i] = ce[i] + cx[j], j
+        return joint, pair
+
+    # pairs of kinks that are each a minimum of their own residual first (a kink forced by the
+    # pairing is not the bridge's; the best joint residual may pair one with a vibration dip)
+    me = pe.sharpness_all() >= p.tr_pair_min_sharpness
+    mx = px.sharpness_all() >= p.tr_pair_min_sharpness
+    joint, pair = pairing(np.where(me, ce, np.inf), np.where(mx, cx, np.inf)) if p.tr_pair_minima_first \
+        else (np.full(len(ce), np.inf), None)
+    if not np.any(np.isfinite(joint)):
+        joint, pair = pairing(ce, cx)
     if not np.any(np.isfinite(joint)):
         details["tr_pair"] = "none spaced like the reference span"
         return _single_end(profs, adm, span, p, details)
@@ -758,7 +792,8 @@ def _pick_candidate(cands: list, reference, fp_shift: float | None, env, p: Alig
     first = pool[0][1]
     rivals = [c for c in pool if abs(shift(c[1]) - shift(first)) > p.tr_rival_m]
     if not rivals:
-        return first, "", summary
+        # one cluster: the guesses agree on the bridge; the best-resolved fit gives the ends
+        return max(pool, key=lambda c: _min_sharpness(c[1]))[1], "", summary
     if fp_shift is not None:
         agree = [c for c in pool if abs(shift(c[1]) - fp_shift) <= p.fp_transient_tol_m]
         if agree and all(abs(shift(c[1]) - shift(agree[0][1])) <= p.tr_rival_m for c in agree):

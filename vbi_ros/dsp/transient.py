@@ -101,6 +101,18 @@ class KinkProfile:
                 frac = float(np.clip(0.5 * (r[j - 1] - r[j + 1]) / den, -0.5, 0.5))
         return float(self.x_m[j] + frac * self.step_m)
 
+    def sharpness_all(self, dist_m: float = 0.05) -> np.ndarray:
+        """:meth:`sharpness` of every candidate (vectorised)."""
+        r = np.maximum(self.rss, 1e-300)
+        n = len(r)
+        d = max(1, int(round(dist_m / self.step_m)))
+        near = np.full(n, np.inf)
+        near[d:] = np.minimum(near[d:], r[:n - d])
+        near[:n - d] = np.minimum(near[:n - d], r[d:])
+        out = np.where(np.isfinite(near), near / r - 1.0, 0.0)
+        out[[0, n - 1]] = 0.0
+        return out
+
     def sharpness(self, j: int, dist_m: float = 0.05) -> float:
         """Relative residual rise ``dist_m`` away from candidate j (0 at the search edge)."""
         if j in (0, len(self.rss) - 1):
