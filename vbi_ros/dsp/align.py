@@ -34,8 +34,10 @@ Method ("auto", the hybrid of issue 3):
    >= 1.4 and the road has texture; "clear" at rho >= 0.65 and x1.7.
 3. **Bridge signal, coarse.** The smoothed log-energy of du in 6-40 Hz (temporal, so the
    response scales with speed; the bridge's own band: at 20-100 Hz most of its signal is
-   missed and the locator was metres off on a new surface) is correlated with the reference's
-   over its span +- 8 m.
+   missed and the locator was metres off on a new surface), clipped to [0, 3] above its
+   median (a box: du is zero off the deck, so the span's edges locate it; the humps on the
+   deck move with speed, damping and stiffness and pulled the unclipped correlation metres
+   off), is correlated with the reference's over its span +- 8 m.
 4. **Kinks** (:mod:`vbi_ros.dsp.transient`). A simply supported beam deflects as
    theta(t) * (distance to the support) near each support, so du has a slope discontinuity at
    both ends (the jerk step (k_u/m_u) v theta of the accelerations). du is high-passed at 6 Hz
@@ -43,13 +45,15 @@ Method ("auto", the hybrid of issue 3):
    for the exit; the filtered kink model (nuisance polynomial + filtered one-sided powers of
    s = x - x_k) is profiled over x_k around the fingerprint shift (+-0.4 m) or the envelope
    shift (+-1 m, then 1 and 2 m either side; up to 4 m when the envelope peak is below 0.7).
-   Every guess is tried and the accepted candidates compared: a pair outranks a single end;
+   Every guess is tried and the accepted candidates compared (within one cluster of agreeing
+   shifts the best-resolved one gives the ends): a pair outranks a single end;
    pairs at shifts more than 0.25 m apart contradict each other and give ``ok=False`` unless
    one agrees with an accepted fingerprint or is the only resolved one (each end a residual
    minimum, sharpness >= 0.01 and >= 3x every rival's); a single end counts only when an accepted
    fingerprint or a strong envelope (>= 0.7) confirms its shift. Entry and exit are chosen as a PAIR spaced by the
    reference span (+- 0.08 m + 0.3 %), among kinks of the physical sign and the reference's
-   size (x0.2-4), refined locally (+-0.2 m); a vanished exit kink (free vibration can cancel
+   size (x0.2-4), ends that are each a minimum of their own residual paired first, refined
+   locally (+-0.2 m); a vanished exit kink (free vibration can cancel
    it) leaves the other end from the span. Accepted when each kink is a residual minimum, the
    bridge side is active (du rms >= 1.5x the road side over 4 m) and, on a rough road, the
    road side is uniformly quiet (no bridge on it).
@@ -64,11 +68,13 @@ Needs from the reference (``ReferenceLike``): ``window`` — the reference pass'
 same grid step with stamps, covering at least 20 m of road beyond each end (the fingerprint
 context; the detector stores entry - search - context .. exit + search + context) — and its
 ``entry_m``/``exit_m`` on that grid. Derived signals of the reference (its wheel inputs, its
-own kink fits, the identified rear axle) are computed once and cached per reference object.
+own kink fits, the identified rear axle, its wheel-input lag) are computed once and cached per
+reference object.
 
 Assumptions: the vehicle is the half-car of ``config.vehicle`` up to the rear axle's mass and
-tyre; the odometer scale agrees between passes to ~0.3 % for the span pairing (beyond, the
-single-end and fingerprint paths remain).
+tyre; after the lag refinement the odometer scale agrees between passes to ~0.3 % for the span
+pairing (on a smooth road, where the lag cannot be measured, the single-end and fingerprint
+paths remain).
 """
 from __future__ import annotations
 
