@@ -109,7 +109,8 @@ class DiscoveryConfig:
     floor_m: float = 400.0         # running-median floor length
     floor_quantile: float = 0.3    # wheel_inputs: the floor is this running quantile (a bridge may
                                    #   fill half of a short recording; the subtraction uses the median)
-    threshold_db: float = 16.0     # r above this ...
+    threshold_db: float = 14.0     # r above this ... (bridge-free suite road, 200 km: 0 false at 14 dB,
+                                   #   1 at 12; weakest suite bridge 18 dB)
     edge_db: float = 10.0          # (a candidate's ends: where r falls back below this)
     min_length_m: float = 6.0      # ... for at least this long
     merge_m: float = 6.0           # candidates closer than this are one

@@ -494,11 +494,11 @@ def run_case(scenario: SuiteScenario | str, seed: int, *, extras: bool = False) 
     if extras:
         grid = gridded_batches(drive_batches(drive), cfg, where="test pass").grid
         disc = discovery_scores_grid(drive, grid)
-        disc_d = discovery_scores_grid(drive, grid, method="subtraction")
+        disc_d = discovery_scores_grid(drive, grid, _plain_d_discovery())
         disc.update({f"sub_{k}": v for k, v in disc_d.items()})
         if sc.equalise:
             eqr = equalisation_row_grid(drive, grid)
-            disc_eq = discovery_scores_grid(drive, grid, equalised=True)
+            disc_eq = discovery_scores_grid(drive, grid, _plain_d_discovery(), equalised=True)
             disc.update({f"eq_{k}": v for k, v in disc_eq.items()})
     return CaseResult(sc.name, int(seed), results, false_events, free_km, det.diagnostics(),
                       time.perf_counter() - t0, [m for m in handler.messages if "no event" in m],
@@ -651,6 +651,12 @@ def equalisation_row(seed: int, name: str = "mismatched_axles") -> dict:
     return {"seed": seed, **equalisation_row_grid(drive, grid)}
 
 
+def _plain_d_discovery():
+    """The earlier discovery settings (plain D, > 16 dB, ends at 6 dB) for the comparison columns."""
+    from vbi_ros.dsp.discovery import DiscoveryConfig
+    return DiscoveryConfig(method="subtraction", threshold_db=16.0, edge_db=6.0)
+
+
 def discovery_scores_grid(drive: Drive, grid, config=None, equalised: bool = False,
                           method: str | None = None) -> dict:
     """Candidates of :func:`vbi_ros.dsp.discovery.discover` on one gridded pass vs its bridges.
@@ -753,7 +759,8 @@ def discovery_table(results: list[tuple[Summary, list[CaseResult]]]) -> str:
             f"{c.band_lo_hz:g}-{c.band_hi_hz:g} Hz, energy over {c.window_m:g} m relative to the running "
             f"{100 * c.floor_quantile:.0f} % quantile over {c.floor_m:g} m; > {c.threshold_db:g} dB for >= "
             f"{c.min_length_m:g} m is a candidate. Plain D: the earlier statistic (energy of S1 - S2 low-passed "
-            f"to {c.band_hi_cpm:g} cycles/m, median floor; speed-change stretches blanked), same passes. "
+            f"to {c.band_hi_cpm:g} cycles/m, median floor, > 16 dB; speed-change stretches blanked), same passes; "
+            "the equalised-D rows use the same plain-D settings. "
             "Found = a candidate overlaps the bridge; false = a candidate overlapping none.\n\n"
             "| scenario | seeds | bridges found | candidate start - entry, median / max (m) | false "
             "candidates | km driven | false / 10 km | plain D found | plain D false / 10 km |\n"
