@@ -9,6 +9,7 @@
     wheelbase_m: 3.75          # d1 + d2 = 1.875 + 1.875 m
     step_m: 0.01               # distance grid, m
     search_m: 45.0             # look for a referenced bridge when GPS is within this, m (covers +-40 m GPS errors)
+    search_narrow_m: 30.0      # align within this first; widen to search_m only if nothing convincing, m
     context_m: 20.0            # extra window on both sides for the road fingerprint, m
     approach_m: 250.0          # no fix in the search region (dropout): dead-reckon from fixes this far before/after it, m
     min_score: 0.5             # no event below this alignment score

@@ -13,7 +13,9 @@ class DetectorConfig:
 
     Geometry: ``wheelbase_m`` (front to rear axle), ``step_m`` (distance grid).
     Search: a referenced bridge is looked for when GPS puts the vehicle within ``search_m`` of
-    it (consumer GNSS errors reach 10-40 m, plus speed x fix lag; 45 m covers +-40 m offsets); the window handed to the alignment extends
+    it (consumer GNSS errors reach 10-40 m, plus speed x fix lag; 45 m covers +-40 m offsets);
+    the alignment first searches +- ``search_narrow_m`` (the usual GPS error; fewer rivals) and
+    widens to ``search_m`` only when that finds nothing convincing (0 = always ``search_m``); the window handed to the alignment extends
     ``context_m`` further on both sides (road fingerprint context). When no fix lands in that
     search region (a dropout, 1 Hz fixes at speed), the last fix within ``approach_m`` before it
     dead-reckons the entry by the odometer (a fix within ``approach_m`` after the region, while
@@ -42,6 +44,7 @@ class DetectorConfig:
     step_m: float = 0.01
     gravity_mps2: float = GRAVITY_MPS2
     search_m: float = 45.0
+    search_narrow_m: float = 30.0
     context_m: float = 20.0
     min_score: float = 0.5
     align_method: str = "auto"
@@ -68,7 +71,7 @@ class DetectorConfig:
         require_positive(self, "detector", ("wheelbase_m", "step_m", "search_m", "max_imu_gap_s",
                                             "max_odom_gap_s", "gps_dropout_timeout_s", "max_cross_track_m"))
         require_non_negative(self, "detector", ("context_m", "max_window_gap_m", "flush_min_after_m",
-                                                "min_speed_mps", "approach_m", "stuck_samples", "saturation_mps2",
+                                                "min_speed_mps", "approach_m", "search_narrow_m", "stuck_samples", "saturation_mps2",
                                                 "break_backjump_s", "break_gap_s", "break_odom_drop_m",
                                                 "break_catchup_s", "break_confirm_samples"))
         if not (0.0 <= self.min_score <= 1.0):

@@ -774,41 +774,27 @@ class Detector:
             if slope < 0:
                 return self._reject(p, "vehicle crosses the bridge in the opposite direction to the "
                                        "reference")
-        win = self._fill_or_trim_gaps(win, pred, ref.span_m)
-        if isinstance(win, str):
-            self.counts["passes_rejected_gap"] += 1
-            return self._reject(p, win)
-        win, resid, scale = self._lag_and_scale(win, ref, pred)
-        sp = win.speed_mps[np.isfinite(win.speed_mps)]
-        if sp.size == 0 or float(np.median(sp)) < c.min_speed_mps:
-            return self._reject(p, "vehicle too slow over the bridge window")
-        rescale = abs(scale - 1.0) > 2e-4
-        awin, to_live = _rescaled(win, scale) if rescale else (win, lambda u: u)
-        prior = _to_ref(win, scale, pred) if rescale else pred
-        acfg = AlignConfig(search_m=c.search_m, context_m=c.context_m, prior_shift_m=prior - ref.entry_m,
-                           min_score=c.min_score, method=c.align_method, wheelbase_m=c.wheelbase_m,
-                           vehicle=c.vehicle, extra={"wheelbase_residual_m": resid, "odometer_scale": scale})
-        try:
-            al = self._align(ref, awin, acfg)
-            if awin is not win and al.ok:
-                e, x = float(to_live(al.entry_m)), float(to_live(al.exit_m))
-                al = dataclasses.replace(al, entry_m=e, exit_m=x, shift_m=e - ref.entry_m)
-        except Exception as exc:  # a bug or a degenerate window must not kill the service
-            self.counts["alignment_errors"] += 1
-            self.log.error("alignment of bridge %s failed: %s", ref.bridge_id,
-                           traceback.format_exc(limit=4))
-            return self._reject(p, f"alignment failed: {type(exc).__name__}: {exc}")
-        self.counts["alignments"] += 1
-        self.last_score = float(al.score)
-        self.last_method = al.method
-        self._note_cancellation(al)
-        if not al.ok:
-            return self._reject(p, f"alignment not convincing ({al.method}): {al.reason}")
-        if not (al.score >= c.min_score):
-            return self._reject(p, f"alignment score {al.score:.3f} below {c.min_score} ({al.method})")
-        if not (math.isfinite(al.entry_m) and math.isfinite(al.exit_m)
-                and win.x0_m <= al.entry_m < al.exit_m <= win.x_end_m):
-            return self._reject(p, f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window")
+        searches = [c.search_m]
+        if 0 < c.search_narrow_m < c.search_m:
+            searches.insert(0, c.search_narrow_m)
+        reasons = []
+        for search_m in searches:
+            lo = pred - search_m - c.context_m
+            hi = pred + ref.span_m + search_m + c.context_m
+            sub = win if search_m == c.search_m else win.slice_m(max(win.x0_m, lo), min(win.x_end_m, hi))
+            got = self._attempt(p, sub, pred, search_m)
+            if not isinstance(got, str):
+                break
+            reasons.append(got if len(searches) == 1 else f"within +-{search_m:g} m: {got}")
+            if got.startswith("alignment failed"):
+                break                 # an exception: do not retry the same data wider
+        if isinstance(got, str):
+            if any("data gap" in r for r in reasons):
+                self.counts["passes_rejected_gap"] += 1
+            return self._reject(p, "; ".join(reasons))
+        al, win = got
+        if len(searches) > 1 and search_m != searches[0]:
+            self.counts["passes_wide_search"] += 1
         pass_id = str(uuid.uuid5(_PASS_NS, f"{c.vehicle_id}/{ref.bridge_id}/{p.first_stamp_ns}"))
         offset = float(al.entry_m - pred)
         indicator = self._indicator(win, al, ref.bridge_id)
@@ -830,6 +816,47 @@ class Detector:
                       self.last_road_cancellation_plain_db)
         return out
 
+    def _attempt(self, p: _Pass, win: DistanceWindow, pred: float, search_m: float):
+        """Align ``win`` with the pass's reference searching +- ``search_m`` around ``pred``:
+        (Alignment, window) when convincing, else the reason (str)."""
+        c = self.config
+        ref = p.ref
+        win = self._fill_or_trim_gaps(win, pred, ref.span_m, search_m)
+        if isinstance(win, str):
+            return win
+        win, resid, scale = self._lag_and_scale(win, ref, pred, search_m)
+        sp = win.speed_mps[np.isfinite(win.speed_mps)]
+        if sp.size == 0 or float(np.median(sp)) < c.min_speed_mps:
+            return "vehicle too slow over the bridge window"
+        rescale = abs(scale - 1.0) > 2e-4
+        awin, to_live = _rescaled(win, scale) if rescale else (win, lambda u: u)
+        prior = _to_ref(win, scale, pred) if rescale else pred
+        acfg = AlignConfig(search_m=search_m, context_m=c.context_m, prior_shift_m=prior - ref.entry_m,
+                           min_score=c.min_score, method=c.align_method, wheelbase_m=c.wheelbase_m,
+                           vehicle=c.vehicle, extra={"wheelbase_residual_m": resid, "odometer_scale": scale})
+        try:
+            al = self._align(ref, awin, acfg)
+            if awin is not win and al.ok:
+                e, x = float(to_live(al.entry_m)), float(to_live(al.exit_m))
+                al = dataclasses.replace(al, entry_m=e, exit_m=x, shift_m=e - ref.entry_m)
+        except Exception as exc:  # a bug or a degenerate window must not kill the service
+            self.counts["alignment_errors"] += 1
+            self.log.error("alignment of bridge %s failed: %s", ref.bridge_id,
+                           traceback.format_exc(limit=4))
+            return f"alignment failed: {type(exc).__name__}: {exc}"
+        self.counts["alignments"] += 1
+        self.last_score = float(al.score)
+        self.last_method = al.method
+        self._note_cancellation(al)
+        if not al.ok:
+            return f"alignment not convincing ({al.method}): {al.reason}"
+        if not (al.score >= c.min_score):
+            return f"alignment score {al.score:.3f} below {c.min_score} ({al.method})"
+        if not (math.isfinite(al.entry_m) and math.isfinite(al.exit_m)
+                and win.x0_m <= al.entry_m < al.exit_m <= win.x_end_m):
+            return f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window"
+        return al, win
+
     def _note_cancellation(self, al: Alignment) -> None:
         """Keep the alignment's road-cancellation figures (dB) for the diagnostics."""
         det = al.details if isinstance(al.details, dict) else {}
@@ -848,7 +875,7 @@ class Detector:
             self.log.error("indicator of bridge %s failed: %s", bridge_id, traceback.format_exc(limit=4))
             return {"ok": False, "reason": f"indicator failed: {type(exc).__name__}: {exc}"}
 
-    def _fill_or_trim_gaps(self, win: DistanceWindow, pred: float, span_m: float):
+    def _fill_or_trim_gaps(self, win: DistanceWindow, pred: float, span_m: float, search_m: float):
         """Fill NaN runs <= max_window_gap_m; a longer one inside [pred - search, pred + span +
         search] -> the rejection reason (str); further out -> the window is trimmed."""
         c = self.config
@@ -861,7 +888,7 @@ class Detector:
             return DistanceWindow(win.x0_m, step, front, rear, speed, win.stamp_ns)
         finite = np.isfinite(front) & np.isfinite(rear)
         x = win.x_m
-        core = (x >= pred - c.search_m) & (x <= pred + span_m + c.search_m)
+        core = (x >= pred - search_m) & (x <= pred + span_m + search_m)
         if not finite[core].all():
             bad_x = x[core & ~finite]
             return (f"data gap of {max(lf, lr) * step:.2f} m near x={bad_x[0]:.2f} m inside the "
@@ -875,12 +902,12 @@ class Detector:
         return DistanceWindow(win.x0_m + a * step, step, front[a:b + 1], rear[a:b + 1],
                               speed[a:b + 1], win.stamp_ns[a:b + 1])
 
-    def _lag_and_scale(self, win: DistanceWindow, ref: ReferenceSignature, pred: float):
+    def _lag_and_scale(self, win: DistanceWindow, ref: ReferenceSignature, pred: float, search_m: float):
         """Wheelbase-lag residual r on the road before the bridge (S2(x) = S1(x + r)); when clear,
         re-shift the rear by r and return the odometer scale relative to the reference pass."""
         c = self.config
         step = win.step_m
-        pre = _steady_tail(win.slice_m(win.x0_m, pred - c.search_m - 2.0))
+        pre = _steady_tail(win.slice_m(win.x0_m, pred - search_m - 2.0))
         resid, peak = float("nan"), 0.0
         if len(pre) >= 1000:
             resid, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, step)
@@ -950,6 +977,7 @@ class Detector:
                  passes_open=sum(p is not None for p in self._passes.values()),
                  passes_opened=self.counts["passes_opened"], passes_detected=self.counts["passes_detected"],
                  passes_dead_reckoned=self.counts["passes_dead_reckoned"],
+                 passes_wide_search=self.counts["passes_wide_search"],
                  passes_abandoned=self.counts["passes_abandoned"],
                  streams_restarted=self.counts["streams_restarted"],
                  wheelbase_lag_corrected=self.counts["wheelbase_lag_corrected"],

@@ -34,10 +34,11 @@ Method ("auto", the hybrid of issue 3):
    >= 1.4 and the road has texture; "clear" at rho >= 0.65 and x1.7.
 3. **Bridge signal, coarse.** The smoothed log-energy of du in 6-40 Hz (temporal, so the
    response scales with speed; the bridge's own band: at 20-100 Hz most of its signal is
-   missed and the locator was metres off on a new surface), clipped to [0, 3] above its
-   median (a box: du is zero off the deck, so the span's edges locate it; the humps on the
-   deck move with speed, damping and stiffness and pulled the unclipped correlation metres
-   off), is correlated with the reference's over its span +- 8 m.
+   missed and the locator was metres off on a new surface) is correlated with the
+   reference's over its span +- 8 m. (Clipping it to a box, so that the span's edges rather
+   than the speed-dependent humps on the deck count, fixed one wander pass but on near
+   noise-free smooth roads the vehicle's ringing after the exit, decades above the floor,
+   widened the box: 23 of the paper's 121 smooth passes lost, 8 wrong events. Not used.)
 4. **Kinks** (:mod:`vbi_ros.dsp.transient`). A simply supported beam deflects as
    theta(t) * (distance to the support) near each support, so du has a slope discontinuity at
    both ends (the jerk step (k_u/m_u) v theta of the accelerations). du is high-passed at 6 Hz
@@ -148,8 +149,6 @@ class AlignParams:
     env_min_peak: float = 0.4
     co_lo_hz: float = 6.0                # coarse bridge locator: log-energy envelope of du in this
     co_hi_hz: float = 40.0               # band (the bridge's own band; 20-100 Hz misses most of it)
-    co_clip: float = 3.0                 # log-energy clipped to [0, this] (a box: the span's edges
-                                         # count, not the speed-dependent humps on the deck)
     lag_refine: bool = True              # re-measure the wheelbase lag on the WHEEL INPUTS (below)
     lag_min_peak: float = 0.9            # u_1/u_2 correlation needed to trust the lag
     lag_max_m: float = 0.25              # lag search range
@@ -538,8 +537,6 @@ def _coarse_envelope(test: _Signals, ref: _Signals, reference, prior: float, sea
     band = (p.co_lo_hz, p.co_hi_hz)
     te = _log_envelope(test.du_env, test.step_m, test.speed_mps, p, band)
     re_ = _log_envelope(ref.du_env, ref.step_m, ref.speed_mps, p, band)
-    if math.isfinite(p.co_clip):
-        te, re_ = np.clip(te, 0.0, p.co_clip), np.clip(re_, 0.0, p.co_clip)
     return fingerprint_shift(te, test.x0_m, re_, ref.x0_m, test.step_m,
                              test_mask=tmask, ref_mask=rmask, lo_cpm=0.004, hi_cpm=2.0,
                              search=(prior - search, prior + search),
