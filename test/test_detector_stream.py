@@ -406,6 +406,20 @@ def test_short_recording_with_a_large_gps_error(syn_ref, gps_offset_m, start_c, 
     assert max(map(abs, err.values())) < 0.05
 
 
+@pytest.mark.parametrize("gps_offset_m", [-40.0, 40.0])
+def test_gps_error_beyond_the_narrow_search_widens(syn_ref, gps_offset_m):
+    """GPS 40 m off: nothing within +- search_narrow_m (30 m), so the alignment widens to
+    +- search_m (45 m) and finds the ends; counted in passes_wide_search."""
+    d = make_drive(speed_mps=13.0, gps_offset_m=gps_offset_m, start_c=850.0, end_c=1180.0, seed=24)
+    ev, det = run(d, [syn_ref])
+    err = errors(d, ev)
+    assert set(err) == {"entry", "exit"}, det.diagnostics()["last_reason"]
+    assert max(map(abs, err.values())) < 0.05
+    assert det.diagnostics()["passes_wide_search"] == 1
+    ev30, det30 = run(d, [syn_ref], DetectorConfig(search_m=30.0, search_narrow_m=0.0))
+    assert ev30 == [] and det30.diagnostics()["passes_rejected"] == 1
+
+
 def test_no_gps_at_all_gives_no_event_and_counts_dropout(syn_ref):
     d = make_drive(speed_mps=12.0, seed=11)
     ev, det = run(_Holder([b for b in d.batches if b.topic != TOPIC_GPS]), [syn_ref])
