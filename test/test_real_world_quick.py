@@ -151,15 +151,18 @@ def test_discovery_recovers_the_odometer_lag():
     assert s["found"] == 1 and s["false"] == 0 and s["entry_loc_m"][0] < 1.0, s
 
 
-def test_discovery_ignores_braking_for_a_bus_stop():
-    """Braking to a stop and pulling away break the distance-domain cancellation (the axles pass
-    a point at different speeds): masked, so the stop is no candidate; nor is the bridge, whose
-    entry is crossed while still accelerating (its rise is hidden, it could not be located)."""
+def test_discovery_on_a_bus_stop_pass():
+    """Braking to a stop and pulling away break the distance-domain cancellation of the plain D
+    (the axles pass a point at different speeds): that statistic masks them, so the stop is no
+    candidate, nor is the bridge crossed while still accelerating. The wheel-input statistic
+    (the default; the half-car is time-invariant) finds the bridge and only the bridge."""
     from vbi_ros.dsp.discovery import DiscoveryConfig, discover, speed_unreliable
     drive, grid = rw._test_grid("bus_stop", 0)
     assert speed_unreliable(grid).mean() > 0.1
     (entry, exit_), = rw.surveyed_ends_odom(drive).values()
-    assert discover(grid) == []
+    assert discover(grid, DiscoveryConfig(method="subtraction")) == []
     # without the mask the stop itself lights up (> 30 dB) and swallows the bridge's start
-    loose = discover(grid, DiscoveryConfig(max_speed_change=10.0, min_speed_mps=0.01))
+    loose = discover(grid, DiscoveryConfig(method="subtraction", max_speed_change=10.0, min_speed_mps=0.01))
     assert any(c.start_m < entry - 40.0 for c in loose), loose
+    found = discover(grid)
+    assert len(found) == 1 and found[0].start_m < exit_ and found[0].end_m > entry, found
