@@ -696,26 +696,35 @@ def discovery_scores(name: str, seed: int, config=None, method: str | None = Non
 
 
 def equalisation_table(results: list[tuple[Summary, list[CaseResult]]]) -> str:
-    """Markdown: road cancellation, plain D vs equalised, per flagged scenario."""
+    """Markdown: road cancellation, plain D vs equalised (FIR) vs the detector's own (the
+    alignment's wheel inputs with the identified rear axle, diagnostics
+    ``last_road_cancellation_db``), per flagged scenario."""
+    def stats(a):
+        a = np.asarray([x for x in a if isinstance(x, (int, float)) and np.isfinite(x)], float)
+        return (f"{a.min():.1f} / {np.median(a):.1f} / {a.max():.1f}", int(np.sum(a >= 20.0)), a.size) \
+            if a.size else ("–", 0, 0)
     rows = []
     for s, rs in results:
-        eq = [r.equalisation for r in rs if r.equalisation]
+        eq = [r for r in rs if r.equalisation]
         if not eq:
             continue
-        raw = np.array([e["raw_db"] for e in eq])
-        equ = np.array([e["eq_db"] for e in eq])
-        rows.append(f"| {s.scenario} | {len(eq)} | {raw.min():.1f} / {np.median(raw):.1f} / {raw.max():.1f} | "
-                    f"{equ.min():.1f} / {np.median(equ):.1f} / {equ.max():.1f} | "
-                    f"{int(np.sum(equ >= 20.0))}/{len(eq)} |")
+        raw, _, _ = stats([r.equalisation["raw_db"] for r in eq])
+        equ, n_eq, m_eq = stats([r.equalisation["eq_db"] for r in eq])
+        det, n_det, m_det = stats([r.diagnostics.get("last_road_cancellation_db") for r in eq])
+        rows.append(f"| {s.scenario} | {len(eq)} | {raw} | {equ} | {n_eq}/{m_eq} | {det} | {n_det}/{m_det} |")
     if not rows:
         return ""
-    return ("## Axle equalisation (vbi_ros.dsp.equalise)\n\n"
-            "Road cancellation off the bridge, 10 log10(P(S1) / P(S1 - X)), X = S2 (plain D) or H S2 "
-            "(equalised: FIR fitted on [entry - 110, entry - 30] m, measured on [entry - 28, entry - 6] "
-            "and [exit + 10, exit + 60] m). mismatched_axles: rear/front axle mass and tyre stiffness "
-            "ratios 1.2-1.45 or their inverses. Target >= 20 dB.\n\n"
-            "| scenario | seeds | plain D min / median / max (dB) | equalised min / median / max (dB) | "
-            "seeds >= 20 dB |\n|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
+    return ("## Axle equalisation\n\n"
+            "Road cancellation off the bridge. Plain D and FIR-equalised (vbi_ros.dsp.equalise): "
+            "10 log10(P(S1) / P(S1 - X)), X = S2 or H S2 (FIR fitted on [entry - 110, entry - 30] m, "
+            "measured on [entry - 28, entry - 6] and [exit + 10, exit + 60] m). Detector: what the "
+            "alignment actually uses, -10 log10(P(du) / P(u1)) of the wheel inputs with the rear axle "
+            "identified off the bridge, 5-40 Hz, |x - end| > 5 m (`last_road_cancellation_db` in the "
+            "diagnostics). mismatched_axles: rear/front axle mass and tyre stiffness ratios 1.2-1.45 "
+            "or their inverses. Target >= 20 dB.\n\n"
+            "| scenario | seeds | plain D min / median / max (dB) | FIR-equalised min / median / max (dB) | "
+            "FIR >= 20 dB | detector min / median / max (dB) | detector >= 20 dB |\n"
+            "|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
 
 
 def discovery_table(results: list[tuple[Summary, list[CaseResult]]]) -> str:
