@@ -824,7 +824,7 @@ class Detector:
         win = self._fill_or_trim_gaps(win, pred, ref.span_m, search_m)
         if isinstance(win, str):
             return win
-        win, resid, scale = self._lag_and_scale(win, ref, pred, search_m)
+        win, resid, scale, applied = self._lag_and_scale(win, ref, pred, search_m)
         sp = win.speed_mps[np.isfinite(win.speed_mps)]
         if sp.size == 0 or float(np.median(sp)) < c.min_speed_mps:
             return "vehicle too slow over the bridge window"
@@ -833,7 +833,8 @@ class Detector:
         prior = _to_ref(win, scale, pred) if rescale else pred
         acfg = AlignConfig(search_m=search_m, context_m=c.context_m, prior_shift_m=prior - ref.entry_m,
                            min_score=c.min_score, method=c.align_method, wheelbase_m=c.wheelbase_m,
-                           vehicle=c.vehicle, extra={"wheelbase_residual_m": resid, "odometer_scale": scale})
+                           vehicle=c.vehicle, extra={"wheelbase_residual_m": resid, "odometer_scale": scale,
+                                                     "wheelbase_residual_applied_m": applied})
         try:
             al = self._align(ref, awin, acfg)
             if awin is not win and al.ok:
@@ -904,7 +905,8 @@ class Detector:
 
     def _lag_and_scale(self, win: DistanceWindow, ref: ReferenceSignature, pred: float, search_m: float):
         """Wheelbase-lag residual r on the road before the bridge (S2(x) = S1(x + r)); when clear,
-        re-shift the rear by r and return the odometer scale relative to the reference pass."""
+        re-shift the rear by r. Returns (window, r, odometer scale relative to the reference pass,
+        the re-shift applied: r or 0)."""
         c = self.config
         step = win.step_m
         pre = _steady_tail(win.slice_m(win.x0_m, pred - search_m - 2.0))
@@ -914,8 +916,10 @@ class Detector:
             self.last_wheelbase_residual_m = resid
         clear = c.correct_wheelbase_lag and math.isfinite(resid) and peak >= 0.8
         if not c.correct_wheelbase_lag:
-            return win, resid, 1.0
+            return win, resid, 1.0, 0.0
+        applied = 0.0
         if clear and abs(resid) >= step / 2:
+            applied = resid
             x = win.x_m
             win = DistanceWindow(win.x0_m, step, win.front_mps2, np.interp(x - resid, x, win.rear_mps2),
                                  win.speed_mps, win.stamp_ns)
@@ -923,7 +927,7 @@ class Detector:
         e_live = -resid / c.wheelbase_m if clear else 0.0
         e_ref = ref.meta.get("odometer_scale_error_est", 0.0)
         e_ref = float(e_ref) if isinstance(e_ref, (int, float)) and math.isfinite(e_ref) else 0.0
-        return win, resid, (1.0 + e_live) / (1.0 + e_ref)
+        return win, resid, (1.0 + e_live) / (1.0 + e_ref), applied
 
     # -- diagnostics --------------------------------------------------------------------------
     def _stream_counters(self) -> dict:
