@@ -1,6 +1,6 @@
 """Issue 6 real-world drives suite: one command, tables against the targets.
 
-    python bench/bench_real_world.py [--seeds N] [--scenarios a,b] [--quick] [--verbose]
+    python bench/bench_real_world.py [--seeds N] [--first-seed K] [--scenarios a,b] [--quick] [--verbose] [--update-readme]
 
 For each scenario and seed: simulate a reference pass and a test pass, build surveyed
 references, run the streaming detector on the test pass, score the events against truth
@@ -29,6 +29,8 @@ from vbi_ros.suites import real_world as rw  # noqa: E402
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=None, help="seeds per scenario (default 20, --quick 5)")
+    p.add_argument("--first-seed", type=int, default=0,
+                   help="first seed (default 0; e.g. 20 for a second, independent set)")
     p.add_argument("--scenarios", default=None, help=f"comma list (default all): {', '.join(rw.SCENARIOS)}")
     p.add_argument("--quick", action="store_true", help="the hardest scenarios only, 5 seeds")
     p.add_argument("--verbose", action="store_true", help="one line per seed")
@@ -44,7 +46,7 @@ def main(argv=None) -> int:
     out = []
     allres = []
     for name in (names or [n for n, s in rw.SCENARIOS.items() if s.quick or not a.quick]):
-        res = rw.run_suite([name], seeds, progress=prog, extras=not a.no_extras)
+        res = rw.run_suite([name], seeds, progress=prog, extras=not a.no_extras, first_seed=a.first_seed)
         s = res[0][0]
         out.append(s)
         allres += res
@@ -59,6 +61,7 @@ def main(argv=None) -> int:
     total = time.perf_counter() - t0
     md = (f"# Real-world drives suite (issue 6)\n\n"
           f"`python bench/bench_real_world.py --seeds {seeds}"
+          f"{' --first-seed %d' % a.first_seed if a.first_seed else ''}"
           f"{' --quick' if a.quick else ''}{' --scenarios ' + a.scenarios if a.scenarios else ''}` — "
           f"{dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC, {total:.0f} s.\n\n"
           f"Errors: true front-axle chainage at the event stamp minus the true end (entry and exit), "

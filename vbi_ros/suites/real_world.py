@@ -572,9 +572,10 @@ def summarise(scenario: SuiteScenario, results: list[CaseResult], min_target_spa
 
 
 def run_suite(names: Iterable[str] | None = None, seeds: int = 20, *, quick: bool = False,
-              extras: bool = False,
-              progress: Callable[[str], None] | None = None) -> list[tuple[Summary, list[CaseResult]]]:
-    """Run scenarios (default all; ``quick``: the --quick subset) over seeds 0..seeds-1."""
+              extras: bool = False, progress: Callable[[str], None] | None = None,
+              first_seed: int = 0) -> list[tuple[Summary, list[CaseResult]]]:
+    """Run scenarios (default all; ``quick``: the --quick subset) over seeds
+    first_seed .. first_seed + seeds - 1."""
     if names is None:
         names = [n for n, s in SCENARIOS.items() if s.quick or not quick]
     out = []
@@ -583,7 +584,7 @@ def run_suite(names: Iterable[str] | None = None, seeds: int = 20, *, quick: boo
             raise UserError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})")
         sc = SCENARIOS[name]
         results = []
-        for seed in range(seeds):
+        for seed in range(first_seed, first_seed + seeds):
             r = run_case(sc, seed, extras=extras)
             results.append(r)
             if progress:
