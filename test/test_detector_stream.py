@@ -832,3 +832,14 @@ def test_one_stream_alone_stepping_back_does_not_hold_the_others_forever(syn_ref
     assert diag["streams_lagging"] == 0
     # everything after the adoption reached the new stream
     assert diag["front_samples_in"] == d.t_ns.size and diag["buffer_samples"] > 10_000
+
+
+def test_prepare_warms_the_alignment_cache_for_each_reference(syn_ref):
+    """Detector.prepare() computes the references' derived signals up front (the live node's
+    start-up); a custom align function or a library beyond the cache is left alone."""
+    from vbi_ros.dsp import align as A
+    ref = synth_reference(make_drive(speed_mps=10.0, seed=1), bridge_id="PREP")
+    det = Detector([ref])
+    assert det.prepare() == 1
+    assert any(hit[0] is ref for hit in A._CACHE.values())
+    assert Detector([ref], align=placeholder_align).prepare() == 0

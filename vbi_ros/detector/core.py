@@ -282,6 +282,24 @@ class Detector:
         self._flushed = False
         self._last_consumed: tuple[int, float] | None = None
 
+    def prepare(self) -> int:
+        """Warm the default alignment's per-reference cache (see
+        :func:`vbi_ros.dsp.align.prepare_reference`) so a bridge's first event does not pay for
+        it; the live node calls this at start-up. Returns the number of references prepared (0
+        with another ``align``, or a library larger than the cache)."""
+        from vbi_ros.dsp import align as _align_mod
+        if self._align is not _align_mod.align_window or len(self.references) > _align_mod.CACHE_REFERENCES:
+            return 0
+        c = self.config
+        acfg = AlignConfig(search_m=c.search_m, context_m=c.context_m, min_score=c.min_score,
+                           method=c.align_method, wheelbase_m=c.wheelbase_m, vehicle=c.vehicle)
+        for ref in self.references:
+            try:
+                _align_mod.prepare_reference(ref, acfg)
+            except ValueError as exc:        # a degenerate reference: its alignments will say so
+                self.log.warning("reference %s: not prepared: %s", ref.bridge_id, exc)
+        return len(self.references)
+
     # -- feeding ------------------------------------------------------------------------------
     def feed_imu(self, axle: str, stamp_ns, acc_z_mps2) -> list[BridgeEvent]:
         self._check_open()

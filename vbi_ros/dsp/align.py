@@ -224,6 +224,7 @@ def _signals(window: DistanceWindow, wheelbase_m: float, vehicle: VehicleParams,
                     p.tr_highpass_hz / max(v, 0.1))
 
 
+CACHE_REFERENCES = 64     # derived signals of this many references are kept (LRU)
 _CACHE: "OrderedDict[tuple, tuple[object, _Signals, dict]]" = OrderedDict()
 _CACHE_LOCK = threading.Lock()
 
@@ -257,7 +258,7 @@ def _reference_signals(reference, wheelbase_m: float, vehicle: VehicleParams,
         fits[side] = _kink(sig, side, x, 0.1, p)
     with _CACHE_LOCK:
         _CACHE[key] = (reference, sig, fits)
-        while len(_CACHE) > 64:
+        while len(_CACHE) > CACHE_REFERENCES:
             _CACHE.popitem(last=False)
     return sig, fits
 
@@ -818,6 +819,14 @@ def _pick_candidate(cands: list, reference, fp_shift: float | None, env, p: Alig
         return max(clusters[b], key=lambda c: _min_sharpness(c[1]))[1], "", summary
     kind = "kink pairs" if pairs else "single kinks"
     return None, f"{kind} at contradicting shifts ({summary})", summary
+
+
+def prepare_reference(reference, config: AlignConfig = AlignConfig()) -> None:
+    """Compute and cache a reference's derived signals (wheel inputs, identified rear axle,
+    wheel-input lag, own kink fits) now instead of at its first alignment: a live detector
+    calls this at start-up so that no bridge's first event waits for it."""
+    vehicle = config.vehicle if isinstance(config.vehicle, VehicleParams) else VehicleParams()
+    _reference_signals(reference, float(config.wheelbase_m), vehicle, _params(config))
 
 
 def align_window(reference, window: DistanceWindow, config: AlignConfig = AlignConfig()) -> Alignment:

@@ -125,6 +125,11 @@ class DetectorNode(Node):
             self.references_loaded = -1
         self._factory = detector_factory
         self.detector = detector_factory()
+        t_prep = time.monotonic()
+        n_prep = self.detector.prepare() if hasattr(self.detector, "prepare") else 0
+        if n_prep:
+            self.get_logger().info(f"{n_prep} reference(s) prepared for alignment in "
+                                   f"{time.monotonic() - t_prep:.2f} s")
 
         self.monitors = {name: StreamMonitor(spec.kind if name in ("odom", "gps") else f"{name} imu")
                          for name, spec in _STREAMS.items()}
