@@ -44,6 +44,7 @@ from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.events import BridgeEvent
 from vbi_ros.detector.reference import ReferenceSignature, fill_short_gaps
 from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators, vehicle_exclusion_bands
+from vbi_ros.dsp.peaks import parabolic_offset
 from vbi_ros.dsp.subtraction import DistanceRing, JoinedChunk, SpatialPipeline, wheelbase_residual_m
 from vbi_ros.dsp.window import AlignConfig, Alignment, DistanceWindow
 from vbi_ros.errors import ReferenceFileError
@@ -96,13 +97,7 @@ def placeholder_align(reference, window: DistanceWindow, config: AlignConfig) ->
     ncc = num / np.sqrt(var)
     ncc = ncc[lo:hi + 1]
     i = int(np.argmax(ncc))
-    frac = 0.0
-    if 0 < i < ncc.size - 1:
-        a, b, c = ncc[i - 1], ncc[i], ncc[i + 1]
-        den = a - 2 * b + c
-        if den < 0:
-            frac = float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
-    idx = lo + i + frac
+    idx = lo + i + parabolic_offset(ncc, i)
     shift = window.x0_m + idx * step - seg.x0_m
     score = float(np.clip(ncc[i], 0.0, 1.0))
     return Alignment(True, reference.entry_m + shift, reference.exit_m + shift, shift, score,

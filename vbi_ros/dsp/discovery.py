@@ -67,6 +67,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage, signal
 
+from vbi_ros.dsp.peaks import parabolic_offset
 from vbi_ros.dsp.window import DistanceWindow
 from vbi_ros.params import VehicleParams
 from vbi_ros.validation import require_non_negative, require_positive
@@ -245,13 +246,7 @@ def lag_residual_m(front_mps2: np.ndarray, rear_mps2: np.ndarray, step_m: float,
     lags = np.arange(-k, k + 1)
     vals = c[lags % nfft]          # c[l] = sum_i f[i + l] r[i]  ->  S1(x) ~ S2(x - l)
     i = int(np.argmax(vals))
-    frac = 0.0
-    if 0 < i < vals.size - 1:
-        a, b, cc = vals[i - 1], vals[i], vals[i + 1]
-        den = a - 2 * b + cc
-        if den < 0:
-            frac = float(np.clip(0.5 * (a - cc) / den, -0.5, 0.5))
-    return float(-(lags[i] + frac) * step_m)
+    return float(-(lags[i] + parabolic_offset(vals, i)) * step_m)
 
 
 def _shifted(a: np.ndarray, s: float) -> np.ndarray:

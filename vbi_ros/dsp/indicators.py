@@ -21,6 +21,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 from scipy.signal import zoom_fft
 
+from vbi_ros.dsp.peaks import parabolic_offset
 from vbi_ros.dsp.window import DistanceWindow
 
 INDICATOR_VERSION = 1
@@ -138,10 +139,7 @@ def refine_peak(f_hz: np.ndarray, power: np.ndarray, mask: np.ndarray | None = N
         if np.any(local):
             k = int(np.flatnonzero(local)[0])
     if 0 < k < len(p) - 1 and p[k - 1] > 0 and p[k + 1] > 0:
-        a, b, c = np.log(p[k - 1]), np.log(p[k]), np.log(p[k + 1])
-        denom = a - 2.0 * b + c
-        delta = 0.5 * (a - c) / denom if denom < 0 else 0.0
-        delta = float(np.clip(delta, -0.5, 0.5))
+        delta = parabolic_offset(np.log(p[k - 1:k + 2]), 1)
     else:
         delta = 0.0
     step = f_hz[1] - f_hz[0] if len(f_hz) > 1 else 0.0
