@@ -15,7 +15,9 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 @pytest.mark.skipif(not ros_available(), reason="rclpy not installed")
 def test_two_demos_at_once_both_detect_every_bridge_end():
     pytest.importorskip("vbi_ros.detector.core")
-    cmd = [sys.executable, "-m", "vbi_ros.cli", "demo", "--fast", "--timeout", "90"]
+    # two live systems on a machine of about one core: 2 x real time each (4 x each, 16 kHz of
+    # IMU in all, starves the subscribers and the detector rightly refuses the holes it sees)
+    cmd = [sys.executable, "-m", "vbi_ros.cli", "demo", "--fast", "--rate", "2", "--timeout", "90"]
     procs = [subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
              for _ in range(2)]
     outs = [p.communicate(timeout=150)[0] for p in procs]
