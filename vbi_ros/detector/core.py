@@ -602,7 +602,7 @@ class Detector:
             with np.errstate(invalid="ignore"):
                 along, cross = ref.along_cross_m(lat, lon)
                 on_road = np.abs(cross) <= c.max_cross_track_m
-                lo, hi = -c.search_m - c.context_m, ref.span_m + c.search_m
+                lo, hi = self._region_m(ref.span_m)
                 inr = (along >= lo) & (along <= hi) & on_road
                 near |= (along >= lo - c.approach_m - 5.0) & (along <= hi + c.approach_m + c.context_m + 5.0)
             per_ref.append((np.asarray(along, float), np.asarray(cross, float), np.asarray(inr, bool)))
@@ -657,6 +657,7 @@ class Detector:
             bid = ref.bridge_id
             p = self._passes[bid]
             on_road = abs(cross) <= c.max_cross_track_m
+            lo, hi = self._region_m(ref.span_m)
             zone = self._zone(along, ref.span_m) if on_road else ""
             estimate = (_distance_to_span_m(along, ref.span_m), odom_m - along)
             if p is not None:
@@ -668,7 +669,7 @@ class Detector:
                     continue                  # the region's own fixes decide
                 elif zone:
                     p.dead_reckoned.append(estimate)
-                elif not on_road and -c.search_m - c.context_m <= along <= ref.span_m + c.search_m:
+                elif not on_road and lo <= along <= hi:
                     # opened by dead reckoning, but GPS puts the vehicle on another road
                     self._passes[bid] = None
                     self.counts["passes_abandoned"] += 1
@@ -697,10 +698,15 @@ class Detector:
                 if far:
                     self._armed[bid] = True
 
+    def _region_m(self, span_m: float) -> tuple[float, float]:
+        """A bridge's GPS search region, along-track metres from its surveyed entry."""
+        c = self.config
+        return -c.search_m - c.context_m, span_m + c.search_m
+
     def _zone(self, along_m: float, span_m: float) -> str:
         """"before" / "after" when within ``approach_m`` of the search region, else ""."""
         c = self.config
-        lo, hi = -c.search_m - c.context_m, span_m + c.search_m
+        lo, hi = self._region_m(span_m)
         if c.approach_m <= 0:
             return ""
         if lo - c.approach_m <= along_m < lo:
