@@ -155,7 +155,7 @@ class _Chunk:
     compression: str
     index: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # cid->(t, off)
     index_complete: bool = True  # False: the file was cut before all of this chunk's indexes
-    loose: bytes | None = None  # messages outside chunks, gathered as if one uncompressed chunk
+    loose: bool = False  # a run of messages outside chunks, read as if one uncompressed chunk
     record_offset: int = -1  # file offset of the Chunk record
 
 
@@ -237,7 +237,7 @@ def _scan_file(path: Path) -> _McapFile:
             head = f.read(9)
             if len(head) < 9 or pos + 9 + struct.unpack("<BQ", head)[1] > size:
                 info.bytes_unread = size - pos  # cut inside a record, or no footer: truncated
-                if info.chunks and not in_summary:
+                if info.chunks and not in_summary and not info.chunks[-1].loose:
                     info.chunks[-1].index_complete = False
                 return info
             op, length = struct.unpack("<BQ", head)
@@ -270,6 +270,10 @@ def _scan_file(path: Path) -> _McapFile:
                 if info.chunks and not in_summary:
                     info.chunks[-1].index[cid] = (pairs[:, 0].astype(np.int64),
                                                   pairs[:, 1].astype(np.int64))
+            elif op == _OP_MESSAGE and not in_summary and (end := _scan_loose(f, info, pos, size)) > pos:
+                pos = end  # a run of messages outside chunks (an unchunked MCAP), indexed in blocks
+                f.seek(pos)
+                continue
             elif op in (_OP_SCHEMA, _OP_CHANNEL, _OP_METADATA, _OP_MESSAGE, _OP_HEADER):
                 body = f.read(length)
                 c = _Cursor(body, where)
@@ -281,7 +285,7 @@ def _scan_file(path: Path) -> _McapFile:
                     name = c.string()
                     info.metadata[name] = c.string_map()
                 elif op == _OP_MESSAGE and not in_summary:
-                    _add_loose(info, body)
+                    _add_loose_record(info, pos, body)
             elif op == _OP_DATA_END:
                 in_summary = True
                 f.seek(length, 1)
@@ -290,7 +294,7 @@ def _scan_file(path: Path) -> _McapFile:
                 info.complete = f.read(8) == MCAP_MAGIC
                 if not info.complete:
                     raise BagError(f"{path}: no closing MCAP magic after the footer (corrupt MCAP)")
-                found = [ch.record_offset for ch in info.chunks if ch.loose is None]
+                found = [ch.record_offset for ch in info.chunks if not ch.loose]
                 if info.summary_chunk_offsets and sorted(info.summary_chunk_offsets) != found:
                     raise BagError(f"{path}: the data section has {len(found)} chunks, the summary "
                                    f"indexes {len(info.summary_chunk_offsets)} (corrupt MCAP)")
@@ -302,16 +306,73 @@ def _scan_file(path: Path) -> _McapFile:
                 f.seek(pos)
 
 
-def _add_loose(info: _McapFile, body: bytes) -> None:
-    """A message record outside any chunk: gather it into a pseudo-chunk (uncompressed)."""
+_LOOSE_BLOCK = 8 << 20  # messages outside chunks are indexed in blocks of this many bytes
+_LOOSE_HEAD = struct.Struct("<BQHIQ")  # opcode, length, then a Message's channel, sequence, log time
+_RECORD_HEAD = struct.Struct("<BQ")
+
+
+def _scan_loose(f, info: _McapFile, pos: int, size: int) -> int:
+    """Index the run of top-level Message records (and the Schema/Channel records between them)
+    starting at ``pos``: read in blocks of ``_LOOSE_BLOCK`` bytes, each block of whole records
+    becoming one uncompressed pseudo-chunk with its message index (linear in the file size).
+    Returns the position after the run (``pos`` when not even one record fits in a block)."""
+    head, rec = _LOOSE_HEAD.unpack_from, _RECORD_HEAD.unpack_from
+    while pos < size:
+        f.seek(pos)
+        block = f.read(min(_LOOSE_BLOCK, size - pos))
+        p, n, stop = 0, len(block), False
+        cids: list[int] = []
+        times: list[int] = []
+        offsets: list[int] = []
+        while p + 9 <= n:
+            if p + 23 <= n:
+                op, length, cid, _, log_time = head(block, p)
+            else:
+                (op, length), cid, log_time = rec(block, p), 0, 0
+            end = p + 9 + length
+            if end > n:
+                break  # continues in the next block (or the file is cut there)
+            if op == _OP_MESSAGE:
+                if length < 22:
+                    raise BagError(f"{info.path}: message record at byte {pos + p} too short "
+                                   "(corrupt MCAP)")
+                cids.append(cid)
+                times.append(log_time)
+                offsets.append(p)
+            elif op == _OP_SCHEMA or op == _OP_CHANNEL:
+                where = f"{info.path}: record 0x{op:02x} at byte {pos + p}"
+                c = _Cursor(block[p + 9:end], where)
+                if op == _OP_SCHEMA:
+                    _parse_schema(c, info.schemas)
+                else:
+                    _parse_channel(c, info.schemas, info.channels, where)
+            else:
+                stop = True
+                break
+            p = end
+        if cids:
+            cid_a = np.array(cids, dtype=np.int64)
+            t_a, off_a = np.array(times, dtype=np.uint64).astype(np.int64), np.array(offsets, np.int64)
+            index = {}
+            for cid in np.unique(cid_a).tolist():
+                sel = cid_a == cid
+                index[cid] = (t_a[sel], off_a[sel])
+            info.chunks.append(_Chunk(pos, p, int(t_a.min()), int(t_a.max()), p, 0, "", index=index,
+                                      loose=True, record_offset=pos))
+        pos += p
+        if stop or p == 0:
+            break
+    return pos
+
+
+def _add_loose_record(info: _McapFile, pos: int, body: bytes) -> None:
+    """One message record outside chunks too large for a block: a pseudo-chunk of its own."""
+    if len(body) < 22:
+        raise BagError(f"{info.path}: message record at byte {pos} too short (corrupt MCAP)")
     cid, _, log_time = struct.unpack_from("<HIQ", body)
-    if not info.chunks or info.chunks[-1].loose is None:
-        info.chunks.append(_Chunk(0, 0, log_time, log_time, 0, 0, "", loose=b""))
-    ch = info.chunks[-1]
-    rec = bytes([_OP_MESSAGE]) + struct.pack("<Q", len(body)) + body
-    ch.loose += rec
-    ch.uncompressed_size = len(ch.loose)
-    ch.start_ns, ch.end_ns = min(ch.start_ns, log_time), max(ch.end_ns, log_time)
+    index = {cid: (np.array([log_time], np.int64), np.array([0], np.int64))}
+    info.chunks.append(_Chunk(pos, 9 + len(body), log_time, log_time, 9 + len(body), 0, "",
+                              index=index, loose=True, record_offset=pos))
 
 
 def _zstd_checksummed(ch: _Chunk, raw: bytes) -> bool:
@@ -322,10 +383,10 @@ def _zstd_checksummed(ch: _Chunk, raw: bytes) -> bool:
 
 
 def _decompress(info: _McapFile, ch: _Chunk, f, verify_crc: bool = True) -> bytes:
-    if ch.loose is not None:
-        return ch.loose
     f.seek(ch.data_offset)
     raw = f.read(ch.data_length)
+    if ch.loose:
+        return raw
     where = f"{info.path}: chunk at byte {ch.data_offset}"
     try:
         if ch.compression == "":
@@ -340,7 +401,7 @@ def _decompress(info: _McapFile, ch: _Chunk, f, verify_crc: bool = True) -> byte
             raise BagError(f"{where}: unsupported chunk compression {ch.compression!r}")
     except BagError:
         raise
-    except Exception as exc:  # zstd/lz4 raise their own error types
+    except Exception as exc:  # noqa: BLE001 - zstd/lz4 raise their own error types
         raise BagError(f"{where}: cannot decompress {ch.compression} chunk ({exc}) (corrupt MCAP)") from None
     if len(data) != ch.uncompressed_size:
         raise BagError(f"{where}: chunk decompressed to {len(data)} B, header says "
@@ -383,7 +444,7 @@ def _chunk_index(info: _McapFile, ch: _Chunk, data: bytes) -> dict[int, tuple[np
     walk over its records when it has none (or refers to channels not yet known)."""
     where = f"{info.path}: chunk at byte {ch.data_offset}"
     index = ch.index
-    if (not index or not ch.index_complete or ch.loose is not None
+    if (not index or not ch.index_complete
             or any(cid not in info.channels for cid in index)):
         index = _walk_chunk(info, data, where)
     for t, off in index.values():
@@ -432,7 +493,7 @@ def _resolve(path) -> tuple[Path, list[Path], dict | None]:
         meta = doc["rosbag2_bagfile_information"]
         storage = meta.get("storage_identifier", "mcap")
         rel = list(meta.get("relative_file_paths") or [])
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - any malformed YAML document
         raise BagError(f"{meta_path}: unreadable rosbag2 metadata ({exc})") from None
     if storage != "mcap":
         raise BagError(f"{p}: storage {storage!r} is not supported (only mcap)")
@@ -553,7 +614,7 @@ def _decode_channel(topic: str, msgtype: str, kind: str, buf: np.ndarray, t: np.
             raw = bytes(buf[off[i]:off[i] + length[i]])
             try:
                 s, vals = cdr.decode_with_rosbags(msgtype, raw)
-            except Exception as exc:  # not a valid message of its type: counted and dropped
+            except Exception as exc:  # noqa: BLE001 - not a valid message of its type: dropped
                 keep[i] = False
                 stats.rejected[topic] = stats.rejected.get(topic, 0) + 1
                 log.warning("%s: dropped a %s message at log time %d: not a valid %s (%s: %s)",
@@ -723,7 +784,7 @@ def _iter(bag: Path, files: list[_McapFile], meta: dict | None, selected: dict[s
         for k, (_, fi, ci) in enumerate(order):
             info, ch = files[fi], files[fi].chunks[ci]
             wanted = {cid for cid, c in info.channels.items() if c.topic in selected}
-            skip = (ch.index and ch.index_complete and ch.loose is None
+            skip = (ch.index and ch.index_complete
                     and not (set(ch.index) & wanted)
                     and all(cid in info.channels for cid in ch.index))
             if not skip:  # else nothing we want in this chunk
@@ -810,7 +871,7 @@ def _info(bag: Path, files: list[_McapFile], meta: dict | None) -> BagInfo:
         with info.path.open("rb") as f:
             for ch in info.chunks:
                 index = ch.index
-                if not index or not ch.index_complete or ch.loose is not None:
+                if not index or not ch.index_complete:
                     index = _chunk_index(info, ch, _decompress(info, ch, f))
                 for cid, (t, _) in index.items():
                     chan = info.channels.get(cid)
@@ -822,7 +883,7 @@ def _info(bag: Path, files: list[_McapFile], meta: dict | None) -> BagInfo:
                         lo, hi = int(t.min()), int(t.max())
                         start = lo if start is None else min(start, lo)
                         end = hi if end is None else max(end, hi)
-                if ch.loose is None:
+                if not ch.loose:
                     compressions.add(ch.compression or "none")
     custom = _custom_data(files, meta)
     vbi = None
