@@ -2,7 +2,8 @@
 
 Sub-command modules are imported only when used, so ``vbi-ros simulate`` never imports ROS.
 Each module defines ``add_arguments(parser)`` and ``run(args) -> int``. Errors in user input
-raise :class:`vbi_ros.errors.UserError` and exit with code 2 and one clear line.
+raise :class:`vbi_ros.errors.UserError` and exit with code 2 and one clear line; a closed
+stdout pipe (``| head -1``) ends the command quietly with 141.
 """
 from __future__ import annotations
 
@@ -58,6 +59,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # e.g. ``vbi-ros detect ... | head -1``: the reader left, quietly
+        _silence_stdout()
+        return 141  # 128 + SIGPIPE, as other tools that lose their reader
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush raises nothing."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import logging
 import math
 import struct
 import zlib
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,15 +28,14 @@ import yaml
 
 from vbi_ros.bag import cdr
 from vbi_ros.bag.typestore import IMU, NAVSATFIX, ODOMETRY
-from vbi_ros.bag.writer import CONTRACT_TOPICS, CUSTOM_DATA_KEY, TRUTH_TOPIC
+from vbi_ros.bag.writer import CUSTOM_DATA_KEY
+from vbi_ros.contract import CONTRACT_TOPICS, DETECTOR_TOPICS, TRUTH_TOPIC, Batch  # noqa: F401
 from vbi_ros.errors import BagError
 
 log = logging.getLogger(__name__)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 DECODABLE = (IMU, ODOMETRY, NAVSATFIX)
-#: the topics the detector needs (``iter_batches(path, topics=DETECTOR_TOPICS)``).
-DETECTOR_TOPICS = ("/vehicle/front_axle/imu", "/vehicle/rear_axle/imu", "/gps/fix", "/vehicle/odom")
 
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
 _OP_CHUNK, _OP_MSG_INDEX, _OP_CHUNK_INDEX, _OP_METADATA, _OP_DATA_END = 0x06, 0x07, 0x08, 0x0C, 0x0F
@@ -46,20 +45,6 @@ _MESSAGE_HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("cid", "<u2"), ("seq", 
 
 # ---------------------------------------------------------------------------------------------
 # public data types
-
-
-@dataclass
-class Batch:
-    """Consecutive messages of one topic. ``stamp_ns`` is header.stamp (not the log time)."""
-
-    topic: str
-    kind: str  # "imu" | "odom" | "gps" | "truth"
-    stamp_ns: np.ndarray
-    values: dict[str, object]
-    log_time_ns: np.ndarray | None = None
-
-    def __len__(self) -> int:
-        return len(self.stamp_ns)
 
 
 @dataclass
@@ -473,14 +458,26 @@ def _locate(buf: np.ndarray, t: np.ndarray, off: np.ndarray, end: np.ndarray, ci
 # bag resolution
 
 
+class _Sqlite3Bag(Exception):
+    """Raised by :func:`_resolve` for a rosbag2 sqlite3 bag (read by :mod:`vbi_ros.bag.sqlite_storage`)."""
+
+    def __init__(self, path: Path):
+        super().__init__(str(path))
+        self.path = path
+
+
 def _resolve(path) -> tuple[Path, list[Path], dict | None]:
-    """(bag path, mcap files, parsed metadata.yaml or None)."""
+    """(bag path, mcap files, parsed metadata.yaml or None); :class:`_Sqlite3Bag` for sqlite3."""
     p = Path(path)
     if not p.exists():
         raise BagError(f"{p}: no such bag (neither a rosbag2 directory nor an .mcap file)")
     if p.is_file():
         if p.name == "metadata.yaml":
             return _resolve(p.parent)
+        if p.suffix == ".db3":
+            if (p.parent / "metadata.yaml").is_file():
+                return _resolve(p.parent)
+            raise BagError(f"{p}: a sqlite3 bag needs its rosbag2 directory (metadata.yaml)")
         return p, [p], None
     meta_path = p / "metadata.yaml"
     if not meta_path.is_file():
@@ -495,8 +492,10 @@ def _resolve(path) -> tuple[Path, list[Path], dict | None]:
         rel = list(meta.get("relative_file_paths") or [])
     except Exception as exc:  # noqa: BLE001 - any malformed YAML document
         raise BagError(f"{meta_path}: unreadable rosbag2 metadata ({exc})") from None
+    if storage == "sqlite3":
+        raise _Sqlite3Bag(p)
     if storage != "mcap":
-        raise BagError(f"{p}: storage {storage!r} is not supported (only mcap)")
+        raise BagError(f"{p}: storage {storage!r} is not supported (mcap or sqlite3)")
     if meta.get("compression_mode") == "file":
         raise BagError(f"{p}: file-compressed bags are not supported (decompress them first)")
     files = [p / r for r in rel]
@@ -553,8 +552,8 @@ def _open(path, allow_truncated: bool) -> tuple[Path, list[_McapFile], dict | No
     return bag, scanned, meta
 
 
-def _select(bag: Path, files: list[_McapFile], topics: Iterable[str] | None
-            ) -> dict[str, str]:
+def _select(bag: Path, files: list[_McapFile], topics: Iterable[str] | None,
+            types: Mapping[str, str] | None = None) -> dict[str, str]:
     """topic -> msgtype of the topics to decode; BagError for missing or mistyped topics."""
     present: dict[str, str] = {}
     for info in files:
@@ -562,13 +561,24 @@ def _select(bag: Path, files: list[_McapFile], topics: Iterable[str] | None
             if present.setdefault(chan.topic, chan.msgtype) != chan.msgtype:
                 raise BagError(f"{bag}: topic {chan.topic} has two types "
                                f"({present[chan.topic]}, {chan.msgtype})")
+    return select_topics(bag, present, topics, types)
+
+
+def select_topics(bag: Path, present: dict[str, str], topics: Iterable[str] | None,
+                  types: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The topics to decode among ``present`` (topic -> msgtype); ``types``: required types of
+    requested topics (e.g. a remapped topic standing for a contract one)."""
+    if topics is not None:
+        topics = list(dict.fromkeys(topics))
+        for t, want in (types or {}).items():
+            if t in present and t in topics and present[t] != want:
+                raise BagError(f"{bag}: topic {t} has type {present[t]}, expected {want}")
     for topic, msgtype in present.items():
         want = CONTRACT_TOPICS.get(topic)
         if want and msgtype != want and (topics is None or topic in topics):
             raise BagError(f"{bag}: topic {topic} has type {msgtype}, the contract says {want}")
     if topics is None:
         return {t: m for t, m in present.items() if m in DECODABLE}
-    topics = list(dict.fromkeys(topics))
     missing = [t for t in topics if t not in present]
     if missing:
         raise BagError(f"{bag}: missing topics {missing} (the bag has {sorted(present)})")
@@ -716,8 +726,9 @@ class _Merger:
 
 def iter_batches(path, topics: Iterable[str] | None = None, max_batch: int = 50_000, *,
                  allow_truncated: bool = False, stats: ReadStats | None = None,
-                 verify_crc: bool = True) -> Iterator[Batch]:
-    """Time-ordered batches of decoded messages from a rosbag2 directory or a bare ``.mcap``.
+                 verify_crc: bool = True, types: Mapping[str, str] | None = None) -> Iterator[Batch]:
+    """Time-ordered batches of decoded messages from a rosbag2 directory (MCAP, or sqlite3 via
+    :mod:`vbi_ros.bag.sqlite_storage`) or a bare ``.mcap``. ``types``: topic -> required message type.
 
     ``topics``: the topics to read (all must exist, else BagError); default every topic of a
     decodable type (Imu, Odometry, NavSatFix). A contract topic (issue 2) of another type is a
@@ -730,8 +741,12 @@ def iter_batches(path, topics: Iterable[str] | None = None, max_batch: int = 50_
     if not (isinstance(max_batch, int) and max_batch >= 1):
         raise ValueError(f"max_batch must be a positive int, got {max_batch!r}")
     stats = stats if stats is not None else ReadStats()
-    bag, files, meta = _open(path, allow_truncated)
-    selected = _select(bag, files, topics)
+    try:
+        bag, files, meta = _open(path, allow_truncated)
+    except _Sqlite3Bag as sq:
+        from vbi_ros.bag import sqlite_storage as sqlite3
+        return sqlite3.iter_batches(sq.path, topics, max_batch, stats, types)
+    selected = _select(bag, files, topics, types)
     return _iter(bag, files, meta, selected, max_batch, stats, verify_crc)
 
 
@@ -818,10 +833,23 @@ def _iter(bag: Path, files: list[_McapFile], meta: dict | None, selected: dict[s
 def read_bag(path, topics: Iterable[str] | None = None, *, allow_truncated: bool = False) -> BagData:
     """The whole bag in memory: topic -> one concatenated Batch (stamps, contract values)."""
     stats = ReadStats()
-    bag, files, meta = _open(path, allow_truncated)
+    try:
+        bag, files, meta = _open(path, allow_truncated)
+    except _Sqlite3Bag as sq:
+        from vbi_ros.bag import sqlite_storage as sqlite3
+        info = sqlite3.bag_info(sq.path)
+        selected = select_topics(sq.path, {t: i.msgtype for t, i in info.topics.items()}, topics)
+        batches = sqlite3.iter_batches(sq.path, list(selected), 1 << 62, stats, None)
+        return _whole(sq.path, selected, batches, info, stats)
     selected = _select(bag, files, topics)
+    return _whole(bag, selected, _iter(bag, files, meta, selected, 1 << 62, stats),
+                  _info(bag, files, meta), stats)
+
+
+def _whole(bag: Path, selected: dict[str, str], batches: Iterable[Batch], info: BagInfo,
+           stats: ReadStats) -> BagData:
     pieces: dict[str, list[Batch]] = {}
-    for batch in _iter(bag, files, meta, selected, 1 << 62, stats):
+    for batch in batches:
         pieces.setdefault(batch.topic, []).append(batch)
     out: dict[str, Batch] = {}
     for topic, msgtype in selected.items():
@@ -833,7 +861,7 @@ def read_bag(path, topics: Iterable[str] | None = None, *, allow_truncated: bool
         else:
             p = _concat([_Piece(b.log_time_ns, b.stamp_ns, b.values) for b in batches])
         out[topic] = Batch(topic, kind, p.stamp, p.values, p.log)
-    return BagData(bag, out, _info(bag, files, meta), stats)
+    return BagData(bag, out, info, stats)
 
 
 def _custom_data(files: list[_McapFile], meta: dict | None) -> dict[str, str]:
@@ -855,8 +883,12 @@ def _custom_data(files: list[_McapFile], meta: dict | None) -> dict[str, str]:
 
 def bag_info(path, *, allow_truncated: bool = False) -> BagInfo:
     """Topics (type, count, kind), time range, chunk compressions and custom data of a bag,
-    from the MCAP message indexes (no message is decoded)."""
-    return _info(*_open(path, allow_truncated))
+    from the MCAP message indexes (no message is decoded; sqlite3: from its database)."""
+    try:
+        return _info(*_open(path, allow_truncated))
+    except _Sqlite3Bag as sq:
+        from vbi_ros.bag import sqlite_storage as sqlite3
+        return sqlite3.bag_info(sq.path)
 
 
 def _info(bag: Path, files: list[_McapFile], meta: dict | None) -> BagInfo:

@@ -3,12 +3,12 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from rosbags.typesys import Stores, get_typestore as _rosbags_typestore
+from rosbags.typesys import Stores
+from rosbags.typesys import get_typestore as _rosbags_typestore
 from rosbags.typesys.store import Typestore
 
-IMU = "sensor_msgs/msg/Imu"
-NAVSATFIX = "sensor_msgs/msg/NavSatFix"
-ODOMETRY = "nav_msgs/msg/Odometry"
+from vbi_ros.contract import IMU, NAVSATFIX, ODOMETRY
+
 STRING = "std_msgs/msg/String"
 CLOCK = "rosgraph_msgs/msg/Clock"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"

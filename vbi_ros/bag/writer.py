@@ -21,9 +21,10 @@ import sys
 import tempfile
 import zlib
 from collections import defaultdict
+from collections.abc import Callable
 from io import BytesIO
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -33,29 +34,30 @@ else:
     from backports import zstd as _zstd
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
-from rosbags.rosbag2.storage_mcap import (McapWriter, PendingChunk, write_record, write_string,
-                                          write_uint16, write_uint32, write_uint64)
+from rosbags.rosbag2.storage_mcap import (
+    McapWriter,
+    PendingChunk,
+    write_record,
+    write_string,
+    write_uint16,
+    write_uint32,
+    write_uint64,
+)
 
 from vbi_ros.bag import cdr
-from vbi_ros.bag.typestore import IMU, NAVSATFIX, ODOMETRY, get_typestore
+from vbi_ros.bag.typestore import get_typestore
+from vbi_ros.contract import (
+    CONTRACT_TOPICS,
+    FRONT_IMU_TOPIC,
+    GPS_TOPIC,
+    ODOM_TOPIC,
+    REAR_IMU_TOPIC,
+    TRUTH_TOPIC,
+)
 from vbi_ros.drive import Drive
 from vbi_ros.errors import BagError
 from vbi_ros.params import GRAVITY_MPS2
 
-FRONT_IMU_TOPIC = "/vehicle/front_axle/imu"
-REAR_IMU_TOPIC = "/vehicle/rear_axle/imu"
-GPS_TOPIC = "/gps/fix"
-ODOM_TOPIC = "/vehicle/odom"
-TRUTH_TOPIC = "/ground_truth/odom"
-
-#: topic -> message type of the bag contract (issue 2), in tie-break order for equal stamps.
-CONTRACT_TOPICS: dict[str, str] = {
-    FRONT_IMU_TOPIC: IMU,
-    REAR_IMU_TOPIC: IMU,
-    GPS_TOPIC: NAVSATFIX,
-    ODOM_TOPIC: ODOMETRY,
-    TRUTH_TOPIC: ODOMETRY,
-}
 CUSTOM_DATA_KEY = "vbi_ros"
 CUSTOM_DATA_VERSION = 1
 COMPRESSIONS = (None, "none", "zstd")
@@ -151,7 +153,7 @@ def encode_drive(drive: Drive) -> dict[str, tuple[np.ndarray, Rows]]:
     t_odom = _stamps(drive, "odom", odom.t_s)
     t_gps = _stamps(drive, "gps", gps.t_s)
     t_truth = _stamps(drive, "truth", truth.t_s)
-    f = lambda a: np.asarray(a, dtype=float)  # noqa: E731
+    f = lambda a: np.asarray(a, dtype=float)
     return {
         FRONT_IMU_TOPIC: (t_imu, _lazy(cdr.encode_imu, [t_imu, f(imu.acc_front_mps2) + g],
                                        "front_axle", float(imu.sigma_front_mps2) ** 2)),

@@ -12,9 +12,12 @@ import json
 import logging
 import sys
 from pathlib import Path
+from typing import IO
 
+from vbi_ros.commands.topic_args import add_topic_arguments, topic_map_from_args
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.errors import UserError
+from vbi_ros.outputs import atomic_output, check_output_path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,15 +32,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-score", type=float, default=0.5, help="reject alignments scoring below")
     p.add_argument("--diagnostics", action="store_true", help="print detector counters per bag to stderr")
     p.add_argument("-v", "--verbose", action="store_true", help="log passes and reasons to stderr")
+    add_topic_arguments(p)
+
+
+def _detect_all(args: argparse.Namespace, refs, cfg: DetectorConfig, out: IO[str]) -> int:
+    from vbi_ros.detector.core import Detector
+    from vbi_ros.detector.offline import detect_bag
+
+    n = 0
+    for b in args.bags:
+        det = Detector(refs, cfg)
+        events = detect_bag(b, refs, cfg, detector=det, topic_map=topic_map_from_args(args))
+        for ev in events:
+            out.write(ev.to_json() + "\n")
+        n += len(events)
+        out.flush()
+        if args.diagnostics:
+            print(json.dumps({"bag": str(b), **det.diagnostics()}, default=str), file=sys.stderr)
+    return n
 
 
 def run(args: argparse.Namespace) -> int:
-    from vbi_ros.detector.core import Detector
-    from vbi_ros.detector.offline import detect_bag
     from vbi_ros.detector.reference import load_library
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
                         format="%(levelname)s %(name)s: %(message)s")
+    if args.output:
+        check_output_path(args.output)  # before any work: a bad -o is refused at once
     refs = load_library(args.references)
     try:
         cfg = DetectorConfig(vehicle_id=args.vehicle_id, wheelbase_m=args.wheelbase_m,
@@ -48,21 +69,11 @@ def run(args: argparse.Namespace) -> int:
     for b in args.bags:
         if not Path(b).exists():
             raise UserError(f"{b}: no such bag")
-    out = open(args.output, "w", encoding="utf-8") if args.output else sys.stdout
-    n = 0
-    try:
-        for b in args.bags:
-            det = Detector(refs, cfg)
-            events = detect_bag(b, refs, cfg, detector=det)
-            for ev in events:
-                out.write(ev.to_json() + "\n")
-            n += len(events)
-            out.flush()
-            if args.diagnostics:
-                print(json.dumps({"bag": str(b), **det.diagnostics()}, default=str), file=sys.stderr)
-    finally:
-        if out is not sys.stdout:
-            out.close()
+    if args.output:  # every bag is detected before the file replaces a previous one
+        with atomic_output(args.output) as out:
+            n = _detect_all(args, refs, cfg, out)
+    else:
+        n = _detect_all(args, refs, cfg, sys.stdout)
     if args.output:
         print(f"{n} events from {len(args.bags)} bag(s) -> {args.output}", file=sys.stderr)
     return 0

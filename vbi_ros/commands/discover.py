@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vbi_ros.commands.topic_args import add_topic_arguments, topic_map_from_args
 from vbi_ros.errors import UserError
 
 
@@ -34,10 +35,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", choices=("wheel_inputs", "subtraction"), default="wheel_inputs",
                    help="statistic (default wheel_inputs: any speed profile, axle mismatch fitted)")
     p.add_argument("--diagnostics", action="store_true", help="print what discovery did per bag to stderr")
+    add_topic_arguments(p)
 
 
 def _config(args):
     import dataclasses
+
     from vbi_ros.dsp.discovery import DiscoveryConfig
     kw = {"wheelbase_m": args.wheelbase_m, "method": args.method}
     if args.threshold_db is not None:
@@ -86,8 +89,9 @@ def run(args: argparse.Namespace) -> int:
     for b in args.bags:
         if not Path(b).exists():
             raise UserError(f"{b}: no such bag")
+    topic_map = topic_map_from_args(args)
     for b in args.bags:
-        gp = gridded_pass(b, dcfg)
+        gp = gridded_pass(b, dcfg, topic_map=topic_map)
         cands, info = discover_with_info(gp.grid, cfg)
         for c in cands:
             rec = candidate_record(str(b), c, gp)

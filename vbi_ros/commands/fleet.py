@@ -16,6 +16,11 @@ import json
 import logging
 import sys
 
+from vbi_ros.commands.topic_args import (
+    add_topic_arguments,
+    load_yaml_mapping,
+    topic_map_from_args,
+)
 from vbi_ros.errors import UserError
 
 
@@ -31,7 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle-id-from", choices=("dirname", "metadata"), default="dirname",
                    help="vehicle id = the directory holding each bag (default) or custom_data.vehicle_id")
     p.add_argument("--detector-config", default=None, metavar="YAML",
-                   help="flat mapping of DetectorConfig overrides (YAML/JSON)")
+                   help="flat mapping of DetectorConfig overrides (YAML/JSON); a topics: key maps the topics")
+    add_topic_arguments(p, config_option=False)
     p.add_argument("--no-truth", action="store_true",
                    help="ignore /ground_truth/odom even when present (it is only used for evaluation columns)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -48,16 +54,10 @@ def run(args: argparse.Namespace) -> int:
     logging.getLogger("distributed").setLevel(logging.INFO if args.verbose else logging.ERROR)
     if not args.verbose:  # rejected passes are counted in the per-bag diagnostics instead
         logging.getLogger("vbi_ros.detector").setLevel(logging.ERROR)
-    detector: dict = {}
-    if args.detector_config:
-        import yaml
-        try:
-            with open(args.detector_config, encoding="utf-8") as fh:
-                detector = yaml.safe_load(fh) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise UserError(f"--detector-config {args.detector_config}: {exc}") from exc
-        if not isinstance(detector, dict):
-            raise UserError(f"--detector-config {args.detector_config}: must be a mapping of parameters")
+    detector = load_yaml_mapping(args.detector_config)
+    topic_map = topic_map_from_args(args)  # the config's topics: section, then --topic
+    detector.pop("topics", None)
+    if detector:
         try:
             from vbi_ros.detector.config import DetectorConfig
             DetectorConfig.from_dict(detector)
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     refs = load_library(args.references)
     bags = discover_bags(args.bags)
     options = {"references": [str(p) for p in args.references], "detector": detector,
-               "with_truth": not args.no_truth}
+               "with_truth": not args.no_truth, "topics": dict(topic_map.topics)}
     summary = run_fleet(bags, args.output, options, scheduler=args.scheduler, workers=args.workers,
                         processes=args.processes, vehicle_id_from=args.vehicle_id_from,
                         progress_stream=None if args.quiet else sys.stderr)

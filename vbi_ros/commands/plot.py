@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from vbi_ros.errors import UserError
+from vbi_ros.outputs import atomic_output, check_output_path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -37,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not (args.segment_m > 0):
         raise UserError("--segment-m must be > 0")
+    check_output_path(args.output, "-o")  # before reading the bag
     cfg = DetectorConfig(wheelbase_m=args.wheelbase_m)
     ref = load_reference(args.reference) if args.reference else None
     gp = gridded_pass(args.bag, cfg)
@@ -88,7 +91,10 @@ def run(args: argparse.Namespace) -> int:
             ax[2].legend(loc="upper right", fontsize=8)
         else:
             ax[4].set_title("window shorter than the reference signature")
-    fig.savefig(args.output, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_output(args.output, "wb", what="-o") as fh:
+            fig.savefig(fh, dpi=110, format=Path(args.output).suffix.lstrip(".").lower() or "png")
+    finally:
+        plt.close(fig)
     print(f"wrote {args.output}", file=sys.stderr)
     return 0

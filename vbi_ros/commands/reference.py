@@ -15,6 +15,7 @@ import sys
 
 import numpy as np
 
+from vbi_ros.commands.topic_args import add_topic_arguments, topic_map_from_args
 from vbi_ros.errors import UserError
 
 
@@ -32,6 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     b.add_argument("--wheelbase-m", type=float, default=3.75)
     b.add_argument("--search-m", type=float, default=30.0)
     b.add_argument("--context-m", type=float, default=20.0)
+    add_topic_arguments(b)
     i = sub.add_parser("info", help="print what a reference file holds (validates it)")
     i.add_argument("refs", nargs="+", metavar="REF")
 
@@ -65,11 +67,13 @@ def run(args: argparse.Namespace) -> int:
 
 def _build(args) -> int:
     import dataclasses
+
     from vbi_ros.detector.config import DetectorConfig
     from vbi_ros.detector.offline import gridded_pass
     from vbi_ros.detector.reference import make_reference, save_reference
     from vbi_ros.dsp.window import AlignConfig
-
+    from vbi_ros.outputs import check_output_path
+    check_output_path(args.output, "-o")  # before reading the bag; a missing directory is refused
     if (args.entry_odom is None) != (args.exit_odom is None):
         raise UserError("give both --entry-odom and --exit-odom (surveyed ends), or neither")
     try:
@@ -77,7 +81,7 @@ def _build(args) -> int:
         cfg.validate()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
-    gp = gridded_pass(args.bag, cfg)
+    gp = gridded_pass(args.bag, cfg, topic_map=topic_map_from_args(args))
     grid = gp.grid
     if args.entry_odom is not None:
         entry, exit_ = float(args.entry_odom), float(args.exit_odom)

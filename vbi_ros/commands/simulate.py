@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from vbi_ros.errors import ScenarioError, UserError
+from vbi_ros.outputs import atomic_output, check_output_path
 
 ROAD_CLASSES = ("A", "B", "C", "D", "E")
 
@@ -91,9 +92,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("nothing to write: give -o BAG and/or --csv FILE / --plot PNG")
     if args.output and Path(args.output).exists() and not args.force:
         raise UserError(f"-o {args.output}: exists already (use --force to replace it)")
-    for flag, target in (("--csv", args.csv), ("--plot", args.plot)):  # -o: the writer makes parents
-        if target and not Path(target).resolve().parent.is_dir():
-            raise UserError(f"{flag} {target}: directory {Path(target).resolve().parent} does not exist")
+    for flag, target in (("-o", args.output), ("--csv", args.csv), ("--plot", args.plot)):
+        if target:  # a missing directory is refused, never created
+            check_output_path(target, flag, allow_dir=flag == "-o")
     path = args.scenario
     if path is None and default_scenario_path().is_file():
         path = default_scenario_path()
@@ -169,9 +170,8 @@ def plot_drive(drive, path: str | Path) -> Path:
                  f"noise σ = {sigma[0]:.3g} / {sigma[1]:.3g} m/s²", fontsize=10)
     fig.tight_layout()
     try:
-        fig.savefig(path, dpi=110)
-    except OSError as exc:
-        raise UserError(f"--plot {path}: cannot write ({exc.strerror or exc})") from None
+        with atomic_output(path, "wb", what="--plot") as fh:
+            fig.savefig(fh, dpi=110, format=path.suffix.lstrip(".").lower() or "png")
     finally:
         plt.close(fig)
     return path

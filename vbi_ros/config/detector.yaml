@@ -14,6 +14,13 @@
     approach_m: 250.0          # no fix in the search region (dropout): dead-reckon from fixes this far before/after it, m
     min_score: 0.5             # no event below this alignment score
     align_method: auto
+    # --- topic map: contract stream -> topic (the node resolves relative names in its namespace;
+    #     offline tools read it with --detector-config and a bag's root namespace, --topic NAME=TOPIC overrides)
+    topics:
+      front_imu: vehicle/front_axle/imu
+      rear_imu: vehicle/rear_axle/imu
+      gps: gps/fix
+      odom: vehicle/odom
     # --- live plumbing ---
     imu_queue_depth: 1000      # 1 s at 1 kHz (depth 5 loses bursts)
     odom_queue_depth: 200

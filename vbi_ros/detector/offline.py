@@ -1,21 +1,31 @@
 """Offline use of the streaming detector: feed a whole bag (nothing else differs from live).
 
-``detect_batches(batches, references, config)`` feeds time-ordered reader batches (contract in
-DESIGN.md: ``Batch(topic, kind, stamp_ns, values)``) into one :class:`Detector`;
-``detect_bag(path, references, config)`` reads a rosbag2 directory or a bare ``.mcap`` with
-``vbi_ros.bag.reader.iter_batches`` (or, until that lands, a private rosbags fallback).
+``detect_batches(batches, references, config)`` feeds time-ordered reader batches
+(:class:`vbi_ros.contract.Batch`) into one :class:`Detector`; ``detect_bag(path, references,
+config, topic_map=...)`` reads a rosbag2 directory (MCAP or sqlite3) or a bare ``.mcap`` with
+``vbi_ros.bag.reader.iter_batches``, other topic names mapped onto the contract.
 ``gridded_pass(path, config)`` returns a whole pass on the distance grid plus its GPS (for
 building references and plots).
 """
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import numpy as np
 
+from vbi_ros.contract import (
+    CONTRACT_TOPICS,
+    DETECTOR_TOPICS,
+    FRONT_IMU_TOPIC,
+    GPS_TOPIC,
+    ODOM_TOPIC,
+    REAR_IMU_TOPIC,
+    Batch,
+    TopicMap,
+)
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.core import Detector
 from vbi_ros.detector.events import BridgeEvent
@@ -23,109 +33,39 @@ from vbi_ros.dsp.subtraction import JoinedChunk, SpatialPipeline
 from vbi_ros.dsp.window import DistanceWindow
 from vbi_ros.errors import BagError
 
-TOPIC_FRONT = "/vehicle/front_axle/imu"
-TOPIC_REAR = "/vehicle/rear_axle/imu"
-TOPIC_GPS = "/gps/fix"
-TOPIC_ODOM = "/vehicle/odom"
-DETECTOR_TOPICS = (TOPIC_FRONT, TOPIC_REAR, TOPIC_GPS, TOPIC_ODOM)
+TOPIC_FRONT, TOPIC_REAR, TOPIC_GPS, TOPIC_ODOM = FRONT_IMU_TOPIC, REAR_IMU_TOPIC, GPS_TOPIC, ODOM_TOPIC
 FEED_ORDER = (TOPIC_GPS, TOPIC_ODOM, TOPIC_FRONT, TOPIC_REAR)   # per slice: GPS ahead of the grid
 FEED_SLICE_S = 20.0
 log = logging.getLogger("vbi_ros.detector")
 
 
-@dataclass
-class _Batch:
-    topic: str
-    kind: str
-    stamp_ns: np.ndarray
-    values: dict
+def iter_bag(path, topics=DETECTOR_TOPICS, topic_map: TopicMap | None = None) -> Iterator[Batch]:
+    """Batches of the contract ``topics`` of a bag (rosbag2 MCAP or sqlite3 directory, or a bare
+    ``.mcap``), read from the topics ``topic_map`` names, delivered under the contract names.
+    A missing topic or one of another type is a BagError (raised here, before any batch)."""
+    from vbi_ros.bag.reader import iter_batches
 
-
-def _fallback_iter_batches(path, topics=None, max_batch: int = 4096) -> Iterator[_Batch]:
-    """Private rosbags-based reader (slow, per-message), used only without vbi_ros.bag.reader."""
-    from rosbags.highlevel import AnyReader
-    kinds = {TOPIC_FRONT: "imu", TOPIC_REAR: "imu", TOPIC_GPS: "gps", TOPIC_ODOM: "odom",
-             "/ground_truth/odom": "truth"}
-    path = Path(path)
-    try:
-        reader = AnyReader([path])
-        reader.open()
-    except Exception as exc:
-        raise BagError(f"{path}: cannot open bag ({type(exc).__name__}: {exc})") from None
-    try:
-        wanted = set(topics) if topics else set(kinds)
-        conns = [c for c in reader.connections if c.topic in wanted]
-        buf: dict[str, list] = {}
-
-        def emit(topic):
-            rows = buf.pop(topic, [])
-            if not rows:
-                return None
-            kind = kinds.get(topic, "imu")
-            st = np.array([r[0] for r in rows], np.int64)
-            if kind == "imu":
-                vals = {"acc_z_mps2": np.array([r[1] for r in rows]), "frame_id": rows[0][2]}
-            elif kind in ("odom", "truth"):
-                vals = {"distance_m": np.array([r[1] for r in rows]), "speed_mps": np.array([r[2] for r in rows])}
-            else:
-                vals = {"latitude_deg": np.array([r[1] for r in rows]), "longitude_deg": np.array([r[2] for r in rows]),
-                        "altitude_m": np.array([r[3] for r in rows]), "status": np.array([r[4] for r in rows])}
-            return _Batch(topic, kind, st, vals)
-
-        try:
-            for con, _t, raw in reader.messages(connections=conns):
-                m = reader.deserialize(raw, con.msgtype)
-                st = int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
-                kind = kinds.get(con.topic, "imu")
-                if kind == "imu":
-                    row = (st, float(m.linear_acceleration.z), m.header.frame_id)
-                elif kind in ("odom", "truth"):
-                    row = (st, float(m.pose.pose.position.x), float(m.twist.twist.linear.x))
-                else:
-                    row = (st, float(m.latitude), float(m.longitude), float(m.altitude), int(m.status.status))
-                buf.setdefault(con.topic, []).append(row)
-                if len(buf[con.topic]) >= max_batch:
-                    b = emit(con.topic)
-                    if b is not None:
-                        yield b
-        except BagError:
-            raise
-        except Exception as exc:
-            raise BagError(f"{path}: bag is corrupt or truncated ({type(exc).__name__}: {exc})") from None
-        for topic in list(buf):
-            b = emit(topic)
-            if b is not None:
-                yield b
-    finally:
-        reader.close()
-
-
-def iter_bag(path, topics=DETECTOR_TOPICS) -> Iterator:
-    """Batches of a bag via the project reader (or the fallback); checks the path first."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
-    try:
-        from vbi_ros.bag.reader import iter_batches  # type: ignore
-    except ImportError:
-        iter_batches = _fallback_iter_batches
-    return iter_batches(path, topics=list(topics))
+    to_bag = (topic_map or TopicMap()).to_bag(topics)
+    batches = iter_batches(path, topics=list(to_bag.values()),
+                           types={b: CONTRACT_TOPICS[c] for c, b in to_bag.items()})
+    back = {b: c for c, b in to_bag.items()}
+    if all(b == c for b, c in back.items()):
+        return batches
+    return (b.renamed(back[b.topic]) for b in batches)
 
 
 def bag_topics(path) -> set[str]:
-    """Topics present in a bag (for a clear 'missing topic' error)."""
-    path = Path(path)
-    try:
-        from rosbags.highlevel import AnyReader
-        with AnyReader([path]) as r:
-            return {c.topic for c in r.connections}
-    except Exception as exc:
-        raise BagError(f"{path}: cannot open bag ({type(exc).__name__}: {exc})") from None
+    """Topics present in a bag (any storage the reader knows)."""
+    from vbi_ros.bag.reader import bag_info
+    return set(bag_info(path).topics)
 
 
-def check_topics(path, needed=DETECTOR_TOPICS) -> None:
+def check_topics(path, needed=DETECTOR_TOPICS, topic_map: TopicMap | None = None) -> None:
     have = bag_topics(path)
-    missing = [t for t in needed if t not in have]
+    missing = [t for t in (topic_map or TopicMap()).to_bag(needed).values() if t not in have]
     if missing:
         raise BagError(f"{path}: missing topic(s) {', '.join(missing)} (has: {', '.join(sorted(have))})")
 
@@ -150,7 +90,7 @@ def _feed(det: Detector, b) -> list[BridgeEvent]:
 
 
 def interleave_batches(batches: Iterable, topics, slice_s: float = 1.0,
-                       backjump_s: float = 0.5) -> Iterator[_Batch]:
+                       backjump_s: float = 0.5) -> Iterator[Batch]:
     """Re-cut batches into time slices of ``slice_s`` interleaved across ``topics``.
 
     A reader may deliver a long batch of one topic before the same period of another; the
@@ -166,7 +106,7 @@ def interleave_batches(batches: Iterable, topics, slice_s: float = 1.0,
     slice_ns = int(slice_s * 1e9)
     next_cut: list[int | None] = [None]
 
-    def release(horizon: int | None) -> Iterator[_Batch]:
+    def release(horizon: int | None) -> Iterator[Batch]:
         while True:
             heads = [int(pend[t][0].stamp_ns[0]) for t in topics if pend[t]]
             if not heads:
@@ -223,10 +163,10 @@ def interleave_batches(batches: Iterable, topics, slice_s: float = 1.0,
     yield from release(None)
 
 
-def _slice_batch(b, i0: int, i1: int) -> _Batch:
-    vals = {k: (v[i0:i1] if isinstance(v, np.ndarray) and v.shape[:1] == b.stamp_ns.shape else v)
-            for k, v in b.values.items()}
-    return _Batch(b.topic, b.kind, b.stamp_ns[i0:i1], vals)
+def _slice_batch(b, i0: int, i1: int) -> Batch:
+    if isinstance(b, Batch):
+        return b.slice(i0, i1)
+    return Batch(b.topic, b.kind, b.stamp_ns, b.values).slice(i0, i1)
 
 
 def detect_batches(batches: Iterable, references, config: DetectorConfig | None = None,
@@ -250,10 +190,10 @@ def detect_batches(batches: Iterable, references, config: DetectorConfig | None 
 
 
 def detect_bag(path, references, config: DetectorConfig | None = None,
-               detector: Detector | None = None) -> list[BridgeEvent]:
-    """Run the detector over one bag (rosbag2 directory or bare .mcap)."""
-    check_topics(path)
-    return detect_batches(iter_bag(path), references, config, detector)
+               detector: Detector | None = None, topic_map: TopicMap | None = None) -> list[BridgeEvent]:
+    """Run the detector over one bag (rosbag2 directory or bare .mcap), its topics read through
+    ``topic_map`` (default: the contract names)."""
+    return detect_batches(iter_bag(path, topic_map=topic_map), references, config, detector)
 
 
 @dataclass
@@ -269,10 +209,10 @@ class GriddedPass:
     counters: dict
 
 
-def gridded_pass(path, config: DetectorConfig | None = None) -> GriddedPass:
+def gridded_pass(path, config: DetectorConfig | None = None,
+                 topic_map: TopicMap | None = None) -> GriddedPass:
     """Synchronise a whole bag onto the distance grid (pipeline steps 1-3, no detection)."""
-    check_topics(path)
-    return gridded_batches(iter_bag(path), config, where=str(path))
+    return gridded_batches(iter_bag(path, topic_map=topic_map), config, where=str(path))
 
 
 def gridded_batches(batches: Iterable, config: DetectorConfig | None = None,

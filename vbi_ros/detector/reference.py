@@ -40,6 +40,7 @@ import numpy as np
 from vbi_ros.dsp.window import DistanceWindow
 from vbi_ros.errors import ReferenceFileError
 from vbi_ros.geo import EARTH_RADIUS_M, latlon_to_local_m
+from vbi_ros.outputs import atomic_output
 
 FORMAT = "vbi_ros/reference"
 VERSION = 1
@@ -210,7 +211,9 @@ def make_reference(grid: DistanceWindow, gps_odom_m, gps_lat, gps_lon, *, bridge
 
 
 def save_reference(ref: ReferenceSignature, path) -> Path:
-    """Write ``ref`` as a version-1 ``.npz`` (see module docstring)."""
+    """Write ``ref`` as a version-1 ``.npz`` (see module docstring), atomically
+    (:func:`vbi_ros.outputs.atomic_output`). The library call makes missing directories; the
+    ``reference build`` command refuses a missing ``-o`` directory before any work."""
     path = Path(path)
     w = ref.window
     meta = dict(ref.meta)
@@ -223,7 +226,7 @@ def save_reference(ref: ReferenceSignature, path) -> Path:
     front = np.asarray(w.front_mps2, np.float32)
     rear = np.asarray(w.rear_mps2, np.float32)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as fh:
+    with atomic_output(path, "wb", what="reference") as fh:
         np.savez_compressed(fh, meta=blob, front_mps2=front, rear_mps2=rear,
                             subtraction_mps2=front - rear,
                             speed_mps=np.asarray(w.speed_mps, np.float32),

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import yaml
 
+from vbi_ros.contract import IMU_TOPICS
 from vbi_ros.errors import BagError, UserError
 
-IMU_TOPICS = ("/vehicle/front_axle/imu", "/vehicle/rear_axle/imu")
 _CHUNK = 1 << 20
 
 

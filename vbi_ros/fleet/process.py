@@ -27,9 +27,12 @@ import math
 
 import numpy as np
 
-from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators, vehicle_exclusion_bands
-
-TRUTH_TOPIC = "/ground_truth/odom"
+from vbi_ros.contract import TRUTH_TOPIC, TopicMap
+from vbi_ros.dsp.indicators import (
+    IndicatorConfig,
+    bridge_indicators,
+    vehicle_exclusion_bands,
+)
 
 
 @functools.lru_cache(maxsize=8)
@@ -64,7 +67,8 @@ def process_bag(bag_path: str, options: dict) -> dict:
     icfg = indicator_config(options, config.vehicle)
     det = Detector(refs, config, indicator=icfg)
 
-    events = [e.to_dict() for e in detect_bag(bag_path, refs, config, detector=det)]
+    topic_map = TopicMap(options.get("topics") or {})
+    events = [e.to_dict() for e in detect_bag(bag_path, refs, config, detector=det, topic_map=topic_map)]
     own = bool(options.get("capture_windows", True))
     whole_pass = None
     n_fallback = 0
@@ -78,7 +82,7 @@ def process_bag(bag_path: str, options: dict) -> dict:
             continue
         if whole_pass is None:
             from vbi_ros.detector.offline import gridded_pass
-            whole_pass = gridded_pass(bag_path, config).grid
+            whole_pass = gridded_pass(bag_path, config, topic_map=topic_map).grid
         ev["indicator"] = bridge_indicators(whole_pass, float(entry["odom_m"]), float(ev["odom_m"]), icfg)
         n_fallback += 1
 
@@ -86,17 +90,18 @@ def process_bag(bag_path: str, options: dict) -> dict:
     n_imu = sum(t.count for name, t in info.topics.items() if t.kind == "imu")
     out_info: dict = {"diagnostics": _plain(det.diagnostics()), "duration_s": info.duration_s,
                       "indicator_from_whole_pass": n_fallback}
-    if options.get("with_truth", True) and TRUTH_TOPIC in info.topics:
-        _attach_truth(bag_path, events)
+    truth_topic = topic_map.bag_topic(TRUTH_TOPIC)
+    if options.get("with_truth", True) and truth_topic in info.topics:
+        _attach_truth(bag_path, events, truth_topic)
         if info.vbi_ros and isinstance(info.vbi_ros.get("bridges"), list):
             out_info["truth_bridges"] = info.vbi_ros["bridges"]
     return {"events": events, "n_imu_msgs": int(n_imu), "info": out_info}
 
 
-def _attach_truth(bag_path: str, events: list[dict]) -> None:
+def _attach_truth(bag_path: str, events: list[dict], topic: str = TRUTH_TOPIC) -> None:
     from vbi_ros.bag.reader import read_bag
 
-    truth = read_bag(bag_path, topics=[TRUTH_TOPIC])[TRUTH_TOPIC]
+    truth = read_bag(bag_path, topics=[topic])[topic]
     t = np.asarray(truth.stamp_ns, dtype=np.int64)
     x = np.asarray(truth.values["distance_m"], dtype=float)
     if t.size < 2:

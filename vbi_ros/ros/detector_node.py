@@ -41,6 +41,7 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
+from vbi_ros.contract import TopicMap  # noqa: E402
 from vbi_ros.errors import UserError  # noqa: E402
 from vbi_ros.ros import qos  # noqa: E402
 from vbi_ros.ros.msg_codec import decode_batch  # noqa: E402
@@ -149,7 +150,12 @@ class DetectorNode(Node):
                                                 context=self.context, start_parameter_services=False,
                                                 enable_rosout=False)
         for name, spec in _STREAMS.items():
-            topic = self.resolve_topic_name(spec.name)      # this node's remaps and namespace
+            # the topic map (detector.yaml topics:, as offline --topic): contract stream -> topic
+            self.declare_parameter(f"topics.{spec.key}", spec.name,
+                                   _desc(f"topic of the {spec.key} stream (relative names in this namespace)",
+                                         P.PARAMETER_STRING))
+            mapped = TopicMap({spec.key: str(g(f"topics.{spec.key}"))}).name(spec.key)
+            topic = self.resolve_topic_name(mapped)      # this node's remaps and namespace
             host = self._data_node if self._data_node is not None else self
             self._subs[name] = host.create_subscription(msg_class(spec.type_name), topic,
                                                         self._make_callback(name),

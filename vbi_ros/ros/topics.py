@@ -5,25 +5,10 @@ namespace; a bag records them with the leading slash of the root namespace.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-
-@dataclass(frozen=True)
-class TopicSpec:
-    name: str          # relative ROS name
-    kind: str          # "imu" | "odom" | "gps" | "truth" (the bag reader's Batch.kind)
-    type_name: str     # ROS 2 type, e.g. "sensor_msgs/msg/Imu"
-    axle: str | None = None
-
-
-FRONT_IMU = TopicSpec("vehicle/front_axle/imu", "imu", "sensor_msgs/msg/Imu", "front")
-REAR_IMU = TopicSpec("vehicle/rear_axle/imu", "imu", "sensor_msgs/msg/Imu", "rear")
-GPS = TopicSpec("gps/fix", "gps", "sensor_msgs/msg/NavSatFix")
-ODOM = TopicSpec("vehicle/odom", "odom", "nav_msgs/msg/Odometry")
-TRUTH = TopicSpec("ground_truth/odom", "truth", "nav_msgs/msg/Odometry")
-
-SENSOR_TOPICS = (FRONT_IMU, REAR_IMU, GPS, ODOM)
-ALL_TOPICS = SENSOR_TOPICS + (TRUTH,)
+from vbi_ros.contract import (FRONT_IMU, GPS, ODOM, REAR_IMU, TRUTH,  # noqa: F401 - the one contract
+                              TopicSpec)
+from vbi_ros.contract import SENSOR_SPECS as SENSOR_TOPICS
+from vbi_ros.contract import ALL_SPECS as ALL_TOPICS
 EVENTS_TOPIC = "bridge_events"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"

@@ -24,6 +24,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from vbi_ros.contract import Batch
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.core import Detector
 from vbi_ros.detector.offline import (TOPIC_FRONT, TOPIC_GPS, TOPIC_ODOM, TOPIC_REAR,
@@ -42,14 +43,7 @@ BASE_SIGMA_MPS2 = 0.01   # MEMS-class accelerometer noise of every scenario
 # ------------------------------------------------------------------------------------------
 # Drive -> bag-like batches, references from a reference pass
 # ------------------------------------------------------------------------------------------
-@dataclass
-class DriveBatch:
-    """One time slice of one topic (the bag reader's ``Batch`` contract, DESIGN.md)."""
-
-    topic: str
-    kind: str
-    stamp_ns: np.ndarray
-    values: dict
+DriveBatch = Batch  # one time slice of one topic: the contract's Batch record
 
 
 def drive_streams(drive: Drive) -> dict[str, tuple[np.ndarray, dict]]:
