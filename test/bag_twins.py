@@ -68,3 +68,38 @@ def write_rosbag2(src, dst, *, storage: str = "sqlite3", rename: dict[str, str] 
     finally:
         reader.close()
     return Path(dst)
+
+
+def write_restamped_mcap(src, dst, shift_ns) -> Path:
+    """``src`` as one chunked ``.mcap`` (mcap's Writer) whose header stamps are moved by
+    ``shift_ns(topic, log_time_ns) -> int`` while the log times stay as recorded (a sensor clock
+    stepping while the recorder's clock does not). The stamp is the first field after the CDR
+    encapsulation header (int32 sec, uint32 nanosec), rewritten in place."""
+    import struct
+
+    from mcap.writer import CompressionType, Writer
+
+    from vbi_ros.bag.typestore import get_typestore
+
+    store = get_typestore()
+    dst = Path(dst)
+    reader = _raw_messages(src)
+    try:
+        with open(dst, "wb") as fh:
+            w = Writer(fh, compression=CompressionType.ZSTD)
+            w.start("ros2", "vbi_ros test twin")
+            ids = {}
+            for con in reader.connections:
+                sid = w.register_schema(con.msgtype, "ros2msg",
+                                        store.generate_msgdef(con.msgtype)[0].encode())
+                ids[con.id] = w.register_channel(con.topic, "cdr", sid)
+            for seq, (con, t, raw) in enumerate(reader.messages()):
+                data = bytearray(raw)
+                sec, nsec = struct.unpack_from("<iI", data, 4)
+                stamp = sec * 1_000_000_000 + nsec + int(shift_ns(con.topic, t))
+                struct.pack_into("<iI", data, 4, stamp // 1_000_000_000, stamp % 1_000_000_000)
+                w.add_message(ids[con.id], t, bytes(data), t, sequence=seq)
+            w.finish()
+    finally:
+        reader.close()
+    return dst

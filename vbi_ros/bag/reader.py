@@ -367,21 +367,46 @@ def _zstd_checksummed(ch: _Chunk, raw: bytes) -> bool:
             and bool(raw[4] & 0x04))
 
 
+_MAX_CHUNK_BYTES = 512 << 20   # no chunk decompresses to more than this
+_MAX_CHUNK_RATIO = 1000        # nor to more than this times its compressed size (+ 1 MiB)
+
+
+def _check_expansion(ch: _Chunk, n_raw: int, where: str) -> None:
+    """Refuse a chunk whose declared size cannot be real before allocating it (a decompression
+    bomb, or a corrupt header): memory stays bounded by the bag's own size."""
+    usize = ch.uncompressed_size
+    if ch.compression == "" and usize != n_raw:
+        raise BagError(f"{where}: uncompressed chunk of {n_raw} B declares {usize} B (corrupt MCAP)")
+    if usize > _MAX_CHUNK_BYTES or usize > _MAX_CHUNK_RATIO * n_raw + (1 << 20):
+        raise BagError(f"{where}: {ch.compression} chunk of {n_raw} B declares {usize} B "
+                       f"uncompressed (beyond {_MAX_CHUNK_RATIO}x or {_MAX_CHUNK_BYTES >> 20} MiB: "
+                       "refused as corrupt or a decompression bomb)")
+
+
 def _decompress(info: _McapFile, ch: _Chunk, f, verify_crc: bool = True) -> bytes:
     f.seek(ch.data_offset)
     raw = f.read(ch.data_length)
     if ch.loose:
         return raw
     where = f"{info.path}: chunk at byte {ch.data_offset}"
+    _check_expansion(ch, len(raw), where)
     try:
         if ch.compression == "":
             data = raw
         elif ch.compression == "zstd":
             import zstandard
+            declared = zstandard.frame_content_size(raw)
+            if declared > ch.uncompressed_size:
+                raise BagError(f"{where}: zstd frame declares {declared} B, the chunk header "
+                               f"{ch.uncompressed_size} B (corrupt MCAP)")
             data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=ch.uncompressed_size)
         elif ch.compression == "lz4":
             import lz4.frame
-            data = lz4.frame.decompress(raw)
+            dec = lz4.frame.LZ4FrameDecompressor()
+            data = dec.decompress(raw, max_length=ch.uncompressed_size)
+            if not dec.eof:
+                raise BagError(f"{where}: lz4 chunk does not end within its declared "
+                               f"{ch.uncompressed_size} B (corrupt or truncated MCAP)")
         else:
             raise BagError(f"{where}: unsupported chunk compression {ch.compression!r}")
     except BagError:

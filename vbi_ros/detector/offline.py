@@ -9,6 +9,7 @@ building references and plots).
 """
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -91,6 +92,87 @@ def _feed(det: Detector, b) -> list[BridgeEvent]:
 
 def interleave_batches(batches: Iterable, topics, slice_s: float = 1.0,
                        backjump_s: float = 0.5) -> Iterator[Batch]:
+    """Re-cut batches into slices of ``slice_s`` interleaved across ``topics``, in arrival order.
+
+    Batches that carry their log time (a bag: the order the messages arrived in, what a live
+    node sees) are cut on the log time (:func:`_interleave_by_log_time`); others on their stamps
+    (:func:`_interleave_by_stamp`).
+    """
+    it = iter(batches)
+    first = next(it, None)
+    if first is None:
+        return iter(())
+    chained = itertools.chain([first], it)
+    if getattr(first, "log_time_ns", None) is not None:
+        return _interleave_by_log_time(chained, topics, slice_s, backjump_s)
+    return _interleave_by_stamp(chained, topics, slice_s, backjump_s)
+
+
+def _interleave_by_log_time(batches: Iterable, topics, slice_s: float, backjump_s: float
+                            ) -> Iterator[Batch]:
+    """Slices ``[T_k, T_k+1)`` of log time, each fed topic by topic in ``topics`` order, with an
+    extra cut at the log time of every stamp back-jump (more than ``backjump_s`` below that
+    topic's newest stamp: a clock step): whatever arrived before the jump is fed, on every
+    topic, before anything after it, as a live node receives them. A slice is released once
+    every topic has data at or beyond its end (the end of input flushes the rest)."""
+    topics = list(topics)
+    pend: dict[str, list[Batch]] = {t: [] for t in topics}
+    newest: dict[str, int | None] = {t: None for t in topics}
+    stamp_max: dict[str, int | None] = {t: None for t in topics}
+    jumps: dict[str, list[int]] = {t: [] for t in topics}   # log times of back-jumps, ascending
+    slice_ns, back_ns = int(slice_s * 1e9), int(backjump_s * 1e9)
+
+    def release(horizon: int | None) -> Iterator[Batch]:
+        while True:
+            heads = [int(pend[t][0].log_time_ns[0]) for t in topics if pend[t]]
+            if not heads:
+                return
+            start = min(heads)
+            cut = start - start % slice_ns + slice_ns
+            for t in topics:
+                while jumps[t] and jumps[t][0] <= start:
+                    jumps[t].pop(0)
+                if jumps[t]:
+                    cut = min(cut, jumps[t][0])
+            if horizon is not None and cut > horizon:
+                return
+            for t in topics:
+                keep: list[Batch] = []
+                for b in pend[t]:
+                    n = len(b) if keep else int(np.searchsorted(b.log_time_ns, cut, side="left"))
+                    if n == len(b) and not keep:
+                        yield b
+                        continue
+                    if n:
+                        yield b.slice(0, n)
+                    keep.append(b.slice(n, len(b)) if n else b)
+                pend[t] = keep
+
+    for b in batches:
+        if b.topic not in pend or len(b) == 0:
+            if len(b):
+                yield b
+            continue
+        st = np.asarray(b.stamp_ns, np.int64)
+        prev = stamp_max[b.topic]
+        run = np.maximum.accumulate(np.concatenate(([st[0] if prev is None else prev], st)))
+        at = np.flatnonzero(st < run[:-1] - back_ns)
+        if at.size:   # the newest stamp restarts after each jump
+            for i in at.tolist():
+                jumps[b.topic].append(int(b.log_time_ns[i]))
+            tail = st[at[-1]:]
+            stamp_max[b.topic] = int(tail.max())
+        else:
+            stamp_max[b.topic] = int(run[-1])
+        pend[b.topic].append(b)
+        newest[b.topic] = int(b.log_time_ns[-1])
+        if all(v is not None for v in newest.values()):
+            yield from release(min(v for v in newest.values() if v is not None))
+    yield from release(None)
+
+
+def _interleave_by_stamp(batches: Iterable, topics, slice_s: float = 1.0,
+                         backjump_s: float = 0.5) -> Iterator[Batch]:
     """Re-cut batches into time slices of ``slice_s`` interleaved across ``topics``.
 
     A reader may deliver a long batch of one topic before the same period of another; the
@@ -193,7 +275,22 @@ def detect_bag(path, references, config: DetectorConfig | None = None,
                detector: Detector | None = None, topic_map: TopicMap | None = None) -> list[BridgeEvent]:
     """Run the detector over one bag (rosbag2 directory or bare .mcap), its topics read through
     ``topic_map`` (default: the contract names)."""
-    return detect_batches(iter_bag(path, topic_map=topic_map), references, config, detector)
+    det = detector or Detector(references, config)
+    events = detect_batches(iter_bag(path, topic_map=topic_map), references, config, det)
+    check_usable_streams(det.diagnostics(), path, topic_map)
+    return events
+
+
+def check_usable_streams(diagnostics: dict, where, topic_map: TopicMap | None = None) -> None:
+    """BagError naming an IMU or odometry stream whose every sample was NaN/inf (a dead sensor
+    is reported as such, not as a pass that ended too early)."""
+    tm = topic_map or TopicMap()
+    for stream, contract in (("front", TOPIC_FRONT), ("rear", TOPIC_REAR), ("odom", TOPIC_ODOM)):
+        n_in = int(diagnostics.get(f"{stream}_samples_in", 0) or 0)
+        n_bad = int(diagnostics.get(f"{stream}_nonfinite_dropped", 0) or 0)
+        if n_in > 0 and n_bad >= n_in:
+            raise BagError(f"{where}: every one of the {n_in} samples of {tm.bag_topic(contract)} "
+                           "is NaN or infinite (a dead sensor): nothing to detect on")
 
 
 @dataclass

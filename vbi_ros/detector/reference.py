@@ -32,6 +32,7 @@ import dataclasses
 import datetime as _dt
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -202,6 +203,7 @@ def make_reference(grid: DistanceWindow, gps_odom_m, gps_lat, gps_lon, *, bridge
     m = dict(meta or {})
     m.update(format=FORMAT, version=VERSION, bridge_id=bridge_id, search_m=float(search_m),
              context_m=float(context_m))
+    m.setdefault("wheelbase_m", wheelbase)  # always stored: a reference without it is refused
     if scale_est is not None:
         m.setdefault("odometer_scale_error_est", scale_est)
     m.setdefault("created_utc", _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
@@ -244,6 +246,64 @@ def _json_default(o):
     raise TypeError(f"cannot store {type(o).__name__} in reference metadata")
 
 
+_MAX_SAMPLES = 5_000_000  # 50 km of window at 1 cm: far beyond any bridge + search + context
+_MAX_META_BYTES = 1 << 20
+
+
+def _read_npz(path: Path, where: str) -> dict[str, np.ndarray]:
+    """The reference's arrays, each refused by its declared dtype/shape (``.npy`` header) and
+    zip sizes before anything is allocated, and read with a bounded decompression (a small
+    file declaring a huge array is refused, not inflated). No pickle is ever loaded."""
+    try:
+        zf = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise ReferenceFileError(f"{where}: not a reference file (not an .npz zip archive: {exc})") from None
+    out: dict[str, np.ndarray] = {}
+    with zf:
+        names = set(zf.namelist())
+        missing = [k for k in ("meta",) + _ARRAYS if f"{k}.npy" not in names]
+        if missing:
+            raise ReferenceFileError(f"{where}: missing array(s) {', '.join(missing)}")
+        for key in ("meta",) + _ARRAYS:
+            try:
+                out[key] = _read_member(zf, key, where)
+            except ReferenceFileError:
+                raise
+            except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError, zlib.error,
+                    NotImplementedError, RuntimeError) as exc:
+                raise ReferenceFileError(f"{where}: corrupt reference file (array {key!r}: "
+                                         f"{type(exc).__name__}: {exc})") from None
+    return out
+
+
+def _read_member(zf: zipfile.ZipFile, key: str, where: str) -> np.ndarray:
+    info = zf.getinfo(f"{key}.npy")
+    limit = _MAX_META_BYTES if key == "meta" else _MAX_SAMPLES * 8
+    if info.file_size > limit + 4096:
+        raise ReferenceFileError(f"{where}: array {key!r} declares {info.file_size} bytes "
+                                 f"(more than {limit} for a reference): refused")
+    with zf.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh, max_header_size=4096)
+        elif version == (2, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh, max_header_size=4096)
+        else:
+            raise ReferenceFileError(f"{where}: array {key!r} has .npy format {version}")
+        if dtype.hasobject or dtype.kind not in "biuf" or len(shape) != 1:
+            raise ReferenceFileError(f"{where}: array {key!r} must be a 1-D numeric array, got "
+                                     f"dtype {dtype} shape {shape}")
+        nbytes = int(shape[0]) * dtype.itemsize
+        if nbytes > limit:
+            raise ReferenceFileError(f"{where}: array {key!r} declares {shape[0]} samples "
+                                     f"({nbytes} bytes, more than {limit} for a reference): refused")
+        data = fh.read(nbytes + 1)   # bounded: never more than the declared size
+    if len(data) != nbytes:
+        raise ReferenceFileError(f"{where}: array {key!r} holds {len(data)} bytes, its header "
+                                 f"declares {nbytes} (corrupt reference file)")
+    return np.frombuffer(data, dtype=dtype).copy()
+
+
 def load_reference(path) -> ReferenceSignature:
     """Load and validate one reference file; :class:`ReferenceFileError` says what is wrong."""
     path = Path(path)
@@ -252,22 +312,7 @@ def load_reference(path) -> ReferenceSignature:
         raise ReferenceFileError(f"{where}: no such reference file")
     if path.stat().st_size > _MAX_BYTES:
         raise ReferenceFileError(f"{where}: {path.stat().st_size} bytes is too large for a reference")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if not hasattr(z, "files"):
-                raise ReferenceFileError(f"{where}: not a reference (.npz) file")
-            missing = [k for k in ("meta",) + _ARRAYS if k not in z.files]
-            if missing:
-                raise ReferenceFileError(f"{where}: missing array(s) {', '.join(missing)}")
-            arrays = {k: z[k] for k in ("meta",) + _ARRAYS}
-    except ReferenceFileError:
-        raise
-    except (zipfile.BadZipFile, EOFError, OSError) as exc:
-        raise ReferenceFileError(f"{where}: corrupt or truncated reference file ({exc})") from None
-    except ValueError as exc:
-        raise ReferenceFileError(f"{where}: unreadable reference file ({exc})") from None
-    except Exception as exc:  # zlib.error, KeyError from a damaged zip directory, ...
-        raise ReferenceFileError(f"{where}: corrupt reference file ({type(exc).__name__}: {exc})") from None
+    arrays = _read_npz(path, where)
     try:
         meta = json.loads(arrays["meta"].astype(np.uint8).tobytes().decode("utf-8"))
     except (ValueError, UnicodeDecodeError) as exc:
@@ -291,6 +336,7 @@ def load_reference(path) -> ReferenceSignature:
     if not isinstance(bridge_id, str) or not bridge_id:
         raise ReferenceFileError(f"{where}: metadata field 'bridge_id' must be a non-empty string")
     step = num("step_m", 1e-4, 0.1)
+    num("wheelbase_m", 0.5, 20.0)  # the detector refuses a reference of another wheelbase
     x0 = num("x0_m")
     entry, exit_ = num("entry_m"), num("exit_m")
     geo = [num("entry_lat", -90, 90), num("entry_lon", -180, 180), num("exit_lat", -90, 90),
