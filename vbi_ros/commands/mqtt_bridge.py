@@ -32,6 +32,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--username", default=None)
     p.add_argument("--password-env", default=None, help="name of an environment variable holding the password")
     p.add_argument("--tls", action="store_true", help="connect with TLS (system CA certificates)")
+    p.add_argument("--tls-ca-file", default=None, metavar="PEM", help="CA certificate(s) of the broker (implies --tls)")
+    p.add_argument("--tls-certfile", default=None, metavar="PEM", help="client certificate (mutual TLS; implies --tls)")
+    p.add_argument("--tls-keyfile", default=None, metavar="PEM", help="private key of --tls-certfile")
+    p.add_argument("--tls-insecure", action="store_true",
+                   help="TLS without verifying the broker's certificate or host name (testing only)")
     p.add_argument("--follow", action="store_true", help="keep reading lines appended to INPUT")
     p.add_argument("--drain-timeout-s", type=float, default=30.0,
                    help="at the end of input, wait this long for the broker to acknowledge everything")
@@ -50,8 +55,7 @@ def _save_offsets(path: Path, offsets: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from vbi_ros.fleet.mqtt import MqttConfig, SpoolingPublisher
-    from vbi_ros.fleet.spool import Spool
+    from vbi_ros.fleet.mqtt import MqttConfig
 
     logging.basicConfig(level=logging.WARNING, format="mqtt-bridge: %(message)s")
     password = os.environ.get(args.password_env) if args.password_env else None
@@ -59,7 +63,33 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--password-env {args.password_env}: environment variable not set")
     config = MqttConfig(host=args.host, port=args.port, client_id=args.client_id, qos=args.qos,
                         default_vehicle_id=args.vehicle_id, username=args.username, password=password,
-                        tls=args.tls)
+                        tls=args.tls, tls_ca_file=args.tls_ca_file, tls_certfile=args.tls_certfile,
+                        tls_keyfile=args.tls_keyfile, tls_insecure=args.tls_insecure)
+    config.validate()
+    stream = None
+    if args.input != "-":  # the input is checked before anything (the spool) is created
+        try:
+            stream = open(args.input, "rb")  # noqa: SIM115 - closed in the finally below
+        except OSError as exc:
+            raise UserError(f"cannot read {args.input}: {exc.strerror or exc}") from None
+        if os.path.isdir(args.input):
+            stream.close()
+            raise UserError(f"cannot read {args.input}: is a directory")
+    try:
+        return _bridge(args, config, stream)
+    finally:
+        if stream is not None:
+            stream.close()
+
+
+def _bridge(args: argparse.Namespace, config, stream) -> int:
+    from vbi_ros.fleet.mqtt import SpoolingPublisher, check_tls
+    from vbi_ros.fleet.spool import Spool
+
+    if config.uses_tls:
+        reason = check_tls(config)  # a certificate problem is named now, not retried for ever
+        if reason:
+            print(f"mqtt-bridge: {reason}; events are spooled until it is", file=sys.stderr)
     spool = Spool(args.spool)
     offsets_path = Path(args.spool) / "inputs.json"
     offsets = _load_offsets(offsets_path)
@@ -74,14 +104,10 @@ def run(args: argparse.Namespace) -> int:
     if spool.stats()["pending"]:
         print(f"mqtt-bridge: {len(spool)} event(s) pending from a previous run in {args.spool}", file=sys.stderr)
     try:
-        if args.input == "-":
+        if stream is None:
             stream, key, start = sys.stdin.buffer, None, 0
         else:
             path = Path(args.input)
-            try:
-                stream = open(path, "rb")
-            except OSError as exc:
-                raise UserError(f"cannot read {args.input}: {exc.strerror or exc}") from exc
             st = os.fstat(stream.fileno())
             key = str(path.resolve())
             prev = offsets.get(key, {})
@@ -124,8 +150,10 @@ def run(args: argparse.Namespace) -> int:
         drained = pub.stop(drain_timeout_s=args.drain_timeout_s)
         left = len(spool)
         spool.close()
+    quarantined = f", {pub.counters['quarantined']} unsendable kept aside in {spool.quarantine_path}" \
+        if pub.counters["quarantined"] else ""
     print(f"mqtt-bridge: {n_read} event(s) read, {n_bad} bad line(s) skipped, "
-          f"{pub.counters['acked']} acknowledged, {left} pending in {args.spool}", file=sys.stderr)
+          f"{pub.counters['acked']} acknowledged, {left} pending in {args.spool}{quarantined}", file=sys.stderr)
     if not drained:
         print(f"mqtt-bridge: broker {args.host}:{args.port} did not acknowledge {left} event(s); "
               f"they stay in {args.spool} and are sent by the next run", file=sys.stderr)

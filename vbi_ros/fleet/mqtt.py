@@ -16,9 +16,11 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 import queue
 import re
 import socket
+import ssl
 import threading
 import time
 from dataclasses import dataclass
@@ -58,6 +60,10 @@ class MqttConfig:
     username: str | None = None
     password: str | None = None
     tls: bool = False
+    tls_ca_file: str | None = None    # CA certificate(s) to verify the broker (default: the system's)
+    tls_certfile: str | None = None   # client certificate (mutual TLS)
+    tls_keyfile: str | None = None    # its private key
+    tls_insecure: bool = False        # do not verify the broker's certificate nor host name
     max_in_client: int = 500          # records handed to paho at once
     reconnect_min_s: float = 0.2
     reconnect_max_s: float = 10.0
@@ -69,6 +75,52 @@ class MqttConfig:
             raise UserError(f"mqtt port must be in 1..65535, got {self.port!r}")
         if not self.host:
             raise UserError("mqtt host must not be empty")
+        for name in ("tls_ca_file", "tls_certfile", "tls_keyfile"):
+            value = getattr(self, name)
+            if value is not None and not os.path.isfile(value):
+                raise UserError(f"mqtt {name.replace('_', '-')} {value}: no such file")
+        if self.tls_keyfile and not self.tls_certfile:
+            raise UserError("mqtt tls-keyfile needs tls-certfile")
+
+    @property
+    def uses_tls(self) -> bool:
+        return bool(self.tls or self.tls_ca_file or self.tls_certfile or self.tls_insecure)
+
+    def ssl_context(self) -> ssl.SSLContext:
+        """The TLS context of the connection (UserError naming a bad certificate or key file)."""
+        try:
+            ctx = ssl.create_default_context(ssl.Purpose.SERVER_AUTH, cafile=self.tls_ca_file)
+            if self.tls_certfile:
+                ctx.load_cert_chain(self.tls_certfile, self.tls_keyfile)
+        except (ssl.SSLError, OSError) as exc:
+            raise UserError(f"mqtt TLS: cannot load the certificate files ({exc})") from None
+        if self.tls_insecure:
+            ctx.check_hostname = False
+            ctx.verify_mode = ssl.CERT_NONE
+        return ctx
+
+
+def check_tls(config: MqttConfig, timeout_s: float = 5.0) -> str | None:
+    """Try one TLS handshake with the broker. A refused or unreachable broker is not an error
+    here (the spool waits for it): returns that reason. A handshake failure (unknown CA,
+    expired certificate, wrong host name, not a TLS port...) is a UserError naming the cause."""
+    ctx = config.ssl_context()
+    try:
+        raw = socket.create_connection((config.host, int(config.port)), timeout=timeout_s)
+    except OSError as exc:
+        return f"broker {config.host}:{config.port} not reachable yet ({exc.strerror or exc})"
+    try:
+        with ctx.wrap_socket(raw, server_hostname=config.host):
+            return None
+    except ssl.SSLError as exc:
+        hint = " (give --tls-ca-file CA.pem, or --tls-insecure)" if "CERTIFICATE_VERIFY_FAILED" in str(exc) else ""
+        raise UserError(f"TLS handshake with {config.host}:{config.port} failed: "
+                        f"{getattr(exc, 'verify_message', None) or exc.reason or exc}{hint}") from None
+    except OSError as exc:
+        raise UserError(f"TLS handshake with {config.host}:{config.port} failed: "
+                        f"{exc.strerror or exc} (is this a TLS port?)") from None
+    finally:
+        raw.close()
 
 
 class SpoolingPublisher:
@@ -87,8 +139,10 @@ class SpoolingPublisher:
         self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=cid, clean_session=True)
         if config.username:
             self.client.username_pw_set(config.username, config.password)
-        if config.tls:
-            self.client.tls_set()
+        if config.uses_tls:
+            self.client.tls_set_context(config.ssl_context())
+            if config.tls_insecure:
+                self.client.tls_insecure_set(True)
         self.client.max_queued_messages_set(0)
         self.client.reconnect_delay_set(config.reconnect_min_s, config.reconnect_max_s)
         self.client.on_connect = lambda c, u, f, rc, p: self._q.put(("connect", rc))
@@ -102,10 +156,10 @@ class SpoolingPublisher:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.counters = {"submitted": 0, "published": 0, "acked": 0, "connects": 0, "disconnects": 0,
-                         "rejected": 0}
+                         "rejected": 0, "quarantined": 0, "sender_errors": 0}
 
     # -- lifecycle ------------------------------------------------------------------------------
-    def start(self) -> "SpoolingPublisher":
+    def start(self) -> SpoolingPublisher:
         self.client.connect_async(self.config.host, int(self.config.port), keepalive=self.config.keepalive_s)
         self.client.loop_start()
         self._thread = threading.Thread(target=self._run, name="vbi-mqtt-sender", daemon=True)
@@ -129,7 +183,7 @@ class SpoolingPublisher:
             self.spool.compact()
         return drained
 
-    def __enter__(self) -> "SpoolingPublisher":
+    def __enter__(self) -> SpoolingPublisher:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -168,50 +222,65 @@ class SpoolingPublisher:
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                item = self._q.get(timeout=0.5)
+                self._step()
+            except Exception as exc:  # noqa: BLE001 - the sender must outlive any one failure
+                self.counters["sender_errors"] += 1
+                log.warning("mqtt: sender error (%s: %s); continuing", type(exc).__name__, exc)
+                self._stop.wait(0.2)
+
+    def _step(self) -> None:
+        """One round of the sender: take queued callbacks, log acks, hand records to paho."""
+        try:
+            item = self._q.get(timeout=0.5)
+        except queue.Empty:
+            item = ("kick",)
+        acks: list[int] = []
+        items = [item]
+        while True:  # drain whatever else is queued, acks in one fsync
+            try:
+                items.append(self._q.get_nowait())
             except queue.Empty:
-                item = ("kick",)
-            acks: list[int] = []
-            items = [item]
-            while True:  # drain whatever else is queued, acks in one fsync
-                try:
-                    items.append(self._q.get_nowait())
-                except queue.Empty:
-                    break
-            for it in items:
-                kind = it[0]
-                if kind == "ack":
-                    off = self._inflight.pop(it[1], None)
-                    rc = it[2]
-                    if off is None:
-                        continue
-                    if getattr(rc, "is_failure", False):  # broker refused (MQTT 5 reason code)
-                        self.counters["rejected"] += 1
-                        self._handed.discard(off)
-                        log.warning("mqtt: broker refused record at offset %d: %s", off, rc)
-                        continue
-                    acks.append(off)
-                elif kind == "connect":
-                    if getattr(it[1], "is_failure", False):
-                        log.warning("mqtt: connection refused: %s", it[1])
-                        continue
-                    self.counters["connects"] += 1
-                    self._connected.set()
-                    log.info("mqtt: connected to %s:%s", self.config.host, self.config.port)
-                elif kind == "disconnect":
-                    self.counters["disconnects"] += 1
-                    self._connected.clear()
-                    log.info("mqtt: disconnected (%s); %d record(s) pending", it[1], len(self.spool))
-                elif kind == "stop":
-                    break
-            if acks:
-                self.spool.ack(acks)
-                for off in acks:
+                break
+        for it in items:
+            kind = it[0]
+            if kind == "ack":
+                off = self._inflight.pop(it[1], None)
+                rc = it[2]
+                if off is None:
+                    continue
+                if getattr(rc, "is_failure", False):  # broker refused (MQTT 5 reason code)
+                    self.counters["rejected"] += 1
                     self._handed.discard(off)
-                self.counters["acked"] += len(acks)
-            self._hand_over()
-            if len(self.spool) == 0:
-                self._idle.set()
+                    log.warning("mqtt: broker refused record at offset %d: %s", off, rc)
+                    continue
+                acks.append(off)
+            elif kind == "connect":
+                if getattr(it[1], "is_failure", False):
+                    log.warning("mqtt: connection refused: %s", it[1])
+                    continue
+                self.counters["connects"] += 1
+                self._connected.set()
+                log.info("mqtt: connected to %s:%s", self.config.host, self.config.port)
+            elif kind == "disconnect":
+                self.counters["disconnects"] += 1
+                self._connected.clear()
+                log.info("mqtt: disconnected (%s); %d record(s) pending", it[1], len(self.spool))
+            elif kind == "stop":
+                break
+        if acks:
+            self.spool.ack(acks)
+            for off in acks:
+                self._handed.discard(off)
+            self.counters["acked"] += len(acks)
+        self._hand_over()
+        if len(self.spool) == 0:
+            self._idle.set()
+
+    def _quarantine(self, off: int, reason: str) -> None:
+        self.spool.quarantine(off, reason)
+        self.counters["quarantined"] += 1
+        log.warning("mqtt: record at spool offset %d cannot be sent (%s): kept aside in %s",
+                    off, reason, self.spool.quarantine_path)
 
     def _hand_over(self) -> None:
         """Give pending records not yet handed to paho (paho keeps and retransmits them across
@@ -228,8 +297,12 @@ class SpoolingPublisher:
                 vid = json.loads(line).get("vehicle_id")
             except ValueError:
                 vid = None
-            info = self.client.publish(topic_for(vid, self.config.default_vehicle_id), line.encode("utf-8"),
-                                       qos=self.config.qos)
+            try:
+                info = self.client.publish(topic_for(vid, self.config.default_vehicle_id),
+                                           line.encode("utf-8"), qos=self.config.qos)
+            except (ValueError, TypeError, UnicodeError) as exc:  # e.g. topic too long: never sendable
+                self._quarantine(off, f"{type(exc).__name__}: {exc}")
+                continue
             if info.rc not in (self._mqtt.MQTT_ERR_SUCCESS, self._mqtt.MQTT_ERR_NO_CONN):
                 log.warning("mqtt: publish failed rc=%s; will retry", info.rc)
                 break

@@ -2,6 +2,8 @@
 
     DIR/spool.jsonl   one message per line (compact JSON), appended and fsynced before it is sent
     DIR/acked.log     byte offsets (decimal, one per line) of the records the broker acknowledged
+    DIR/quarantine.jsonl  records the publisher cannot send at all (e.g. a topic too long for
+                      MQTT), each {"offset", "reason", "record"}: kept aside, counted, not resent
 
 A record is pending until its offset is in ``acked.log``; on restart every pending record is
 sent again (at-least-once: a record acknowledged by the broker but not yet logged as acked is
@@ -35,6 +37,7 @@ class Spool:
             raise UserError(f"cannot create spool directory {self.dir}: {exc.strerror or exc}") from exc
         self.path = self.dir / "spool.jsonl"
         self.ack_path = self.dir / "acked.log"
+        self.quarantine_path = self.dir / "quarantine.jsonl"
         self.compact_bytes = compact_bytes
         self._lock = threading.Lock()
         self.n_torn = 0
@@ -103,8 +106,36 @@ class Spool:
             os.fsync(self._ack_fh.fileno())
             for o in offs:
                 self._pending.pop(o, None)
-            if not self._pending and self._size >= self.compact_bytes:
+            if not self._pending and self._size >= self.compact_bytes:  # quarantine.jsonl is kept
                 self._compact_locked()
+
+    def quarantine(self, offset: int, reason: str) -> None:
+        """Set a record that can never be sent aside (appended to quarantine.jsonl, fsynced),
+        then mark it done in the spool so that it blocks nothing, now or after a restart."""
+        with self._lock:
+            record = self._pending.get(offset)
+            if record is None:
+                return
+            entry = json.dumps({"offset": offset, "reason": reason, "record": record},
+                               separators=(",", ":"))
+            with open(self.quarantine_path, "ab") as fh:
+                fh.write(entry.encode("utf-8") + b"\n")
+                fh.flush()
+                os.fsync(fh.fileno())
+        self.ack([offset])
+
+    def quarantined(self) -> list[dict]:
+        """The records set aside (oldest first)."""
+        if not self.quarantine_path.exists():
+            return []
+        out = []
+        for line in self.quarantine_path.read_bytes().split(b"\n"):
+            if line.strip():
+                try:
+                    out.append(json.loads(line))
+                except ValueError:
+                    continue  # a torn last line: its record is still pending, quarantined again
+        return out
 
     def pending(self) -> list[tuple[int, str]]:
         """Unacknowledged records, oldest first."""
