@@ -70,13 +70,9 @@ def write_rosbag2(src, dst, *, storage: str = "sqlite3", rename: dict[str, str] 
     return Path(dst)
 
 
-def write_restamped_mcap(src, dst, shift_ns) -> Path:
-    """``src`` as one chunked ``.mcap`` (mcap's Writer) whose header stamps are moved by
-    ``shift_ns(topic, log_time_ns) -> int`` while the log times stay as recorded (a sensor clock
-    stepping while the recorder's clock does not). The stamp is the first field after the CDR
-    encapsulation header (int32 sec, uint32 nanosec), rewritten in place."""
-    import struct
-
+def write_modified_mcap(src, dst, modify) -> Path:
+    """``src`` as one zstd-chunked ``.mcap`` (mcap's Writer), each message's raw CDR passed
+    through ``modify(topic, log_time_ns, bytearray)`` (in place); log times kept as recorded."""
     from mcap.writer import CompressionType, Writer
 
     from vbi_ros.bag.typestore import get_typestore
@@ -95,11 +91,23 @@ def write_restamped_mcap(src, dst, shift_ns) -> Path:
                 ids[con.id] = w.register_channel(con.topic, "cdr", sid)
             for seq, (con, t, raw) in enumerate(reader.messages()):
                 data = bytearray(raw)
-                sec, nsec = struct.unpack_from("<iI", data, 4)
-                stamp = sec * 1_000_000_000 + nsec + int(shift_ns(con.topic, t))
-                struct.pack_into("<iI", data, 4, stamp // 1_000_000_000, stamp % 1_000_000_000)
+                modify(con.topic, t, data)
                 w.add_message(ids[con.id], t, bytes(data), t, sequence=seq)
             w.finish()
     finally:
         reader.close()
     return dst
+
+
+def write_restamped_mcap(src, dst, shift_ns) -> Path:
+    """``src`` whose header stamps are moved by ``shift_ns(topic, log_time_ns) -> int`` while the
+    log times stay as recorded (a sensor clock stepping while the recorder's clock does not).
+    The stamp is the first field after the CDR encapsulation header (int32 sec, uint32 nanosec)."""
+    import struct
+
+    def restamp(topic, t, data):
+        sec, nsec = struct.unpack_from("<iI", data, 4)
+        stamp = sec * 1_000_000_000 + nsec + int(shift_ns(topic, t))
+        struct.pack_into("<iI", data, 4, stamp // 1_000_000_000, stamp % 1_000_000_000)
+
+    return write_modified_mcap(src, dst, restamp)

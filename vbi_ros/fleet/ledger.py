@@ -6,6 +6,11 @@ Layout under the output directory ``OUT``::
     OUT/bags/<hash>.done     marker {"bag_hash", "n_events", "jsonl_sha256"}, written after the .jsonl
     OUT/bags/<hash>.failed   last failure of that bag {"bag_hash", "bag_path", "reason", ...}
 
+A *trip* is the bag at one path; its content hash names the recording. A bag re-recorded (or
+replaced) at the same path is a new recording of the same trip: its result replaces the old
+one's (the old hash's files are retired when the new result or failure is stored), so the
+merged outputs hold each trip once. The same bytes at several paths are one recording, done once.
+
 Each file is written to a temporary name, fsynced, renamed into place and the directory
 fsynced, so a run killed at any instant leaves either a complete result or none: a rerun
 redoes exactly the bags without a valid ``.done`` (nothing lost) and skips the others (nothing
@@ -22,7 +27,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from vbi_ros.errors import UserError
-from vbi_ros.outputs import atomic_write_bytes, fsync_dir  # noqa: F401 - re-exported
+from vbi_ros.outputs import atomic_write_bytes, fsync_dir
 
 log = logging.getLogger(__name__)
 
@@ -76,8 +81,43 @@ class Ledger:
 
     def write_failure(self, bag_hash: str, bag_path: str, reason: str, **extra) -> None:
         _, _, failed = self._paths(bag_hash)
-        rec = dict(extra, bag_hash=bag_hash, bag_path=bag_path, reason=reason, failed_unix_s=time.time())
+        rec = dict(extra, bag_hash=bag_hash, bag_path=bag_path, bag_abspath=os.path.abspath(bag_path),
+                   reason=reason, failed_unix_s=time.time())
         atomic_write_bytes(failed, json.dumps(rec, sort_keys=True).encode("utf-8"))
+
+    def hashes_by_path(self) -> dict[str, set[str]]:
+        """Absolute bag path -> hashes of the results and failures stored for it (first lines
+        of the .jsonl files and the .failed records; read once per run)."""
+        out: dict[str, set[str]] = {}
+        for p in self.bags_dir.glob("*.jsonl"):
+            try:
+                with open(p, encoding="utf-8") as fh:
+                    head = json.loads(fh.readline() or "{}")
+            except (OSError, ValueError):
+                continue
+            path = head.get("bag_abspath") or head.get("bag_path")
+            if path:
+                out.setdefault(os.path.abspath(path), set()).add(p.stem)
+        for p in self.bags_dir.glob("*.failed"):
+            try:
+                rec = json.loads(p.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue
+            path = rec.get("bag_abspath") or rec.get("bag_path")
+            if path:
+                out.setdefault(os.path.abspath(path), set()).add(p.stem)
+        return out
+
+    def retire(self, bag_hash: str) -> None:
+        """Remove a superseded recording's result (marker first: a crash in between leaves a
+        .jsonl without marker, which counts as not done) and its failure record."""
+        jsonl, done, failed = self._paths(bag_hash)
+        for p in (done, jsonl, failed):
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                pass
+        fsync_dir(self.bags_dir)
 
     def done_hashes(self) -> list[str]:
         return sorted(p.stem for p in self.bags_dir.glob("*.done") if self.is_done(p.stem))

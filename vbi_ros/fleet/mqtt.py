@@ -113,9 +113,10 @@ def check_tls(config: MqttConfig, timeout_s: float = 5.0) -> str | None:
         with ctx.wrap_socket(raw, server_hostname=config.host):
             return None
     except ssl.SSLError as exc:
-        hint = " (give --tls-ca-file CA.pem, or --tls-insecure)" if "CERTIFICATE_VERIFY_FAILED" in str(exc) else ""
-        raise UserError(f"TLS handshake with {config.host}:{config.port} failed: "
-                        f"{getattr(exc, 'verify_message', None) or exc.reason or exc}{hint}") from None
+        verify = getattr(exc, "verify_message", None)
+        cause = f"certificate verify failed: {verify}" if verify else (exc.reason or str(exc))
+        hint = " (give --tls-ca-file CA.pem, or --tls-insecure)" if verify else ""
+        raise UserError(f"TLS handshake with {config.host}:{config.port} failed: {cause}{hint}") from None
     except OSError as exc:
         raise UserError(f"TLS handshake with {config.host}:{config.port} failed: "
                         f"{exc.strerror or exc} (is this a TLS port?)") from None

@@ -242,8 +242,11 @@ def _submit_and_collect(client, task, entries, options, ledger, cache, summary, 
     pending: dict = {}
     seen: set[str] = set()
 
+    trips = _Trips(ledger)
+
     def consider(bag: BagRef, vid: str, h: str) -> None:
         if ledger.is_done(h) or h in seen:
+            trips.stored(bag, h)  # this path now holds that recording: retire its older one
             summary.n_skipped += 1
             prog.update(True)
             return
@@ -289,16 +292,45 @@ def _submit_and_collect(client, task, entries, options, ledger, cache, summary, 
             n_imu = result.get("n_imu_msgs")
             if n_imu is None:
                 n_imu = imu_message_count(bag) or 0
-            header = {"bag_path": bag.path, "trip": bag.trip, "vehicle_id": vid,
+            header = {"bag_path": bag.path, "bag_abspath": os.path.abspath(bag.path), "trip": bag.trip,
+                      "vehicle_id": vid,
                       "n_imu_msgs": int(n_imu), "elapsed_s": result.get("elapsed_s"),
                       "info": result.get("info", {}), "passes": result.get("passes", [])}
             ledger.write_result(h, header, events)
+            trips.stored(bag, h)
             summary.n_processed += 1
             summary.n_events += len(events)
             summary.n_imu_msgs += int(n_imu)
         else:
             _record_failure(ledger, summary, bag, h, str(result.get("reason", "unknown failure")), "process", vid)
+            trips.stored(bag, h)
         prog.update(bool(result.get("ok")))
+
+
+class _Trips:
+    """A trip is the bag at one path: storing a recording's result (or failure) for a path
+    retires the results of other recordings once stored for that path (ledger docstring),
+    unless another path still holds that recording (copies are one recording)."""
+
+    def __init__(self, ledger: Ledger) -> None:
+        self.ledger = ledger
+        self.by_path = ledger.hashes_by_path()
+        self.owners: dict[str, set[str]] = {}
+        for path, hashes in self.by_path.items():
+            for h in hashes:
+                self.owners.setdefault(h, set()).add(path)
+
+    def stored(self, bag: BagRef, bag_hash: str) -> None:
+        path = os.path.abspath(bag.path)
+        for old in self.by_path.get(path, set()) - {bag_hash}:
+            others = self.owners.get(old, set()) - {path}
+            self.owners[old] = others
+            if others:
+                continue
+            log.info("fleet: %s was re-recorded: result %s replaces %s", bag.path, bag_hash[:12], old[:12])
+            self.ledger.retire(old)
+        self.by_path[path] = {bag_hash}
+        self.owners.setdefault(bag_hash, set()).add(path)
 
 
 def _vehicle_from_events(events: list[dict]) -> str:
