@@ -16,9 +16,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bag_twins import (
+    write_modified_mcap,
+    write_restamped_mcap,
+    write_rosbag2,
+    write_unchunked_mcap,
+)
 
-from bag_twins import (write_modified_mcap, write_restamped_mcap, write_rosbag2,
-                       write_unchunked_mcap)
 from vbi_ros.contract import DETECTOR_TOPICS, FRONT_IMU_TOPIC, GPS_TOPIC, TopicMap
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.core import Detector
@@ -35,8 +39,8 @@ EVENTS = [("B1", "entry"), ("B1", "exit"), ("B2", "entry"), ("B2", "exit")]
 
 def cli_subprocess(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     """``vbi-ros ARGS`` in a fresh interpreter (the timeout only catches a hang)."""
-    return subprocess.run([sys.executable, "-m", "vbi_ros.cli", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout, cwd=REPO)
+    return subprocess.run(check=False, args=[sys.executable, "-m", "vbi_ros.cli", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, cwd=REPO, check=False)
 
 
 def cli(*args) -> subprocess.CompletedProcess:
@@ -251,6 +255,7 @@ def test_6_reference_declaring_a_huge_array_is_refused_before_allocating(tmp_pat
 def test_6_bag_chunk_declaring_a_huge_expansion_is_refused(tmp_path):
     """A chunk header may claim any uncompressed size: refused by its bound, not allocated."""
     from bag_twins import write_rosbag2  # noqa: F401 - (same helpers as the other twins)
+
     from vbi_ros.bag.reader import read_bag
     src = next(SAMPLE.glob("*.mcap")).read_bytes()
     at = src.index(b"\x06", 8)   # the first Chunk record (after the header, schemas, channels)

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-
 from test_fleet import fake_events, fake_task, make_bags
+
 from vbi_ros.fleet.bags import discover_bags
 from vbi_ros.fleet.runner import run_fleet
 
@@ -53,11 +53,11 @@ def test_8_a_rerecorded_trip_replaces_its_old_rows(tmp_path):
 # MQTT against a real broker
 
 amqtt = pytest.importorskip("amqtt")
-from test_mqtt import Broker, Subscriber, events, free_port  # noqa: E402
+from test_mqtt import Broker, Subscriber, events, free_port
 
-from vbi_ros.errors import UserError  # noqa: E402
-from vbi_ros.fleet.mqtt import MqttConfig, SpoolingPublisher, check_tls  # noqa: E402
-from vbi_ros.fleet.spool import Spool  # noqa: E402
+from vbi_ros.errors import UserError
+from vbi_ros.fleet.mqtt import MqttConfig, SpoolingPublisher, check_tls
+from vbi_ros.fleet.spool import Spool
 
 
 @pytest.fixture()
@@ -117,10 +117,10 @@ def tls_broker(tmp_path):
     b.tls_port = free_port()
     b.cert = cert
     b.cfg.write_text(
-        "listeners:\n  default:\n    type: tcp\n    bind: 127.0.0.1:%d\n"
-        "  secure:\n    type: tcp\n    bind: 127.0.0.1:%d\n    ssl: true\n    certfile: %s\n    keyfile: %s\n"
-        "plugins:\n  amqtt.plugins.authentication.AnonymousAuthPlugin:\n    allow_anonymous: true\n"
-        % (b.port, b.tls_port, cert, key))
+        f"listeners:\n  default:\n    type: tcp\n    bind: 127.0.0.1:{b.port}\n"
+        f"  secure:\n    type: tcp\n    bind: 127.0.0.1:{b.tls_port}\n    ssl: true\n"
+        f"    certfile: {cert}\n    keyfile: {key}\n"
+        "plugins:\n  amqtt.plugins.authentication.AnonymousAuthPlugin:\n    allow_anonymous: true\n")
     b.start()
     yield b
     b.kill()
@@ -139,17 +139,17 @@ def test_7_tls_options_and_a_failure_that_names_its_cause(tmp_path, tls_broker):
     # the command: a TLS failure is one line, exit 2, naming the cause
     evfile = tmp_path / "events.jsonl"
     evfile.write_text("".join(json.dumps(e) + "\n" for e in events(0, 3)))
-    p = subprocess.run([sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(evfile), "--port",
+    p = subprocess.run(check=False, args=[sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(evfile), "--port",
                         str(b.tls_port), "--tls", "--spool", str(tmp_path / "sp1")],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=120, check=False)
     assert p.returncode == 2 and "certificate verify failed" in p.stderr and "Traceback" not in p.stderr, p.stderr
     # with the broker's CA the events are delivered over TLS
     sub = Subscriber(b.port)
     assert sub.subscribed.wait(20)
     try:
-        p = subprocess.run([sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(evfile), "--port",
+        p = subprocess.run(check=False, args=[sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(evfile), "--port",
                             str(b.tls_port), "--tls-ca-file", str(b.cert), "--spool", str(tmp_path / "sp2"),
-                            "--drain-timeout-s", "60"], capture_output=True, text=True, timeout=180)
+                            "--drain-timeout-s", "60"], capture_output=True, text=True, timeout=180, check=False)
         assert p.returncode == 0, p.stderr
         assert sub.wait_ids({e["event_id"] for e in events(0, 3)}, 30)
     finally:
@@ -157,7 +157,7 @@ def test_7_tls_options_and_a_failure_that_names_its_cause(tmp_path, tls_broker):
 
 
 def test_9_mqtt_bridge_checks_its_input_before_creating_the_spool(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(tmp_path / "missing.jsonl"),
-                        "--port", str(free_port())], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    p = subprocess.run(check=False, args=[sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(tmp_path / "missing.jsonl"),
+                        "--port", str(free_port())], capture_output=True, text=True, timeout=120, cwd=tmp_path, check=False)
     assert p.returncode == 2 and "missing.jsonl" in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert not (tmp_path / "mqtt-spool").exists()
