@@ -39,7 +39,7 @@ EVENTS = [("B1", "entry"), ("B1", "exit"), ("B2", "entry"), ("B2", "exit")]
 
 def cli_subprocess(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     """``vbi-ros ARGS`` in a fresh interpreter (the timeout only catches a hang)."""
-    return subprocess.run(check=False, args=[sys.executable, "-m", "vbi_ros.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "vbi_ros.cli", *map(str, args)], capture_output=True,
                           text=True, timeout=timeout, cwd=REPO, check=False)
 
 

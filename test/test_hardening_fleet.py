@@ -139,7 +139,7 @@ def test_7_tls_options_and_a_failure_that_names_its_cause(tmp_path, tls_broker):
     # the command: a TLS failure is one line, exit 2, naming the cause
     evfile = tmp_path / "events.jsonl"
     evfile.write_text("".join(json.dumps(e) + "\n" for e in events(0, 3)))
-    p = subprocess.run(check=False, args=[sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(evfile), "--port",
+    p = subprocess.run([sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(evfile), "--port",
                         str(b.tls_port), "--tls", "--spool", str(tmp_path / "sp1")],
                        capture_output=True, text=True, timeout=120, check=False)
     assert p.returncode == 2 and "certificate verify failed" in p.stderr and "Traceback" not in p.stderr, p.stderr
@@ -147,7 +147,7 @@ def test_7_tls_options_and_a_failure_that_names_its_cause(tmp_path, tls_broker):
     sub = Subscriber(b.port)
     assert sub.subscribed.wait(20)
     try:
-        p = subprocess.run(check=False, args=[sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(evfile), "--port",
+        p = subprocess.run([sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(evfile), "--port",
                             str(b.tls_port), "--tls-ca-file", str(b.cert), "--spool", str(tmp_path / "sp2"),
                             "--drain-timeout-s", "60"], capture_output=True, text=True, timeout=180, check=False)
         assert p.returncode == 0, p.stderr
@@ -157,7 +157,7 @@ def test_7_tls_options_and_a_failure_that_names_its_cause(tmp_path, tls_broker):
 
 
 def test_9_mqtt_bridge_checks_its_input_before_creating_the_spool(tmp_path):
-    p = subprocess.run(check=False, args=[sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(tmp_path / "missing.jsonl"),
+    p = subprocess.run([sys.executable, "-m", "vbi_ros.cli", "mqtt-bridge", str(tmp_path / "missing.jsonl"),
                         "--port", str(free_port())], capture_output=True, text=True, timeout=120, cwd=tmp_path, check=False)
     assert p.returncode == 2 and "missing.jsonl" in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert not (tmp_path / "mqtt-spool").exists()
