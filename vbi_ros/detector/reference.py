@@ -32,7 +32,6 @@ import dataclasses
 import datetime as _dt
 import json
 import zipfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -269,8 +268,7 @@ def _read_npz(path: Path, where: str) -> dict[str, np.ndarray]:
                 out[key] = _read_member(zf, key, where)
             except ReferenceFileError:
                 raise
-            except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError, zlib.error,
-                    NotImplementedError, RuntimeError) as exc:
+            except Exception as exc:  # noqa: BLE001 - zip/zlib/npy-header parsers raise many types
                 raise ReferenceFileError(f"{where}: corrupt reference file (array {key!r}: "
                                          f"{type(exc).__name__}: {exc})") from None
     return out
