@@ -19,8 +19,16 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "test"))
 
-from fuzz_inputs import (MEMORY_BOUND_B, apply, bag_seeds, mutations, read_or_refuse_bag,
-                         read_or_refuse_reference, reference_seed, traced)
+from fuzz_inputs import (
+    MEMORY_BOUND_B,
+    apply,
+    bag_seeds,
+    mutations,
+    read_or_refuse_bag,
+    read_or_refuse_reference,
+    reference_seed,
+    traced,
+)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

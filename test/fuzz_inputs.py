@@ -22,8 +22,8 @@ def bag_seeds(directory: Path) -> dict[str, bytes]:
     """name -> bytes of small MCAP files of each layout."""
     import numpy as np
     from mcap.writer import CompressionType, Writer
-
     from test_bag_io import make_drive
+
     from vbi_ros.bag import cdr
     from vbi_ros.bag.typestore import IMU, get_typestore
     from vbi_ros.bag.writer import FRONT_IMU_TOPIC, write_drive_bag

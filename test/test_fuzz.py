@@ -6,11 +6,18 @@ from __future__ import annotations
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
-from fuzz_inputs import (MEMORY_BOUND_B, apply, bag_seeds, mutations,  # noqa: E402
-                         read_or_refuse_bag, read_or_refuse_reference, reference_seed, traced)
+from fuzz_inputs import (
+    MEMORY_BOUND_B,
+    apply,
+    bag_seeds,
+    mutations,
+    read_or_refuse_bag,
+    read_or_refuse_reference,
+    reference_seed,
+    traced,
+)
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

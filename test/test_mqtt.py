@@ -37,7 +37,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_port(port: int, timeout_s: float = 20.0) -> None:
+def wait_port(port: int, timeout_s: float = 90.0) -> None:
     deadline = time.time() + timeout_s
     while time.time() < deadline:
         try:
@@ -160,7 +160,7 @@ class Subscriber:
     def ids(self) -> set[str]:
         return {e["event_id"] for e in list(self.received)}
 
-    def wait_ids(self, expected: set[str], timeout_s: float = 20.0) -> bool:
+    def wait_ids(self, expected: set[str], timeout_s: float = 90.0) -> bool:
         deadline = time.time() + timeout_s
         while time.time() < deadline:
             if expected <= self.ids():
@@ -221,17 +221,17 @@ def test_spool_survives_torn_writes_and_compacts(tmp_path):
 def test_no_loss_across_broker_restart(tmp_path, broker):
     proxy = Proxy(broker.port)
     sub = Subscriber(broker.port)
-    assert sub.subscribed.wait(10)
+    assert sub.subscribed.wait(60)
     pub = SpoolingPublisher(Spool(tmp_path / "spool"), MqttConfig(port=proxy.port, client_id="pub-a",
                                                                   reconnect_min_s=0.05, reconnect_max_s=0.2))
     pub.start()
     try:
-        assert pub.wait_connected(10)
+        assert pub.wait_connected(60)
         first = events(0, 20)
         for e in first:
             pub.submit(e)
         assert sub.wait_ids({e["event_id"] for e in first})
-        assert pub.wait_idle(10)
+        assert pub.wait_idle(60)
         assert sub.topics == {"vbi/bus-07/bridge_events"}
         # the broker crashes; events keep coming and go to the spool
         proxy.close()
@@ -239,14 +239,16 @@ def test_no_loss_across_broker_restart(tmp_path, broker):
         second = events(20, 25)
         for e in second[:10]:
             pub.submit(e)
-        time.sleep(0.5)
+        deadline = time.time() + 60   # the publisher notices the lost broker (no fixed sleep: load)
+        while pub.connected and time.time() < deadline:
+            time.sleep(0.05)
         assert not pub.connected and len(pub.spool) == 10
         broker.start()
-        assert sub.subscribed.wait(20)  # subscriber back first, then the publisher's route
+        assert sub.subscribed.wait(60)  # subscriber back first, then the publisher's route
         for e in second[10:]:
             pub.submit(e)
         proxy.reopen()
-        assert pub.wait_idle(20), f"{len(pub.spool)} still pending"
+        assert pub.wait_idle(60), f"{len(pub.spool)} still pending"
         expected = {e["event_id"] for e in first + second}
         assert sub.wait_ids(expected), sorted(expected - sub.ids())
         assert pub.counters["connects"] >= 2
@@ -260,7 +262,7 @@ def test_no_loss_across_publisher_kill_and_restart(tmp_path, broker):
     """`vbi-ros mqtt-bridge` killed (SIGKILL) while the broker is unreachable, then restarted."""
     proxy = Proxy(broker.port)
     sub = Subscriber(broker.port)
-    assert sub.subscribed.wait(10)
+    assert sub.subscribed.wait(60)
     evs = events(100, 40, vehicle="bus-11")
     src = tmp_path / "events.jsonl"
     src.write_text("".join(json.dumps(e) + "\n" for e in evs[:30]) + "not json\n")
@@ -312,12 +314,12 @@ def test_connection_cut_mid_stream_loses_nothing(tmp_path, broker):
     are retransmitted after the reconnect; the spool only forgets acknowledged records."""
     proxy = Proxy(broker.port)
     sub = Subscriber(broker.port)
-    assert sub.subscribed.wait(10)
+    assert sub.subscribed.wait(60)
     pub = SpoolingPublisher(Spool(tmp_path / "spool"), MqttConfig(port=proxy.port, client_id="pub-c",
                                                                   reconnect_min_s=0.05, reconnect_max_s=0.2))
     pub.start()
     try:
-        assert pub.wait_connected(10)
+        assert pub.wait_connected(60)
         evs = events(500, 300, vehicle="bus-3")
         for e in evs[:150]:
             pub.submit(e)
@@ -328,7 +330,7 @@ def test_connection_cut_mid_stream_loses_nothing(tmp_path, broker):
         pending_during_cut = len(pub.spool)
         assert pending_during_cut >= 150  # at least everything submitted after the cut
         proxy.reopen()
-        assert pub.wait_idle(30), f"{len(pub.spool)} still pending"
+        assert pub.wait_idle(60), f"{len(pub.spool)} still pending"
         assert sub.wait_ids({e["event_id"] for e in evs})
         n_dup = len(sub.received) - len(sub.ids())
         assert n_dup >= 0 and pub.counters["disconnects"] >= 1

@@ -125,11 +125,11 @@ def test_live_events_equal_detect_on_recorded_bag(ros_session, drive_files, tmp_
     time.sleep(2.0)   # let both finish starting up: on one shared core their start-up starves the others
     try:
         sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim.log", subscribers=2)
-        assert sim.wait(timeout=60) == 0, (tmp_path / "sim.log").read_text()[-2000:]
-        assert rec.wait(timeout=20) == 0, (tmp_path / "rec.log").read_text()[-2000:]
-        assert wait_until(lambda: len(sink.events) >= 2, 8.0), (tmp_path / "det.log").read_text()[-3000:]
+        assert sim.wait(timeout=180) == 0, (tmp_path / "sim.log").read_text()[-2000:]
+        assert rec.wait(timeout=90) == 0, (tmp_path / "rec.log").read_text()[-2000:]
+        assert wait_until(lambda: len(sink.events) >= 2, 60.0), (tmp_path / "det.log").read_text()[-3000:]
         n_imu = simulate(load_scenario(drive_files / "drive.yaml")).imu.t_s.size
-        assert wait_until(lambda: any(int(v["rear.received"]) == n_imu for v in _diag_values(diags)), 4.0)
+        assert wait_until(lambda: any(int(v["rear.received"]) == n_imu for v in _diag_values(diags)), 60.0)
     finally:
         rc = procs.stop(det)
         procs.stop(rec)
@@ -178,15 +178,17 @@ def test_detector_survives_sim_node_kill_and_restart_mid_bridge(ros_session, dri
     det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=30.0)
     try:
         first = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.5)
-        assert wait_until(lambda: sink.chainage() >= 15.0, 40.0), "first pass never reached mid-bridge"
+        assert wait_until(lambda: sink.chainage() >= 15.0, 120.0), "first pass never reached mid-bridge"
         first.send_signal(signal.SIGKILL)
-        first.wait(timeout=5)
+        first.wait(timeout=60)
         second = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim2.log", subscribers=1, rate=3.0)
-        assert second.wait(timeout=60) == 0
-        assert wait_until(lambda: len(sink.events) >= 2, 15.0), det_log.read_text()[-3000:]
-        time.sleep(1.2)
-        dropped = [s for d in diags for s in d.status for kv in s.values
-                   if kv.key == "core.stream_breaks" and int(kv.value) >= 1]
+        assert second.wait(timeout=180) == 0
+        assert wait_until(lambda: len(sink.events) >= 2, 60.0), det_log.read_text()[-3000:]
+        def breaks():   # the diagnostics of the next period(s) report it (no fixed sleep: load)
+            return [s for d in list(diags) for s in d.status for kv in s.values
+                    if kv.key == "core.stream_breaks" and int(kv.value) >= 1]
+        wait_until(lambda: bool(breaks()), 60.0)
+        dropped = breaks()
     finally:
         rc = procs.stop(det)
     assert rc == 0

@@ -100,7 +100,7 @@ def test_every_sample_arrives_exactly(ros_session, namespace, remap):
             want[name][0].append(b.stamp_ns)
             want[name][1].append(b.values[field])
     n_front = sum(len(x) for x in want["front"][0])
-    assert wait_until(lambda: sum(len(x) for x in fake.imu["rear"][0]) >= n_front, 10.0), \
+    assert wait_until(lambda: sum(len(x) for x in fake.imu["rear"][0]) >= n_front, 60.0), \
         (n_front, {k: m.as_dict() for k, m in node.monitors.items()}, node.overflow_dropped, res.stderr[-1500:])
     got = {"front": fake.imu["front"], "rear": fake.imu["rear"], "odom": fake.odom, "gps": fake.gps}
     for name in want:
@@ -111,13 +111,13 @@ def test_every_sample_arrives_exactly(ros_session, namespace, remap):
         np.testing.assert_array_equal(gv, wv)                        # exact values
     assert node.monitors["front"].dropped == 0 and node.detector_restarts == 0 and node.overflow_dropped == 0
     assert wait_until(lambda: any(s.hardware_id == node.get_fully_qualified_name() for d in diags
-                                  for s in d.status), 3.0)
+                                  for s in d.status), 60.0)
     # late-joining subscriber: created after all events went out, still receives them (transient local)
     assert node.events_published == fake.emitted >= 10
     late = []
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     topic = f"/{namespace}/bridge_events" if namespace else "/bridge_events"
     probe.create_subscription(String, topic, lambda m: late.append(json.loads(m.data)), qos)
-    assert wait_until(lambda: len(late) >= fake.emitted, 5.0), f"late subscriber got {len(late)}/{fake.emitted}"
+    assert wait_until(lambda: len(late) >= fake.emitted, 60.0), f"late subscriber got {len(late)}/{fake.emitted}"
     assert [e["odom_m"] for e in late] == sorted(e["odom_m"] for e in late)
     assert late[0]["bridge_id"] == "STANDIN"

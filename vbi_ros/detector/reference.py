@@ -283,9 +283,9 @@ def _read_member(zf: zipfile.ZipFile, key: str, where: str) -> np.ndarray:
     with zf.open(info) as fh:
         version = np.lib.format.read_magic(fh)
         if version == (1, 0):
-            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh, max_header_size=4096)
+            shape, _fortran, dtype = np.lib.format.read_array_header_1_0(fh, max_header_size=4096)
         elif version == (2, 0):
-            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh, max_header_size=4096)
+            shape, _fortran, dtype = np.lib.format.read_array_header_2_0(fh, max_header_size=4096)
         else:
             raise ReferenceFileError(f"{where}: array {key!r} has .npy format {version}")
         if dtype.hasobject or dtype.kind not in "biuf" or len(shape) != 1:
