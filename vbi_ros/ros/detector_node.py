@@ -360,14 +360,18 @@ class DetectorNode(Node):
         self.events_published += 1
         self.last_latency_s = (now_mono - arrival) if arrival is not None else math.nan
         self.last_stamp_latency_s = (now_wall - self.newest_stamp_ns) / 1e9
-        if len(self.latencies_s) < 10_000:
+        if arrival is not None and len(self.latencies_s) < 10_000:
             self.latencies_s.append(self.last_latency_s)
         score = getattr(event, "score", None)
         if score is not None:
             self.last_score = float(score)
         self.get_logger().info(f"event: {line}")
-        self.get_logger().info(f"event latency {self.last_latency_s:.3f} s (arrival of the data that completed "
-                               f"the window -> publication; detection compute {self.last_compute_s:.3f} s)")
+        if arrival is None:   # decided by the flush at the end of the drive, not by arriving data
+            self.get_logger().info("event decided at the flush (end of input): no arrival latency")
+        else:
+            self.get_logger().info(f"event latency {self.last_latency_s:.3f} s (arrival of the data that "
+                                   f"completed the window -> publication; detection compute "
+                                   f"{self.last_compute_s:.3f} s)")
 
     def finish(self) -> list:
         """End of input (shutdown): flush the core and publish what it still had."""
