@@ -23,7 +23,7 @@ from bag_twins import (
     write_unchunked_mcap,
 )
 
-from vbi_ros.contract import DETECTOR_TOPICS, FRONT_IMU_TOPIC, GPS_TOPIC, TopicMap
+from vbi_ros.contract import DETECTOR_TOPICS, FRONT_IMU_TOPIC, GPS_TOPIC, Batch, TopicMap
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.core import Detector
 from vbi_ros.detector.offline import _feed, detect_bag
@@ -154,9 +154,12 @@ def test_3_clock_jump_offline_equals_live(tmp_path):
                    for i in range(len(data[t])))
     det = Detector(refs, DetectorConfig())
     live = []
+    def message(b, i):
+        vals = {k: (v[i:i + 1] if isinstance(v, np.ndarray) else v) for k, v in b.values.items()}
+        return Batch(b.topic, b.kind, b.stamp_ns[i:i + 1], vals)
     for g in range(0, len(order), 100):   # 100 messages at a time, as they arrived
         for _, k, i in order[g:g + 100]:
-            live += _feed(det, data[DETECTOR_TOPICS[k]].slice(i, i + 1))
+            live += _feed(det, message(data[DETECTOR_TOPICS[k]], i))
     live += det.flush()
     live = [e.to_dict() for e in live]
     assert [(e["bridge_id"], e["event"]) for e in live] == EVENTS

@@ -17,7 +17,7 @@ REFS = REPO / "bags" / "references"
 MALFORMED = [b"", b"\x00", b"\x00\x01\x00\x00garbage", b"\x00\x01\x00\x00" + b"\xff" * 40, b"\x07" * 400]
 
 
-def test_live_node_malformed_cdr_topic_map_and_flush_events(ros_session):
+def test_live_node_malformed_cdr_topic_map_and_flush_events(ros_session):  # noqa: F811
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.parameter import Parameter
@@ -51,5 +51,11 @@ def test_live_node_malformed_cdr_topic_map_and_flush_events(ros_session):
     assert node.detector_restarts == 0
     assert node.decode_rejected >= 4 * len(MALFORMED) - 4     # counted, not fatal (an empty one may pass)
     assert node.events_published == 4
-    # B2 of the sample drive is decided at the flush: no NaN among the latencies (before: "nan s")
     assert node.latencies_s and all(math.isfinite(x) for x in node.latencies_s), node.latencies_s
+    # an event decided at the flush (end of input) has no arrival latency: not a NaN among the
+    # latencies (before: logged as "event latency nan s" and kept in the list)
+    from vbi_ros.detector.offline import detect_bag
+    flushed = detect_bag(SAMPLE, node.detector.references, node.detector.config)[0]
+    n = len(node.latencies_s)
+    node._publish_event(flushed, None)
+    assert len(node.latencies_s) == n and all(math.isfinite(x) for x in node.latencies_s)
