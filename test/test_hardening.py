@@ -23,7 +23,13 @@ from bag_twins import (
     write_unchunked_mcap,
 )
 
-from vbi_ros.contract import DETECTOR_TOPICS, FRONT_IMU_TOPIC, GPS_TOPIC, Batch, TopicMap
+from vbi_ros.contract import (
+    DETECTOR_TOPICS,
+    FRONT_IMU_TOPIC,
+    GPS_TOPIC,
+    Batch,
+    TopicMap,
+)
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.core import Detector
 from vbi_ros.detector.offline import _feed, detect_bag
@@ -310,3 +316,23 @@ def test_9_all_nan_front_imu_is_reported_as_such(tmp_path):
     bag = write_modified_mcap(SAMPLE, tmp_path / "dead_front.mcap", kill_front)
     err = one_line_error(cli("detect", bag, "-r", REFS))
     assert "NaN" in err and FRONT_IMU_TOPIC in err, err
+
+
+def test_fleet_takes_the_topic_map_and_sqlite3_bags(twins, sample_events, tmp_path):
+    pytest.importorskip("distributed")
+    import shutil
+
+    import pyarrow.parquet as pq
+    bags = tmp_path / "bags" / "bus-01"
+    bags.mkdir(parents=True)
+    shutil.copytree(twins["remapped"], bags / "remapped")
+    p = cli("fleet", bags, "--references", REFS, "-o", tmp_path / "out", "--quiet",
+            "--topic", "front_imu=/imu_front/data", "--topic", "gps=/ublox/fix")
+    assert p.returncode == 0, p.stderr
+    shutil.copytree(twins["sqlite3"], tmp_path / "bags2" / "bus-02" / "sqlite3_bag")
+    p = cli("fleet", tmp_path / "bags2", "--references", REFS, "-o", tmp_path / "out2", "--quiet")
+    assert p.returncode == 0, p.stderr
+    want = [(e["bridge_id"], e["event"], e["stamp_ns"]) for e in sample_events]
+    for out in ("out", "out2"):
+        rows = pq.read_table(tmp_path / out / "events.parquet").to_pylist()
+        assert sorted((r["bridge_id"], r["event"], r["stamp_ns"]) for r in rows) == sorted(want), out

@@ -1,8 +1,9 @@
 """Finding bags, naming them, and keying them by content.
 
-A *bag* is a rosbag2 directory (``metadata.yaml`` + ``*.mcap``) or a bare ``.mcap`` file. Its
-key is the SHA-256 of its MCAP bytes (streamed; for a directory, of its ``.mcap`` files in
-sorted name order), so a bag copied or renamed keeps its key and is never processed twice.
+A *bag* is a rosbag2 directory (``metadata.yaml`` + ``*.mcap`` or ``*.db3``) or a bare ``.mcap``
+file. Its key is the SHA-256 of its storage bytes (streamed; for a directory, of its storage
+files in sorted name order), so a bag copied or renamed keeps its key and is never processed
+twice. A *trip* is the bag at one path (see :mod:`vbi_ros.fleet.ledger`).
 """
 from __future__ import annotations
 
@@ -41,9 +42,9 @@ def _bag_from_path(p: Path) -> BagRef | None:
             return _bag_from_path(parent)  # the file of a one-file rosbag2 directory: the directory
         return BagRef(str(p), (str(p),), p.stem)
     if p.is_dir() and (p / "metadata.yaml").is_file():
-        mcaps = sorted(str(m) for m in p.glob("*.mcap"))
-        if mcaps:
-            return BagRef(str(p), tuple(mcaps), p.name)
+        files = sorted(str(m) for m in p.glob("*.mcap")) or sorted(str(m) for m in p.glob("*.db3"))
+        if files:
+            return BagRef(str(p), tuple(files), p.name)
     return None
 
 
