@@ -127,6 +127,7 @@ def tls_broker(tmp_path):
 
 
 def test_7_tls_options_and_a_failure_that_names_its_cause(tmp_path, tls_broker):
+    from vbi_ros.fleet.mqtt import check_tls
     b = tls_broker
     with pytest.raises(UserError, match="certificate verify failed.*--tls-ca-file"):
         check_tls(MqttConfig(port=b.tls_port, tls=True))          # self-signed, system CAs
