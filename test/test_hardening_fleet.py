@@ -56,7 +56,7 @@ amqtt = pytest.importorskip("amqtt")
 from test_mqtt import Broker, Subscriber, events, free_port
 
 from vbi_ros.errors import UserError
-from vbi_ros.fleet.mqtt import MqttConfig, SpoolingPublisher, check_tls
+from vbi_ros.fleet.mqtt import MqttConfig, SpoolingPublisher
 from vbi_ros.fleet.spool import Spool
 
 
