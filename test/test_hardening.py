@@ -261,27 +261,60 @@ def test_6_reference_declaring_a_huge_array_is_refused_before_allocating(tmp_pat
     assert peak < 64 << 20, peak   # before: numpy allocated the declared 800 MB first
 
 
-def test_6_bag_chunk_declaring_a_huge_expansion_is_refused(tmp_path):
-    """A chunk header may claim any uncompressed size: refused by its bound, not allocated."""
-    from bag_twins import write_rosbag2  # noqa: F401 - (same helpers as the other twins)
+def _one_chunk_mcap(compression: bytes, payload: bytes, declared: int) -> bytes:
+    """A minimal MCAP: header, one Chunk record (declared uncompressed size ``declared``),
+    DataEnd, Footer."""
+    body = (struct.pack("<QQQI", 0, 0, declared, 0) + struct.pack("<I", len(compression)) + compression
+            + struct.pack("<Q", len(payload)) + payload)
+    rec = lambda op, b: bytes([op]) + struct.pack("<Q", len(b)) + b  # noqa: E731
+    magic = b"\x89MCAP0\r\n"
+    return (magic + rec(0x01, struct.pack("<II", 0, 0)) + rec(0x06, body) + rec(0x0F, struct.pack("<I", 0))
+            + rec(0x02, struct.pack("<QQI", 0, 0, 0)) + magic)
+
+
+def test_6_lz4_chunk_expanding_beyond_its_declared_size_is_bounded(tmp_path):
+    """An lz4 chunk of < 1 MB that inflates to 200 MiB while declaring 1 MiB. Before: inflated
+    in full (200 MiB allocated) and only then refused."""
+    import lz4.frame
 
     from vbi_ros.bag.reader import read_bag
-    src = next(SAMPLE.glob("*.mcap")).read_bytes()
-    at = src.index(b"\x06", 8)   # the first Chunk record (after the header, schemas, channels)
-    while src[at] != 0x06:
-        at += 1
-    bomb = bytearray(src)
-    struct.pack_into("<Q", bomb, at + 9 + 16, 400 << 20)   # uncompressed_size field
-    p = tmp_path / "bomb.mcap"
-    p.write_bytes(bytes(bomb))
+    p = tmp_path / "lz4_bomb.mcap"
+    p.write_bytes(_one_chunk_mcap(b"lz4", lz4.frame.compress(bytes(200 << 20)), 1 << 20))
+    assert p.stat().st_size < 2 << 20
     tracemalloc.start()
     try:
-        with pytest.raises(BagError, match="decompression bomb|corrupt"):
+        with pytest.raises(BagError, match="lz4"):
             read_bag(p)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert peak < 128 << 20, peak
+    assert peak < 64 << 20, peak
+
+
+def test_6_chunk_declaring_an_impossible_size_is_refused(tmp_path):
+    """A chunk header may claim any uncompressed size: refused by its bound, not allocated."""
+    from vbi_ros.bag.reader import _scan_file, read_bag
+    mcap = next(SAMPLE.glob("*.mcap"))
+    at = _scan_file(mcap).chunks[0].record_offset   # the first Chunk record
+    src = mcap.read_bytes()
+    assert src[at] == 0x06
+    bomb = bytearray(src)
+    struct.pack_into("<Q", bomb, at + 9 + 16, 400 << 20)   # its uncompressed_size field
+    p = tmp_path / "bomb.mcap"
+    p.write_bytes(bytes(bomb))
+    p2 = tmp_path / "zstd_unknown_size.mcap"
+    import zstandard
+    frame = zstandard.ZstdCompressor(write_content_size=False).compress(bytes(50 << 20))
+    p2.write_bytes(_one_chunk_mcap(b"zstd", frame, 400 << 20))   # no content size in the frame
+    tracemalloc.start()
+    try:
+        for bag in (p, p2):
+            with pytest.raises(BagError, match="decompression bomb|corrupt"):
+                read_bag(bag)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 << 20, peak
 
 
 @pytest.mark.parametrize("value", [None, "3.75"])
