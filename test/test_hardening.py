@@ -266,7 +266,7 @@ def _one_chunk_mcap(compression: bytes, payload: bytes, declared: int) -> bytes:
     DataEnd, Footer."""
     body = (struct.pack("<QQQI", 0, 0, declared, 0) + struct.pack("<I", len(compression)) + compression
             + struct.pack("<Q", len(payload)) + payload)
-    rec = lambda op, b: bytes([op]) + struct.pack("<Q", len(b)) + b  # noqa: E731
+    rec = lambda op, b: bytes([op]) + struct.pack("<Q", len(b)) + b
     magic = b"\x89MCAP0\r\n"
     return (magic + rec(0x01, struct.pack("<II", 0, 0)) + rec(0x06, body) + rec(0x0F, struct.pack("<I", 0))
             + rec(0x02, struct.pack("<QQI", 0, 0, 0)) + magic)
