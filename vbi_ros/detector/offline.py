@@ -37,6 +37,7 @@ from vbi_ros.errors import BagError
 TOPIC_FRONT, TOPIC_REAR, TOPIC_GPS, TOPIC_ODOM = FRONT_IMU_TOPIC, REAR_IMU_TOPIC, GPS_TOPIC, ODOM_TOPIC
 FEED_ORDER = (TOPIC_GPS, TOPIC_ODOM, TOPIC_FRONT, TOPIC_REAR)   # per slice: GPS ahead of the grid
 FEED_SLICE_S = 20.0
+_Batch = Batch   # the former private record (tests build batches with it): the contract's Batch
 log = logging.getLogger("vbi_ros.detector")
 
 
