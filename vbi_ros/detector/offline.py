@@ -228,7 +228,7 @@ def _interleave_by_stamp(batches: Iterable, topics, slice_s: float = 1.0,
         run = np.maximum.accumulate(np.concatenate(([st[0] if last is None else last], st)))
         jumps = np.flatnonzero(st < run[:-1] - back_ns)
         bounds = [0, *jumps.tolist(), st.size]
-        for p, (a, c) in enumerate(zip(bounds[:-1], bounds[1:])):
+        for p, (a, c) in enumerate(itertools.pairwise(bounds)):
             if c <= a:
                 continue
             if p > 0:   # this topic's clock jumped back: release everything before the jump

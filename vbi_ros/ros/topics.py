@@ -5,10 +5,9 @@ namespace; a bag records them with the leading slash of the root namespace.
 """
 from __future__ import annotations
 
-from vbi_ros.contract import (FRONT_IMU, GPS, ODOM, REAR_IMU, TRUTH,  # noqa: F401 - the one contract
-                              TopicSpec)
-from vbi_ros.contract import SENSOR_SPECS as SENSOR_TOPICS
 from vbi_ros.contract import ALL_SPECS as ALL_TOPICS
+from vbi_ros.contract import FRONT_IMU, GPS, ODOM, REAR_IMU, TRUTH, TopicSpec  # noqa: F401 - the one contract
+from vbi_ros.contract import SENSOR_SPECS as SENSOR_TOPICS  # noqa: F401
 EVENTS_TOPIC = "bridge_events"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"
