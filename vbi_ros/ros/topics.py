@@ -8,6 +8,7 @@ from __future__ import annotations
 from vbi_ros.contract import ALL_SPECS as ALL_TOPICS
 from vbi_ros.contract import FRONT_IMU, GPS, ODOM, REAR_IMU, TRUTH, TopicSpec  # noqa: F401 - the one contract
 from vbi_ros.contract import SENSOR_SPECS as SENSOR_TOPICS  # noqa: F401
+
 EVENTS_TOPIC = "bridge_events"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"
