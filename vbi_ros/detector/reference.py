@@ -256,7 +256,8 @@ def _read_npz(path: Path, where: str) -> dict[str, np.ndarray]:
     try:
         zf = zipfile.ZipFile(path)
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise ReferenceFileError(f"{where}: not a reference file (not an .npz zip archive: {exc})") from None
+        raise ReferenceFileError(f"{where}: corrupt, truncated or not a reference file (not an .npz zip "
+                                 f"archive: {exc})") from None
     out: dict[str, np.ndarray] = {}
     with zf:
         names = set(zf.namelist())
