@@ -35,6 +35,12 @@ def check_output_path(path: str | os.PathLike, what: str = "output", *, allow_di
         raise UserError(f"{what} {p}: {parent} is not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise UserError(f"{what} {p}: cannot write in {parent} (permission denied)")
+    try:   # the real test (root passes os.access everywhere; /proc, read-only mounts, full disks)
+        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=parent)
+    except OSError as exc:
+        raise UserError(f"{what} {p}: cannot write in {parent} ({exc.strerror or exc})") from None
+    os.close(fd)
+    _unlink(probe)
     return p
 
 

@@ -384,7 +384,10 @@ def write_drive_bag(drive: Drive, path: str | os.PathLike, *, compression: str |
     encoded = encode_drive(drive)
     parent = path.parent
     parent.mkdir(parents=True, exist_ok=True)
-    tmp_root = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=parent))
+    try:
+        tmp_root = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=parent))
+    except OSError as exc:
+        raise BagError(f"{path}: cannot write in {parent} ({exc.strerror or exc})") from None
     try:
         staged = tmp_root / path.name  # rosbags names the .mcap after its directory
         write_encoded_bag(
