@@ -77,7 +77,10 @@ def main(argv: list[str] | None = None) -> int:
         listener.close()
         lease.release()
     wall = time.monotonic() - t0
-    data_h = args.passes * 21.428 / 3600
+    import re
+    done = re.findall(r"pass (\d+) done", (tmp / "sim.log").read_text())
+    passes = int(done[-1]) if done else 0   # fewer than asked if sim_node was stopped early
+    data_h = passes * 21.428 / 3600
     warm = [s for s in samples if s[0] >= 0.1 * wall]
     rss_start, rss_end = warm[0][2], samples[-1][2]
     rss_max = max(s[2] for s in warm)
@@ -85,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     keys = [(e.get("bridge_id"), e.get("event"), e.get("stamp_ns")) for e in events]
     unique = len(set(ids)) == len(ids) and len(set(keys)) == len(keys)
     drift = 100.0 * (rss_end - rss_start) / rss_start
-    print(f"bench_soak: {args.passes} passes of the sample drive = {data_h:.2f} h of 2 x 1 kHz IMU in fast mode at "
+    print(f"bench_soak: {passes} passes of the sample drive = {data_h:.2f} h of 2 x 1 kHz IMU in fast mode at "
           f"{args.rate:g}x, wall {wall:.0f} s, ROS_DOMAIN_ID={lease.domain_id}")
     print(f"  detector_node RSS: {samples[0][2]:.1f} MiB at start, {rss_start:.1f} MiB after 10 % (warm), "
           f"{rss_end:.1f} MiB at the end, max {rss_max:.1f} MiB: drift {drift:+.2f} % [target within 5 %]"
@@ -93,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     # B2's decision point lies past the end of the drive: it is decided at the flush, so only the
     # last pass (followed by silence) gives it; earlier passes end at the next pass's odometer
     # reset (a stream break drops the pass in progress, by design)
-    expected = 2 * args.passes + 2
+    expected = 2 * passes + 2
     print(f"  events: {len(events)} received, {expected} expected (B1 entry+exit every pass, B2 at the "
           f"final flush); every event unique: {unique}")
     by = {}
