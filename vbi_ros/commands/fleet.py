@@ -22,8 +22,10 @@ from vbi_ros.errors import UserError
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("bags", nargs="+", metavar="BAG_DIR_OR_GLOB",
                    help="bags (rosbag2 directories or .mcap), globs, or directories searched recursively")
-    p.add_argument("--references", nargs="+", required=True, metavar="REF",
-                   help="reference signature files or directories")
+    p.add_argument("--references", nargs="+", default=None, metavar="REF",
+                   help="reference signature files or directories (optional with --inventory)")
+    p.add_argument("--inventory", default=None, metavar="BRIDGES.geojson",
+                   help="bootstrap references from this bridge inventory first (OUT/references), then detect")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output directory")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="existing Dask scheduler to use")
     p.add_argument("--workers", type=int, default=1, help="local workers (default 1; this is I/O + numpy work)")
@@ -63,11 +65,15 @@ def run(args: argparse.Namespace) -> int:
             DetectorConfig.from_dict(detector)
         except (TypeError, ValueError) as exc:
             raise UserError(f"--detector-config {args.detector_config}: {exc}") from exc
+    if not args.references and not args.inventory:
+        raise UserError("give --references, --inventory, or both")
     # fail early and clearly on a bad reference library (rather than once per bag)
     from vbi_ros.detector.reference import load_library
-    refs = load_library(args.references)
+    refs = load_library(args.references) if args.references else []
     bags = discover_bags(args.bags)
-    options = {"references": [str(p) for p in args.references], "detector": detector,
+    if args.inventory:
+        return _with_inventory(args, bags, detector)
+    options = {"references": [str(p) for p in args.references or []], "detector": detector,
                "with_truth": not args.no_truth}
     summary = run_fleet(bags, args.output, options, scheduler=args.scheduler, workers=args.workers,
                         processes=args.processes, vehicle_id_from=args.vehicle_id_from,
@@ -80,3 +86,25 @@ def run(args: argparse.Namespace) -> int:
     for f in summary.failures:
         print(f"vbi-ros fleet: failed: {f['bag_path']}: {f['reason']}", file=sys.stderr)
     return 0 if summary.n_failed == 0 else 1
+
+
+def _with_inventory(args: argparse.Namespace, bags, detector: dict) -> int:
+    """``--inventory``: bootstrap (Dask), consensus, then detection with the new references."""
+    from vbi_ros.bootstrap.fleet import run_fleet_with_inventory
+
+    options = {"references": [str(p) for p in args.references or []], "detector": detector,
+               "with_truth": not args.no_truth}
+    res = run_fleet_with_inventory(bags, args.output, options, args.inventory, scheduler=args.scheduler,
+                                   workers=args.workers, processes=args.processes,
+                                   vehicle_id_from=args.vehicle_id_from,
+                                   progress_stream=None if args.quiet else sys.stderr)
+    det = res["detect"].to_dict() if res["detect"] is not None else {}
+    print(json.dumps({"bags": len(bags), "bootstrap": res["bootstrap"], "bootstrap_report": res["report"],
+                      "measured": res["measure"].n_processed, "processed": det.get("n_processed", 0),
+                      "skipped_done": det.get("n_skipped", 0), "events": det.get("n_events", 0),
+                      "failed": res["measure"].n_failed + det.get("n_failed", 0), "references": res["references"],
+                      "output": args.output}))
+    failures = res["measure"].failures + (res["detect"].failures if res["detect"] is not None else [])
+    for f in failures:
+        print(f"vbi-ros fleet: failed: {f['bag_path']}: {f['reason']}", file=sys.stderr)
+    return 0 if not failures else 1

@@ -34,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     b.add_argument("--context-m", type=float, default=20.0)
     i = sub.add_parser("info", help="print what a reference file holds (validates it)")
     i.add_argument("refs", nargs="+", metavar="REF")
+    _add_bootstrap_arguments(sub)
 
 
 def _maxmin_ends(grid, lo_m: float, hi_m: float, span_m: float | None):
@@ -60,6 +61,8 @@ def run(args: argparse.Namespace) -> int:
         for r in args.refs:
             print(load_reference(r).describe())
         return 0
+    if args.action == "bootstrap":
+        return _bootstrap(args)
     return _build(args)
 
 
@@ -116,4 +119,54 @@ def _build(args) -> int:
     path = save_reference(ref, args.output)
     print(f"{path}: bridge {ref.bridge_id}, entry {ref.entry_m:.3f} m, exit {ref.exit_m:.3f} m ({source}), "
           f"{len(ref.window)} samples", file=sys.stderr)
+    return 0
+
+
+def _add_bootstrap_arguments(sub) -> None:
+    b = sub.add_parser("bootstrap", help="references without a survey: a bridge inventory + many passes")
+    b.add_argument("bags", nargs="+", metavar="BAG", help="bags (rosbag2 directories, .mcap, globs, directories)")
+    b.add_argument("--inventory", required=True, metavar="BRIDGES.geojson",
+                   help="RFC 7946 GeoJSON: a LineString (or a Point with span_m) per bridge, property bridge_id")
+    b.add_argument("-o", "--output", required=True, metavar="REFDIR",
+                   help="reference directory (<bridge_id>.npz + bootstrap.json; an earlier result there is refined)")
+    b.add_argument("--min-passes", type=int, default=3, help="consistent passes needed for a reference (default 3)")
+    b.add_argument("--search-m", type=float, default=40.0,
+                   help="look for the bridge this far from its inventory ends (inventory + GPS error; default 40)")
+    b.add_argument("--max-cross-track-m", type=float, default=8.0,
+                   help="passes whose GPS track is farther from the bridge's axis are another road (default 8)")
+    b.add_argument("--vehicle-id-from", choices=("dirname", "metadata"), default="dirname")
+    b.add_argument("--json", action="store_true", help="print bootstrap.json's summary as JSON on stdout")
+
+
+def _bootstrap(args) -> int:
+    """``vbi-ros reference bootstrap``: measure every bag, then the consensus per bridge."""
+    import json
+    import logging
+
+    from vbi_ros.bootstrap.inventory import load_inventory
+    from vbi_ros.bootstrap.passes import BootstrapConfig
+    from vbi_ros.bootstrap.run import bootstrap_library, measure_bag, summary_lines
+    from vbi_ros.fleet.bags import discover_bags, vehicle_id_for
+
+    logging.getLogger("vbi_ros.detector").setLevel(logging.ERROR)
+    inventory = load_inventory(args.inventory)
+    try:
+        config = BootstrapConfig(min_passes=args.min_passes, search_m=args.search_m,
+                                 max_cross_track_m=args.max_cross_track_m)
+        config.validate()
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    bags = discover_bags(args.bags)
+    evidence = []
+    for bag in bags:
+        vid = vehicle_id_for(bag, args.vehicle_id_from) or ""
+        try:
+            evidence += measure_bag(bag.path, inventory, config, vehicle_id=vid)
+        except UserError as exc:            # one unreadable bag does not stop the others
+            print(f"vbi-ros reference bootstrap: skipped {bag.path}: {exc}", file=sys.stderr)
+    doc = bootstrap_library(inventory, evidence, args.output, config, n_bags=len(bags))
+    for line in summary_lines(doc):
+        print(line, file=sys.stderr)
+    if args.json:
+        print(json.dumps(doc["summary"]))
     return 0

@@ -146,6 +146,8 @@ def write_report(out_dir: str | Path, path: str | Path | None = None) -> Path:
         parts.append(f"<h2>{html.escape(b['bridge_id'])}</h2>")
         for title, png in bridge_figures(b):
             parts.append(f"<p><img alt='{html.escape(b['bridge_id'])} {title}' src='data:image/png;base64,{png}'></p>")
+    from vbi_ros.bootstrap.report import html_section  # the bootstrap's own section (issue 13)
+    parts.append(html_section(out))
     parts.append("</body></html>")
     dest = Path(path) if path else out / "report.html"
     atomic_write_bytes(dest, "\n".join(parts).encode("utf-8"))

@@ -1,0 +1,184 @@
+"""One inventory bridge from its passes' evidence to a reference (or a reason why not).
+
+:func:`bootstrap_bridge` takes every pass's :class:`~vbi_ros.bootstrap.passes.PassMeasurement`
+for one bridge (and the per-pass windows of the located ones), decides whether the inventory
+entry is a bridge on the driven road, fixes its ends by consensus
+(:mod:`vbi_ros.bootstrap.consensus`) and returns the reference to write (the seed pass's window,
+ends in its metres, ``ends_source`` "bootstrap:<n passes>", per-end uncertainty in ``meta``)
+with its report entry. With a ``previous`` result (the bootstrap.json entry and the reference
+written then) new passes refine it in the previous reference's frame; ends moving by more than
+their previous uncertainty are flagged ``moved``.
+
+Statuses: ``confirmed``; ``not confirmed`` (no response on the driven road: an overpass, a
+culvert, a bridge on another road; or passes that disagree); ``too few passes`` (located in
+fewer than ``min_passes`` consistent passes: reported with the count, no reference).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from vbi_ros.bootstrap.consensus import (
+    PassInFrame,
+    choose_seed,
+    consensus_ends,
+    consensus_geo,
+    densest_cluster,
+    link_pass,
+    robust_center,
+    seed_record,
+    to_seed_frame,
+)
+from vbi_ros.bootstrap.inventory import InventoryBridge
+from vbi_ros.bootstrap.passes import BootstrapConfig, PassMeasurement
+
+CONFIRMED, NOT_CONFIRMED, TOO_FEW = "confirmed", "not confirmed", "too few passes"
+_ROAD_REJECTIONS = ("GPS track", "driven against", "does not cover")
+
+
+def _r(v: float, nd: int = 4):
+    return None if v is None or not math.isfinite(v) else round(float(v), nd)
+
+
+def _on_road(m: PassMeasurement) -> bool:
+    """The pass drove over the inventory position on the bridge's road (whatever it found)."""
+    return m.responded or not m.reason.startswith(_ROAD_REJECTIONS)
+
+
+def _base_entry(bridge: InventoryBridge, evidence: list[PassMeasurement]) -> dict:
+    rejected = [{"pass_key": m.pass_key, "vehicle_id": m.vehicle_id, "reason": m.reason}
+                for m in evidence if not m.responded]
+    return {"bridge_id": bridge.bridge_id, "name": bridge.name, "inventory": bridge.to_dict(),
+            "n_passes_near": len(evidence), "n_passes_on_road": sum(_on_road(m) for m in evidence),
+            "n_responded": sum(m.responded for m in evidence), "n_located_alone": sum(m.located for m in evidence),
+            "rejected": rejected,
+            "vehicles": sorted({m.vehicle_id for m in evidence if m.vehicle_id})}
+
+
+def _not_confirmed(entry: dict, status: str, reason: str) -> tuple[dict, None]:
+    entry.update(status=status, confirmed=False, reason=reason, reference_file=None)
+    return entry, None
+
+
+def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasurement, object]],
+                     config: BootstrapConfig, detector_config, previous: tuple[dict, object] | None = None):
+    """(report entry, reference or None) for one bridge; see the module docstring."""
+    meas = [m for m, _ in evidence]
+    entry = _base_entry(bridge, meas)
+    prev_entry, prev_ref = previous if previous else ({}, None)
+    stored = [PassInFrame.from_dict(d) for d in prev_entry.get("passes", [])] if prev_ref is not None else []
+    known = {r.pass_key for r in stored}
+    responded = [(m, w) for m, w in evidence if m.responded and w is not None and m.pass_key not in known]
+    on_road = entry["n_passes_on_road"] + len(stored)
+    n_resp = len(responded) + len(stored)
+    if on_road == 0:
+        why = (f"no pass on the bridge's road ({len(meas)} passes nearby: "
+               f"{meas[0].reason})" if meas else "no pass near the inventory position")
+        return _not_confirmed(entry, NOT_CONFIRMED, why)
+    if n_resp < config.min_located_fraction * on_road:
+        return _not_confirmed(entry, NOT_CONFIRMED, f"no bridge response on the driven road in {on_road - n_resp} "
+                                                    f"of {on_road} passes (a response in {n_resp})")
+    if n_resp < config.min_passes:
+        return _not_confirmed(entry, TOO_FEW, f"a bridge response in {n_resp} passes of {on_road}; "
+                                              f"needs {config.min_passes}")
+    if prev_ref is not None:
+        seed_ref = prev_ref
+        seed = next((r for r in stored if r.link == "seed"), None) or stored[0]
+        records = [dataclasses.replace(r, used=True, reason="") for r in stored]
+        records += [link_pass(seed_ref, m, w, config, detector_config) for m, w in responded]
+        ends = consensus_ends(records, seed, config)
+    else:
+        seed_m, seed_win, prov, why = _seed_and_provisional(responded, config, detector_config)
+        if seed_m is None:
+            return _not_confirmed(entry, TOO_FEW, why)
+        seed = seed_record(seed_m)
+        others = [(m, w) for m, w in responded if m is not seed_m]
+        for _ in range(2):     # link to provisional ends, then once more to the consensus if it moved
+            seed_ref = dataclasses.replace(seed_win, entry_m=prov[0], exit_m=prov[1])
+            records = [dataclasses.replace(seed)] + [link_pass(seed_ref, m, w, config, detector_config)
+                                                      for m, w in others]
+            ends = consensus_ends(records, records[0], config)
+            if ends.mode != "linked" or max(abs(ends.entry_m - prov[0]), abs(ends.exit_m - prov[1])) <= 0.03:
+                break
+            prov = (ends.entry_m, ends.exit_m)
+        seed_ref = seed_win
+    used = [r for r in records if r.used]
+    entry["passes"] = [r.to_dict() for r in records]
+    entry["rejected"] += [{"pass_key": r.pass_key, "vehicle_id": r.vehicle_id, "reason": r.reason}
+                          for r in records if not r.used]
+    entry.update(mode=ends.mode, span_m=_r(ends.span_m), span_sigma_m=_r(ends.span_sigma_m),
+                 n_used=ends.n_used, n_linked_only=sum(r.ends_from == '' for r in used), seed_pass=seed.pass_key, notes=ends.notes,
+                 links={k: sum(r.link == k for r in used) for k in ("seed", "fingerprint", "none")})
+    if ends.n_used < config.min_passes:
+        return _not_confirmed(entry, TOO_FEW, f"{ends.n_used} consistent passes of {n_resp} with a response; "
+                                              f"needs {config.min_passes}")
+    if ends.span_sigma_m > config.max_span_sigma_m:
+        return _not_confirmed(entry, NOT_CONFIRMED, f"passes disagree on the span (sigma {ends.span_sigma_m:.2f} m)")
+    if not (seed_ref.window.x0_m <= ends.entry_m < ends.exit_m <= seed_ref.window.x_end_m):
+        return _not_confirmed(entry, NOT_CONFIRMED, "consensus ends outside the seed pass's window")
+    geo = consensus_geo(records, ends, config)
+    ref = _reference(seed_ref, bridge, ends, geo, ends.n_used)
+    entry.update(status=CONFIRMED, confirmed=True, reason="",
+                 entry={"odom_m": _r(ends.entry_m), "uncertainty_m": _r(ends.entry_u_m), "lat": _r(geo["entry_lat"], 8),
+                        "lon": _r(geo["entry_lon"], 8), "geo_uncertainty_m": _r(geo["entry_geo_uncertainty_m"], 2)},
+                 exit={"odom_m": _r(ends.exit_m), "uncertainty_m": _r(ends.exit_u_m), "lat": _r(geo["exit_lat"], 8),
+                       "lon": _r(geo["exit_lon"], 8), "geo_uncertainty_m": _r(geo["exit_geo_uncertainty_m"], 2)},
+                 geo_note=geo["geo_note"], ends_source=ref.ends_source)
+    if prev_ref is not None:
+        entry["refinement"] = _movement(prev_entry, ends)
+    return entry, ref
+
+
+def _seed_and_provisional(responded, config: BootstrapConfig, detector_config):
+    """The seed pass (slowest located one, span near the located passes' median; else the
+    slowest with a response) and provisional ends in its metres for the first alignment round:
+    where the passes' raw single-pass kinks, mapped into the seed frame by the road fingerprint,
+    agree (:func:`densest_cluster`; most single-pass estimates on rough roads are metres off),
+    else the seed's own ends with the located passes' median span."""
+    located = [(m, w) for m, w in responded if m.located]
+    pool = located or responded
+    ms = [m for m, _ in pool]
+    S, sig, _ = robust_center([m.exit_m - m.entry_m for m in ms], config)
+    seed_m, seed_win = pool[choose_seed(ms, S, sig)]
+    mid = 0.5 * (seed_m.entry_m + seed_m.exit_m)
+    prov = (mid - 0.5 * S, mid + 0.5 * S)
+    seed_ref = dataclasses.replace(seed_win, entry_m=seed_m.entry_m, exit_m=seed_m.exit_m)
+    links = [(m, link_pass(seed_ref, m, w, config, detector_config)) for m, w in responded if m is not seed_m]
+    links = [(m, r) for m, r in links if r.link == "fingerprint"] + [(seed_m, seed_record(seed_m))]
+    votes = {side: [to_seed_frame(r, getattr(m, f"raw_{side}_m")) for m, r in links] for side in ("entry", "exit")}
+    e, ne = densest_cluster(votes["entry"], config.vote_width_m)
+    x, nx = densest_cluster(votes["exit"], config.vote_width_m)
+    if len(links) >= 3 and min(ne, nx) >= 2 and x - e > 1.0:
+        return seed_m, seed_win, (e, x), ""
+    if not located:
+        return None, None, None, (f"a bridge response in {len(responded)} passes but its ends resolved in none on "
+                                  f"its own and no two passes agree on them (needs one to seed the alignment)")
+    return seed_m, seed_win, prov, ""
+
+
+def _movement(prev: dict, ends) -> dict:
+    out = {"n_passes_before": prev.get("n_used")}
+    moved = False
+    for side, new in (("entry", ends.entry_m), ("exit", ends.exit_m)):
+        old = (prev.get(side) or {}).get("odom_m")
+        u = (prev.get(side) or {}).get("uncertainty_m")
+        if old is None:
+            continue
+        d = new - float(old)
+        out[f"{side}_moved_m"] = round(d, 4)
+        moved |= u is not None and abs(d) > float(u)
+    out["moved_beyond_uncertainty"] = moved
+    return out
+
+
+def _reference(seed_ref, bridge: InventoryBridge, ends, geo: dict, n: int):
+    meta = dict(seed_ref.meta)
+    meta.update(entry_uncertainty_m=round(ends.entry_u_m, 4), exit_uncertainty_m=round(ends.exit_u_m, 4),
+                entry_geo_uncertainty_m=_r(geo["entry_geo_uncertainty_m"], 2),
+                exit_geo_uncertainty_m=_r(geo["exit_geo_uncertainty_m"], 2), geo_note=geo["geo_note"],
+                bootstrap={"mode": ends.mode, "n_passes": n, "span_sigma_m": round(ends.span_sigma_m, 4),
+                           "inventory_name": bridge.name})
+    lat = {k: geo[k] if math.isfinite(geo.get(k, math.nan)) else getattr(seed_ref, k)
+           for k in ("entry_lat", "entry_lon", "exit_lat", "exit_lon")}
+    return dataclasses.replace(seed_ref, bridge_id=bridge.bridge_id, entry_m=float(ends.entry_m),
+                               exit_m=float(ends.exit_m), ends_source=f"bootstrap:{n}", meta=meta, **lat)
