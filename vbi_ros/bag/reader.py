@@ -412,6 +412,11 @@ def _locate(buf: np.ndarray, t: np.ndarray, off: np.ndarray, end: np.ndarray, ci
 # bag resolution
 
 
+# libyaml's safe loader when available (same documents as yaml.safe_load, ~30x faster: the
+# metadata parse was most of a short bag's fleet overhead)
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def _resolve(path) -> tuple[Path, list[Path], dict | None]:
     """(bag path, mcap files, parsed metadata.yaml or None)."""
     p = Path(path)
@@ -428,7 +433,7 @@ def _resolve(path) -> tuple[Path, list[Path], dict | None]:
             raise BagError(f"{p}: not a rosbag2 bag (no metadata.yaml and no .mcap file)")
         return p, files, None
     try:
-        doc = yaml.safe_load(meta_path.read_text("utf-8"))
+        doc = yaml.load(meta_path.read_text("utf-8"), Loader=_YAML_LOADER)
         meta = doc["rosbag2_bagfile_information"]
         storage = meta.get("storage_identifier", "mcap")
         rel = list(meta.get("relative_file_paths") or [])
@@ -782,7 +787,7 @@ def _custom_data(files: list[_McapFile], meta: dict | None) -> dict[str, str]:
         serialized = info.metadata.get("rosbag2", {}).get("serialized_metadata")
         if serialized:
             try:
-                doc = yaml.safe_load(serialized)
+                doc = yaml.load(serialized, Loader=_YAML_LOADER)
                 if isinstance(doc, dict) and isinstance(doc.get("rosbag2_bagfile_information"), dict):
                     doc = doc["rosbag2_bagfile_information"]
                 if isinstance(doc, dict) and isinstance(doc.get("custom_data"), dict):

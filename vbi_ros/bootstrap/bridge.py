@@ -18,6 +18,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
+
 from vbi_ros.bootstrap.consensus import (
     PassInFrame,
     choose_seed,
@@ -81,6 +83,7 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
     if n_resp < config.min_passes:
         return _not_confirmed(entry, TOO_FEW, f"a bridge response in {n_resp} passes of {on_road}; "
                                               f"needs {config.min_passes}")
+    stretch = (math.nan, math.nan)
     if prev_ref is not None:
         seed_ref = prev_ref
         seed = next((r for r in stored if r.link == "seed"), None) or stored[0]
@@ -88,7 +91,7 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
         records += [link_pass(seed_ref, m, w, config, detector_config) for m, w in responded]
         ends = consensus_ends(records, seed, config)
     else:
-        seed_m, seed_win, prov, why = _seed_and_provisional(responded, config, detector_config)
+        seed_m, seed_win, prov, stretch, why = _seed_and_provisional(responded, config, detector_config)
         if seed_m is None:
             return _not_confirmed(entry, TOO_FEW, why)
         seed = seed_record(seed_m)
@@ -114,6 +117,12 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
                                               f"needs {config.min_passes}")
     if ends.span_sigma_m > config.max_span_sigma_m:
         return _not_confirmed(entry, NOT_CONFIRMED, f"passes disagree on the span (sigma {ends.span_sigma_m:.2f} m)")
+    if ends.mode == "linked" and abs(ends.entry_m - stretch[0]) > config.stretch_tolerance_m:
+        return _not_confirmed(entry, NOT_CONFIRMED, f"consensus entry {ends.entry_m - stretch[0]:+.2f} m from where the "
+                                                    f"passes' bridge response starts")
+    if max(ends.entry_u_m, ends.exit_u_m) > config.max_uncertainty_m:
+        return _not_confirmed(entry, TOO_FEW, f"ends only within +-{max(ends.entry_u_m, ends.exit_u_m):.2f} m "
+                                              f"(needs {config.max_uncertainty_m:g}): more passes needed")
     if not (seed_ref.window.x0_m <= ends.entry_m < ends.exit_m <= seed_ref.window.x_end_m):
         return _not_confirmed(entry, NOT_CONFIRMED, "consensus ends outside the seed pass's window")
     geo = consensus_geo(records, ends, config)
@@ -145,15 +154,25 @@ def _seed_and_provisional(responded, config: BootstrapConfig, detector_config):
     seed_ref = dataclasses.replace(seed_win, entry_m=seed_m.entry_m, exit_m=seed_m.exit_m)
     links = [(m, link_pass(seed_ref, m, w, config, detector_config)) for m, w in responded if m is not seed_m]
     links = [(m, r) for m, r in links if r.link == "fingerprint"] + [(seed_m, seed_record(seed_m))]
-    votes = {side: [to_seed_frame(r, getattr(m, f"raw_{side}_m")) for m, r in links] for side in ("entry", "exit")}
-    e, ne = densest_cluster(votes["entry"], config.vote_width_m)
-    x, nx = densest_cluster(votes["exit"], config.vote_width_m)
+    # the discovered stretch starts at the entry (+-1 m) and does not stop before the exit: it
+    # rules out kinks of the rear axle reaching the deck (a wheelbase on) that fool single passes
+    starts = [to_seed_frame(r, float(m.candidate.get("start_m", math.nan))) for m, r in links if m.candidate]
+    stops = [to_seed_frame(r, float(m.candidate.get("end_m", math.nan))) for m, r in links if m.candidate]
+    c_e = float(np.nanmedian(starts)) if starts else math.nan
+    c_x = float(np.nanmedian(stops)) if stops else math.nan
+    tol = config.stretch_tolerance_m
+    ev = [v for v in (to_seed_frame(r, m.raw_entry_m) for m, r in links) if abs(v - c_e) <= tol]
+    xv = [v for v in (to_seed_frame(r, m.raw_exit_m) for m, r in links) if c_e + 1.0 < v <= c_x + tol]
+    e, ne = densest_cluster(ev, config.vote_width_m)
+    x, nx = densest_cluster(xv, config.vote_width_m)
+    stretch = (c_e, c_x)
     if len(links) >= 3 and min(ne, nx) >= 2 and x - e > 1.0:
-        return seed_m, seed_win, (e, x), ""
+        return seed_m, seed_win, (e, x), stretch, ""
     if not located:
-        return None, None, None, (f"a bridge response in {len(responded)} passes but its ends resolved in none on "
-                                  f"its own and no two passes agree on them (needs one to seed the alignment)")
-    return seed_m, seed_win, prov, ""
+        return None, None, None, stretch, (f"a bridge response in {len(responded)} passes but its ends resolved in "
+                                           f"none on its own and no two passes agree on them (needs one to seed "
+                                           f"the alignment)")
+    return seed_m, seed_win, prov, stretch, ""
 
 
 def _movement(prev: dict, ends) -> dict:

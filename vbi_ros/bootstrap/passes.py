@@ -62,6 +62,8 @@ class BootstrapConfig:
     link_min_fraction: float = 0.5    # fingerprint links needed (fraction of passes) for linked ends
     coverage_factor: float = 2.5      # stated uncertainty = this x standard error (see consensus)
     max_span_sigma_m: float = 0.5     # passes disagreeing more on the span: "not confirmed"
+    max_uncertainty_m: float = 0.15   # ends less certain than this: no reference ("too few passes")
+    stretch_tolerance_m: float = 2.0  # consensus entry vs the passes' discovered stretch start
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):
@@ -235,7 +237,10 @@ def measure_pass(gp, bridges, config: BootstrapConfig, *, pass_key: str, vehicle
         entry, exit_ = c.start_m, c.end_m
         if not est.ok:
             m.reason = f"ends not resolved on its own: {est.reason}"
-        elif abs(est.entry_m - c.start_m) > config.ends_tolerance_m or abs(est.exit_m - c.end_m) > config.ends_tolerance_m:
+        elif (abs(est.entry_m - c.start_m) > config.ends_tolerance_m
+              or not est.entry_m + 1.0 < est.exit_m <= c.end_m + config.ends_tolerance_m):
+            # the stretch starts at the entry; it may run on past the exit (the vehicle rings
+            # after it on a smooth road) but never stops well before it
             m.reason = (f"estimated ends {est.entry_m:.2f}-{est.exit_m:.2f} m disagree with the discovered "
                         f"stretch {c.start_m:.1f}-{c.end_m:.1f} m")
         else:
@@ -258,8 +263,8 @@ def measure_pass(gp, bridges, config: BootstrapConfig, *, pass_key: str, vehicle
 def _pass_window(gp, bridge_id: str, entry_m: float, exit_m: float, config: BootstrapConfig, dcfg):
     from vbi_ros.detector.reference import make_reference
 
-    meta = dict(fs_hz=gp.fs_hz, wheelbase_m=dcfg.wheelbase_m, vehicle=dataclasses.asdict(dcfg.vehicle),
-                step_m=dcfg.step_m, software="vbi_ros")
+    meta = {"fs_hz": gp.fs_hz, "wheelbase_m": dcfg.wheelbase_m, "vehicle": dataclasses.asdict(dcfg.vehicle),
+            "step_m": dcfg.step_m, "software": "vbi_ros"}
     return make_reference(gp.grid, gp.gps_odom_m, gp.gps_lat, gp.gps_lon, bridge_id=bridge_id,
                           entry_m=entry_m, exit_m=exit_m, ends_source="estimated:transient",
                           search_m=config.window_search_m, context_m=config.window_context_m, meta=meta)

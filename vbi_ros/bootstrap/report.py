@@ -36,11 +36,11 @@ def html_section(out_dir) -> str:
         return f"<h2>References bootstrapped from the inventory</h2><p>{html.escape(doc['error'])}</p>"
     s = doc.get("summary", {})
     rows = ["<h2>References bootstrapped from the inventory</h2>",
-            f"<p>{s.get('confirmed', 0)} of {s.get('bridges', 0)} inventory entries confirmed as bridges on the "
-            f"driven road; {html.escape(str(doc.get('geo_note', '')))}.</p>",
-            "<table><tr><th>bridge</th><th>status</th><th>passes used / rejected</th><th>entry (m) ± u</th>"
-            "<th>exit (m) ± u</th><th>span (m)</th><th>entry lat, lon ± m</th><th>exit lat, lon ± m</th>"
-            "<th>mode</th><th>moved</th><th>reason</th></tr>"]
+            (f"<p>{s.get('confirmed', 0)} of {s.get('bridges', 0)} inventory entries confirmed as bridges on the "
+             f"driven road; {html.escape(str(doc.get('geo_note', '')))}.</p>"),
+            ("<table><tr><th>bridge</th><th>status</th><th>passes used / rejected</th><th>entry (m) ± u</th>"
+             "<th>exit (m) ± u</th><th>span (m)</th><th>entry lat, lon ± m</th><th>exit lat, lon ± m</th>"
+             "<th>mode</th><th>moved</th><th>reason</th></tr>")]
     for b in doc.get("bridges", []):
         en, ex = b.get("entry") or {}, b.get("exit") or {}
         mv = b.get("refinement") or {}

@@ -50,11 +50,35 @@ def indicator_config(options: dict, vehicle=None) -> IndicatorConfig:
     return IndicatorConfig(**d)
 
 
+_WHOLE_READ_BYTES = 64 << 20   # bags up to this size are read once, whole, into memory
+
+
+def _bag_bytes(bag_path: str) -> int:
+    from pathlib import Path
+    p = Path(bag_path)
+    files = [p] if p.is_file() else list(p.glob("*.mcap"))
+    return sum(f.stat().st_size for f in files if f.is_file())
+
+
+def _read_once(bag_path: str):
+    """A short bag read once (one metadata parse, one decode) instead of once per question
+    (topics, batches, info, truth): the per-bag overhead of a fleet of snippets."""
+    from vbi_ros.bag.reader import read_bag
+    from vbi_ros.detector.offline import DETECTOR_TOPICS
+    from vbi_ros.errors import BagError
+
+    data = read_bag(bag_path)
+    have = set(data.info.topics)
+    missing = [t for t in DETECTOR_TOPICS if t not in have]
+    if missing:
+        raise BagError(f"{bag_path}: missing topic(s) {', '.join(missing)} (has: {', '.join(sorted(have))})")
+    return data
+
+
 def process_bag(bag_path: str, options: dict) -> dict:
-    from vbi_ros.bag.reader import bag_info
     from vbi_ros.detector.config import DetectorConfig
     from vbi_ros.detector.core import Detector
-    from vbi_ros.detector.offline import detect_bag
+    from vbi_ros.detector.offline import DETECTOR_TOPICS, detect_bag, detect_batches
 
     refs = _library(tuple(str(p) for p in options["references"]))
     det_opts = dict(options.get("detector") or {})
@@ -64,7 +88,16 @@ def process_bag(bag_path: str, options: dict) -> dict:
     icfg = indicator_config(options, config.vehicle)
     det = Detector(refs, config, indicator=icfg)
 
-    events = [e.to_dict() for e in detect_bag(bag_path, refs, config, detector=det)]
+    data = _read_once(bag_path) if _bag_bytes(bag_path) <= _WHOLE_READ_BYTES else None
+    if data is not None:
+        batches = [data[t] for t in DETECTOR_TOPICS if len(data[t].stamp_ns)]
+        raw = detect_batches(batches, refs, config, detector=det)
+        info = data.info
+    else:
+        from vbi_ros.bag.reader import bag_info
+        raw = detect_bag(bag_path, refs, config, detector=det)
+        info = bag_info(bag_path)
+    events = [e.to_dict() for e in raw]
     own = bool(options.get("capture_windows", True))
     whole_pass = None
     n_fallback = 0
@@ -82,21 +115,21 @@ def process_bag(bag_path: str, options: dict) -> dict:
         ev["indicator"] = bridge_indicators(whole_pass, float(entry["odom_m"]), float(ev["odom_m"]), icfg)
         n_fallback += 1
 
-    info = bag_info(bag_path)
     n_imu = sum(t.count for name, t in info.topics.items() if t.kind == "imu")
     out_info: dict = {"diagnostics": _plain(det.diagnostics()), "duration_s": info.duration_s,
                       "indicator_from_whole_pass": n_fallback}
     if options.get("with_truth", True) and TRUTH_TOPIC in info.topics:
-        _attach_truth(bag_path, events)
+        truth = data[TRUTH_TOPIC] if data is not None else None
+        _attach_truth(bag_path, events, truth)
         if info.vbi_ros and isinstance(info.vbi_ros.get("bridges"), list):
             out_info["truth_bridges"] = info.vbi_ros["bridges"]
     return {"events": events, "n_imu_msgs": int(n_imu), "info": out_info}
 
 
-def _attach_truth(bag_path: str, events: list[dict]) -> None:
-    from vbi_ros.bag.reader import read_bag
-
-    truth = read_bag(bag_path, topics=[TRUTH_TOPIC])[TRUTH_TOPIC]
+def _attach_truth(bag_path: str, events: list[dict], truth=None) -> None:
+    if truth is None:
+        from vbi_ros.bag.reader import read_bag
+        truth = read_bag(bag_path, topics=[TRUTH_TOPIC])[TRUTH_TOPIC]
     t = np.asarray(truth.stamp_ns, dtype=np.int64)
     x = np.asarray(truth.values["distance_m"], dtype=float)
     if t.size < 2:
