@@ -71,7 +71,7 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
     stored = [PassInFrame.from_dict(d) for d in prev_entry.get("passes", [])] if prev_ref is not None else []
     known = {r.pass_key for r in stored}
     responded = [(m, w) for m, w in evidence if m.responded and w is not None and m.pass_key not in known]
-    on_road = entry["n_passes_on_road"] + len(stored)
+    on_road = sum(_on_road(m) for m in meas if m.pass_key not in known) + len(stored)
     n_resp = len(responded) + len(stored)
     if on_road == 0:
         why = (f"no pass on the bridge's road ({len(meas)} passes nearby: "
