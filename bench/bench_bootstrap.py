@@ -132,9 +132,9 @@ def _fmt(x, nd=3) -> str:
 
 
 def table(results: list[dict]) -> str:
-    lines = ["| road | spans (m) | bridges | confirmed | P95 / max end error (m) | coverage of u | "
-             "detection P95 bootstrapped / surveyed (m) | events found boot / surv / expected | "
-             "non-bridge entries → references |",
+    lines = [("| road | spans (m) | bridges | confirmed | P95 / max end error (m) | coverage of u | "
+              "detection P95 bootstrapped / surveyed (m) | events found boot / surv / expected | "
+              "non-bridge entries → references |"),
              "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(

@@ -31,7 +31,7 @@ def case(tmp_path_factory):
 
 def _cli(*args) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vbi_ros.cli", "reference", "bootstrap", *map(str, args)],
-                          capture_output=True, text=True, timeout=900)
+                          check=False, capture_output=True, text=True, timeout=900)
 
 
 def _end_errors(entry: dict, truth: dict) -> tuple[float, float]:

@@ -84,7 +84,7 @@ def test_cli_bad_inventory_exits_2_with_one_line(tmp_path):
     p = tmp_path / "dup.geojson"
     p.write_text(json.dumps(_fc(_line("A", 0, 10), _line("A", 50, 60))))
     r = subprocess.run([sys.executable, "-m", "vbi_ros.cli", "reference", "bootstrap", "--inventory", str(p),
-                        str(tmp_path), "-o", str(tmp_path / "refs")], capture_output=True, text=True, timeout=120)
+                        str(tmp_path), "-o", str(tmp_path / "refs")], check=False, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "duplicate bridge_id" in lines[0] and "Traceback" not in r.stderr
@@ -94,7 +94,7 @@ def test_cli_bad_inventory_exits_2_with_one_line(tmp_path):
 def test_robust_center_one_bad_pass_cannot_move_it():
     cfg = BootstrapConfig()
     good = [10.00, 10.01, 9.99, 10.02, 9.98, 10.00]
-    med, sig, keep = robust_center(good + [13.5], cfg)
+    med, _, keep = robust_center(good + [13.5], cfg)
     assert med == pytest.approx(10.0, abs=0.005) and not keep[-1] and keep[:-1].all()
     med2, _, _ = robust_center(good + [1e6], cfg)
     assert med2 == pytest.approx(med, abs=1e-12)      # how bad it is does not matter
