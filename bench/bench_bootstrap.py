@@ -161,6 +161,7 @@ def main() -> int:
     t0 = time.perf_counter()
     results = []
     for i, road in enumerate(args.conditions):
+        i = {"smooth": 0, "A": 1, "B": 2}.get(road, i)        # a condition's case does not depend on the others
         rng = np.random.default_rng(100 + args.seed * 10 + i)
         spans = tuple(float(round(s, 1)) for s in sorted(rng.uniform(15.0, 50.0, 3)))
         spec = CaseSpec(road=road, spans_m=spans, n_passes=args.passes, seed=args.seed * 10 + i)

@@ -32,11 +32,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from vbi_ros.fleet.bags import content_hash, discover_bags  # noqa: E402
-from vbi_ros.fleet.merge import merge_outputs  # noqa: E402
-from vbi_ros.fleet.process import process_bag  # noqa: E402
-from vbi_ros.fleet.runner import run_fleet  # noqa: E402
-from vbi_ros.fleet.simfleet import FleetSpec, make_fleet, score_fleet  # noqa: E402
+from vbi_ros.fleet.bags import content_hash, discover_bags
+from vbi_ros.fleet.merge import merge_outputs
+from vbi_ros.fleet.process import process_bag
+from vbi_ros.fleet.runner import run_fleet
+from vbi_ros.fleet.simfleet import FleetSpec, make_fleet, score_fleet
 
 
 def main() -> int:
@@ -46,6 +46,8 @@ def main() -> int:
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--repeat", type=int, default=2, help="best of this many timed runs")
     ap.add_argument("--keep", default=None, help="keep the fleet in this directory (reused if present)")
+    ap.add_argument("--short-bags", type=int, default=20,
+                    help="also time the per-bag overhead on this many short snippets (0: skip)")
     args = ap.parse_args()
     logging.getLogger("vbi_ros.detector").setLevel(logging.ERROR)
     logging.getLogger("distributed").setLevel(logging.ERROR)
@@ -131,7 +133,7 @@ def main() -> int:
     t_task = t_serial / n
     t_h = t_hash / n
     t_client = t_sched + t_ledger
-    print(f"\nscaling model T(N) = T_start + T_merge + n*t_client + n*(t_task + t_hash)/min(N, C)")
+    print("\nscaling model T(N) = T_start + T_merge + n*t_client + n*(t_task + t_hash)/min(N, C)")
     print(f"  measured separately: T_start {t_start:.2f} s (LocalCluster + client, warm), T_merge {t_merge:.2f} s, "
           f"t_task {t_task * 1e3:.0f} ms, t_hash {t_h * 1e3:.0f} ms (on the workers), t_client "
           f"{t_client * 1e3:.1f} ms/bag (scheduling {t_sched * 1e3:.1f} + ledger write {t_ledger * 1e3:.1f})")
@@ -151,6 +153,9 @@ def main() -> int:
               f"(serial client part {nb * t_client / 60:.1f} min; speed-up limit "
               f"{(t_task + t_h + t_client) / max(t_client, 1e-9):.0f}x)")
 
+    if args.short_bags:
+        short_bag_overhead(root, spec, args.short_bags, args.repeat)
+
     score = score_fleet(out1, truth)
     print("\naccuracy of the fleet output against the simulation's truth:")
     for bid, r in score.items():
@@ -165,6 +170,50 @@ def main() -> int:
     if not args.keep:
         shutil.rmtree(root, ignore_errors=True)
     return 0
+
+
+def short_bag_overhead(root: Path, spec: FleetSpec, n: int, repeat: int) -> None:
+    """Per-bag cost of a fleet of snippets (45 m, ~3 s, away from the bridges): process_bag
+    reading each bag once (default) vs the streaming reads of detect_bag + bag_info + the truth
+    (the previous per-bag path), and the whole run_fleet per bag (hashing, Dask, ledger)."""
+    import dataclasses
+
+    from vbi_ros.bag.writer import write_drive_bag
+    from vbi_ros.fleet.simfleet import _scenario_dict
+    from vbi_ros.scenario import scenario_from_dict
+    from vbi_ros.simulate import simulate
+
+    short = dataclasses.replace(spec, start_m=260.0, end_m=305.0)
+    for i in range(n):
+        p = root / "short" / f"bus-{i % 4:02d}" / f"snip{i:03d}"
+        if not p.exists():
+            write_drive_bag(simulate(scenario_from_dict(_scenario_dict(
+                short, speed=10.0 + 0.5 * (i % 20), seed=500 + i, noise_pct=1.0, gps_offset_m=0.0,
+                t0_ns=spec.t0_ns + (i + 1) * 3600 * 10**9, name=f"snip{i}"))), p)
+    bags = discover_bags([str(root / "short")])
+    options = {"references": [str(root / "references")]}
+    process_bag(bags[0].path, options)
+    rows = {}
+    for label, opts in (("streaming reads (previous)", dict(options, read_once=False)),
+                        ("read once (now)", options)):
+        best = float("inf")
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            for b in bags:
+                process_bag(b.path, opts)
+            best = min(best, (time.perf_counter() - t0) / len(bags))
+        rows[label] = best
+    out = root / "out-short"
+    best = float("inf")
+    for _ in range(repeat):
+        shutil.rmtree(out, ignore_errors=True)
+        t0 = time.perf_counter()
+        run_fleet(bags, str(out), options, workers=1, progress_stream=None, merge=False)
+        best = min(best, (time.perf_counter() - t0) / len(bags))
+    print(f"\nper-bag overhead, {len(bags)} short bags (45 m, ~3-4 s of driving, no bridge in reach):")
+    for label, t in rows.items():
+        print(f"  process_bag, {label:<28} {t * 1e3:7.1f} ms/bag")
+    print(f"  run_fleet 1 worker (hash + Dask + ledger, incl. cluster start) {best * 1e3:7.1f} ms/bag   target <= 100 ms")
 
 
 if __name__ == "__main__":

@@ -164,6 +164,8 @@ def _bootstrap(args) -> int:
             evidence += measure_bag(bag.path, inventory, config, vehicle_id=vid)
         except UserError as exc:            # one unreadable bag does not stop the others
             print(f"vbi-ros reference bootstrap: skipped {bag.path}: {exc}", file=sys.stderr)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # data the DSP refuses
+            print(f"vbi-ros reference bootstrap: skipped {bag.path}: {type(exc).__name__}: {exc}", file=sys.stderr)
     doc = bootstrap_library(inventory, evidence, args.output, config, n_bags=len(bags))
     for line in summary_lines(doc):
         print(line, file=sys.stderr)

@@ -9,6 +9,9 @@
 * ``options["capture_windows"]`` (default True): keep the indicator the detector attached to
   each exit event (computed on the very window it aligned); False: recompute it from
   ``gridded_pass`` of the whole bag (a second pass over the bag; a cross-check)
+* ``options["read_once"]`` (default True): a bag up to 64 MB is read once, whole (one metadata
+  parse, one decode for the topic check, the detector, the info and the truth); False: the
+  streaming reads of :func:`vbi_ros.detector.offline.detect_bag` (long bags always)
 * ``options["with_truth"]`` (default True): if the bag carries ``/ground_truth/odom`` (simulated
   drives), add ``truth_chainage_m`` (true front-axle chainage at the event's stamp) to each
   event and the bag's true bridge ends to ``info`` -- for evaluation only; the detector never
@@ -27,7 +30,11 @@ import math
 
 import numpy as np
 
-from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators, vehicle_exclusion_bands
+from vbi_ros.dsp.indicators import (
+    IndicatorConfig,
+    bridge_indicators,
+    vehicle_exclusion_bands,
+)
 
 TRUTH_TOPIC = "/ground_truth/odom"
 
@@ -88,7 +95,8 @@ def process_bag(bag_path: str, options: dict) -> dict:
     icfg = indicator_config(options, config.vehicle)
     det = Detector(refs, config, indicator=icfg)
 
-    data = _read_once(bag_path) if _bag_bytes(bag_path) <= _WHOLE_READ_BYTES else None
+    read_once = bool(options.get("read_once", True)) and _bag_bytes(bag_path) <= _WHOLE_READ_BYTES
+    data = _read_once(bag_path) if read_once else None
     if data is not None:
         batches = [data[t] for t in DETECTOR_TOPICS if len(data[t].stamp_ns)]
         raw = detect_batches(batches, refs, config, detector=det)
