@@ -144,3 +144,23 @@ def test_killed_cli_run_then_rerun_equals_a_clean_run(tmp_path):
     b = sorted(pq.read_table(out / "events.parquet").to_pylist(), key=key)
     assert len(a) == len(b) > 0 and len({r["event_id"] for r in b}) == len(b)
     assert [(r["event_id"], r["stamp_ns"], r["bag_hash"]) for r in a] == [(r["event_id"], r["stamp_ns"], r["bag_hash"]) for r in b]
+
+
+def test_short_bag_read_once_equals_the_streaming_reads(tmp_path):
+    """A bag read once, whole (the fleet's fast path for short bags) gives exactly the events,
+    truth columns and info of the streaming reads (detect_bag + bag_info + the truth read)."""
+    from vbi_ros.fleet.process import process_bag
+
+    make_fleet(tmp_path, FleetSpec(n_bags=2, seed=6))
+    opts = {"references": [str(tmp_path / "references")]}
+    n = 0
+    for bag in sorted((tmp_path / "bags").glob("*/*")):
+        a = process_bag(str(bag), opts)
+        b = process_bag(str(bag), dict(opts, read_once=False))
+        strip = [{k: v for k, v in e.items() if k != "indicator"} for e in a["events"]]
+        assert strip == [{k: v for k, v in e.items() if k != "indicator"} for e in b["events"]]
+        assert all("truth_chainage_m" in e for e in a["events"])
+        assert (a["n_imu_msgs"], a["info"]["duration_s"]) == (b["n_imu_msgs"], b["info"]["duration_s"])
+        assert a["info"]["truth_bridges"] == b["info"]["truth_bridges"]
+        n += len(a["events"])
+    assert n >= 4
