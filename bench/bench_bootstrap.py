@@ -55,9 +55,7 @@ def run_condition(root: Path, spec: CaseSpec, n_test: int, config: BootstrapConf
     t_sim = time.perf_counter() - t0
     inv = load_inventory(root / "inventory.geojson")
     t0 = time.perf_counter()
-    evidence = []
-    for p in truth["passes"]:
-        evidence += measure_bag(p["path"], inv, config, vehicle_id=p["vehicle_id"])
+    evidence = _measured(root, truth, inv, config)
     refdir = root / "references"
     shutil.rmtree(refdir, ignore_errors=True)
     doc = bootstrap_library(inv, evidence, refdir, config, n_bags=len(truth["passes"]))
@@ -88,6 +86,25 @@ def run_condition(root: Path, spec: CaseSpec, n_test: int, config: BootstrapConf
             "max_end_error_m": float(np.max(np.abs(errs))) if errs else float("nan"), "coverage": float(np.mean(covered)) if covered else float("nan"),
             "non_bridge_entries": sum(1 for k in truth["kinds"].values() if k != "bridge"),
             "non_bridge_refs": non_bridge_refs, "rows": rows, "t_sim_s": t_sim, "t_bootstrap_s": t_boot, **det}
+
+
+def _measured(root: Path, truth: dict, inv, config: BootstrapConfig) -> list:
+    """Every pass measured (cached in root/evidence.json + root/windows with --keep)."""
+    from vbi_ros.bootstrap.passes import PassMeasurement
+    from vbi_ros.detector.reference import load_reference
+
+    cache = root / "evidence.json"
+    if cache.is_file():
+        out = []
+        for d in json.loads(cache.read_text()):
+            m = PassMeasurement.from_dict(d)
+            out.append((m, load_reference(m.window_file) if m.window_file else None))
+        return out
+    evidence = []
+    for p in truth["passes"]:
+        evidence += measure_bag(p["path"], inv, config, vehicle_id=p["vehicle_id"], window_dir=str(root / "windows"))
+    cache.write_text(json.dumps([m.to_dict() for m, _ in evidence]))
+    return evidence
 
 
 def _detection(root: Path, doc: dict, truth: dict, test: dict, starts: dict) -> dict:

@@ -92,8 +92,8 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
         ends = consensus_ends(records, seed, config)
     else:
         seed_m, seed_win, prov, stretch, why = _seed_and_provisional(responded, config, detector_config)
-        if seed_m is None:
-            return _not_confirmed(entry, TOO_FEW, why)
+        if seed_m is None:         # enough responses but no bridge ends in any: joints, a culvert
+            return _not_confirmed(entry, NOT_CONFIRMED if n_resp >= config.min_passes else TOO_FEW, why)
         seed = seed_record(seed_m)
         others = [(m, w) for m, w in responded if m is not seed_m]
         for _ in range(2):     # link to provisional ends, then once more to the consensus if it moved
@@ -169,9 +169,9 @@ def _seed_and_provisional(responded, config: BootstrapConfig, detector_config):
     if len(links) >= 3 and min(ne, nx) >= 2 and x - e > 1.0:
         return seed_m, seed_win, (e, x), stretch, ""
     if not located:
-        return None, None, None, stretch, (f"a bridge response in {len(responded)} passes but its ends resolved in "
-                                           f"none on its own and no two passes agree on them (needs one to seed "
-                                           f"the alignment)")
+        return None, None, None, stretch, (f"a response in {len(responded)} passes but no bridge ends in any (no "
+                                           f"kink pair of a deck resolved, no two passes agree on one): road "
+                                           f"features such as joints, not a deck")
     return seed_m, seed_win, prov, stretch, ""
 
 
