@@ -24,11 +24,13 @@ expressed in the seed's metres:
 Robustness: values farther than max(``reject_sigma`` x sigma, ``reject_floor_m``) from the median
 are rejected with their reason (one bad pass cannot move a median); the median is recomputed.
 
-Stated uncertainty (``entry_uncertainty_m``/``exit_uncertainty_m``): ``coverage_factor`` x the
-standard error above (sigma floored at ``min_sigma_m``). Rule chosen so that it covers the true
-error >= 90 % of the time in ``bench/bench_bootstrap.py`` (Gaussian k = 1.645 would be 90 %;
-the factor is inflated for the few-pass t-distribution and for per-speed biases of the kinks,
-see the README's bootstrap table).
+Stated uncertainty (``entry_uncertainty_m``/``exit_uncertainty_m``): ``coverage_factor`` (2.5)
+x sqrt(standard error above ^ 2 + ``systematic_m`` ^ 2) (sigma floored at ``min_sigma_m``).
+Inflation rule, documented because the plain standard error covered only 50 % of the class-B
+ends in ``bench/bench_bootstrap.py``: the kinks of different vehicles and speeds share a bias
+of 1-3 cm that more passes do not average out, so a systematic term of 1.5 cm is added in
+quadrature, and k = 2.5 rather than the Gaussian 1.645 allows for the few-pass t-distribution
+(README's bootstrap table: coverage after the rule).
 
 Absolute position: each pass's GPS at the consensus ends (in that pass's frame) -> local
 east/north; median over passes; uncertainty the same way. GPS errors common to all passes (the
@@ -239,13 +241,14 @@ def consensus_ends(records: list[PassInFrame], seed: PassInFrame, config: Bootst
         if n >= 2:
             e = float(np.median([r.entry_ref_m for r in linked if r.used]))
             x = float(np.median([r.exit_ref_m for r in linked if r.used]))
-        ue = k * math.hypot(median_standard_error(sig_e, n), 0.005)
-        ux = k * math.hypot(median_standard_error(sig_x, n), 0.005)
+        ue = k * math.hypot(median_standard_error(sig_e, n), config.systematic_m)
+        ux = k * math.hypot(median_standard_error(sig_x, n), config.systematic_m)
         return Ends(e, x, ue, ux, "linked", n, S, sig_s)
     n = int(np.count_nonzero(keep_s))
     sig_end = max(sig_s / math.sqrt(2.0), config.min_sigma_m)
     mid = seed.own_mid_m if seed.link == "seed" else seed.entry_ref_m + 0.5 * seed.span_m
-    u = k * math.hypot(sig_end / math.sqrt(2.0), 0.5 * median_standard_error(sig_s, n))
+    u = k * math.sqrt((sig_end / math.sqrt(2.0)) ** 2 + (0.5 * median_standard_error(sig_s, n)) ** 2
+                      + config.systematic_m ** 2)
     return Ends(mid - 0.5 * S, mid + 0.5 * S, u, u, "span-only", n, S, sig_s,
                 ["no road texture to link the passes: the seed pass's middle and the consensus span"])
 

@@ -61,6 +61,7 @@ class BootstrapConfig:
     vote_width_m: float = 0.10        # first round: raw kinks of >= 2 passes within this agree
     link_min_fraction: float = 0.5    # fingerprint links needed (fraction of passes) for linked ends
     coverage_factor: float = 2.5      # stated uncertainty = this x standard error (see consensus)
+    systematic_m: float = 0.015       # per-bridge kink bias between vehicles/speeds (inflation rule)
     max_span_sigma_m: float = 0.5     # passes disagreeing more on the span: "not confirmed"
     max_uncertainty_m: float = 0.15   # ends less certain than this: no reference ("too few passes")
     stretch_tolerance_m: float = 2.0  # consensus entry vs the passes' discovered stretch start
