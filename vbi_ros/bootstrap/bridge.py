@@ -92,8 +92,8 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
         ends = consensus_ends(records, seed, config)
     else:
         seed_m, seed_win, prov, stretch, why = _seed_and_provisional(responded, config, detector_config)
-        if seed_m is None:         # enough responses but no bridge ends in any: joints, a culvert
-            return _not_confirmed(entry, NOT_CONFIRMED if n_resp >= config.min_passes else TOO_FEW, why)
+        if seed_m is None:
+            return _no_ends(entry, responded, config)
         seed = seed_record(seed_m)
         others = [(m, w) for m, w in responded if m is not seed_m]
         for _ in range(2):     # link to provisional ends, then once more to the consensus if it moved
@@ -138,6 +138,19 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
     return entry, ref
 
 
+def _no_ends(entry: dict, responded, config: BootstrapConfig) -> tuple[dict, None]:
+    """Responses but no deck ends in any pass: a deck's response lasts its span (more passes may
+    resolve its ends), a few metres of response are road features (a culvert's joints)."""
+    lengths = [m.candidate["end_m"] - m.candidate["start_m"] for m, _ in responded if m.candidate]
+    length = float(np.median(lengths)) if lengths else 0.0
+    if length >= config.min_deck_response_m:
+        return _not_confirmed(entry, TOO_FEW, f"a bridge response over ~{length:.0f} m in {len(responded)} passes but "
+                                              f"its ends resolved in none (no kink pair, no two passes agreeing): "
+                                              f"more passes needed")
+    return _not_confirmed(entry, NOT_CONFIRMED, f"short responses (~{length:.0f} m) in {len(responded)} passes and no "
+                                                f"deck ends in any: road features such as joints, not a deck")
+
+
 def _seed_and_provisional(responded, config: BootstrapConfig, detector_config):
     """The seed pass (slowest located one, span near the located passes' median; else the
     slowest with a response) and provisional ends in its metres for the first alignment round:
@@ -169,9 +182,7 @@ def _seed_and_provisional(responded, config: BootstrapConfig, detector_config):
     if len(links) >= 3 and min(ne, nx) >= 2 and x - e > 1.0:
         return seed_m, seed_win, (e, x), stretch, ""
     if not located:
-        return None, None, None, stretch, (f"a response in {len(responded)} passes but no bridge ends in any (no "
-                                           f"kink pair of a deck resolved, no two passes agree on one): road "
-                                           f"features such as joints, not a deck")
+        return None, None, None, stretch, "no ends"
     return seed_m, seed_win, prov, stretch, ""
 
 

@@ -65,6 +65,7 @@ class BootstrapConfig:
     max_span_sigma_m: float = 0.5     # passes disagreeing more on the span: "not confirmed"
     max_uncertainty_m: float = 0.15   # ends less certain than this: no reference ("too few passes")
     stretch_tolerance_m: float = 2.0  # consensus entry vs the passes' discovered stretch start
+    min_deck_response_m: float = 10.0  # responses without ends shorter than this: joints, not a deck
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):
