@@ -83,7 +83,7 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
     if n_resp < config.min_passes:
         return _not_confirmed(entry, TOO_FEW, f"a bridge response in {n_resp} passes of {on_road}; "
                                               f"needs {config.min_passes}")
-    stretch = (math.nan, math.nan)
+    stretch: tuple = (math.nan, math.nan, {})
     if prev_ref is not None:
         seed_ref = prev_ref
         seed = next((r for r in stored if r.link == "seed"), None) or stored[0]
@@ -98,7 +98,8 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
         others = [(m, w) for m, w in responded if m is not seed_m]
         for _ in range(2):     # link to provisional ends, then once more to the consensus if it moved
             seed_ref = dataclasses.replace(seed_win, entry_m=prov[0], exit_m=prov[1])
-            records = [dataclasses.replace(seed)] + [link_pass(seed_ref, m, w, config, detector_config)
+            records = [dataclasses.replace(seed)] + [link_pass(seed_ref, m, w, config, detector_config,
+                                                                prior_shift_m=stretch[2].get(m.pass_key))
                                                       for m, w in others]
             ends = consensus_ends(records, records[0], config)
             if ends.mode != "linked" or max(abs(ends.entry_m - prov[0]), abs(ends.exit_m - prov[1])) <= 0.03:
@@ -161,11 +162,17 @@ def _seed_and_provisional(responded, config: BootstrapConfig, detector_config):
     pool = located or responded
     ms = [m for m, _ in pool]
     S, sig, _ = robust_center([m.exit_m - m.entry_m for m in ms], config)
+    if len(located) < 3:       # too few to outvote a wrong one: the span the responses last
+        lengths = [m.candidate["end_m"] - m.candidate["start_m"] for m, _ in responded if m.candidate]
+        S, sig = (float(np.median(lengths)), 1.0) if lengths else (S, sig)
     seed_m, seed_win = pool[choose_seed(ms, S, sig)]
     mid = 0.5 * (seed_m.entry_m + seed_m.exit_m)
-    prov = (mid - 0.5 * S, mid + 0.5 * S)
+    prov = (mid - 0.5 * S, mid + 0.5 * S) if len(located) >= 3 else (seed_m.entry_m, seed_m.exit_m)
     seed_ref = dataclasses.replace(seed_win, entry_m=seed_m.entry_m, exit_m=seed_m.exit_m)
-    links = [(m, link_pass(seed_ref, m, w, config, detector_config)) for m, w in responded if m is not seed_m]
+    start0 = seed_m.candidate.get("start_m", math.nan) if seed_m.candidate else math.nan
+    links = [(m, link_pass(seed_ref, m, w, config, detector_config,
+                           prior_shift_m=(m.candidate.get("start_m", math.nan) - start0) if m.candidate else None))
+             for m, w in responded if m is not seed_m]
     links = [(m, r) for m, r in links if r.link == "fingerprint"] + [(seed_m, seed_record(seed_m))]
     # the discovered stretch starts at the entry (+-1 m) and does not stop before the exit: it
     # rules out kinks of the rear axle reaching the deck (a wheelbase on) that fool single passes
@@ -178,7 +185,7 @@ def _seed_and_provisional(responded, config: BootstrapConfig, detector_config):
     xv = [v for v in (to_seed_frame(r, m.raw_exit_m) for m, r in links) if c_e + 1.0 < v <= c_x + tol]
     e, ne = densest_cluster(ev, config.vote_width_m)
     x, nx = densest_cluster(xv, config.vote_width_m)
-    stretch = (c_e, c_x)
+    stretch = (c_e, c_x, {m.pass_key: r.shift_m for m, r in links if r.link == "fingerprint"})
     if len(links) >= 3 and min(ne, nx) >= 2 and x - e > 1.0:
         return seed_m, seed_win, (e, x), stretch, ""
     if not located:

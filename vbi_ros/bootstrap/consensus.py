@@ -134,18 +134,24 @@ class PassInFrame:
         return self.x0_m + (x_seed_m + self.shift_m - self.x0_m) * self.scale
 
 
-def link_pass(seed_ref, m: PassMeasurement, window_ref, config: BootstrapConfig, detector_config) -> PassInFrame:
+def link_pass(seed_ref, m: PassMeasurement, window_ref, config: BootstrapConfig, detector_config,
+              prior_shift_m: float | None = None) -> PassInFrame:
     """Align pass ``m`` (its window) with the seed reference: the road fingerprint is the frame
     link; the alignment's kinks (found around it, paired by the seed's span) are its ends, else
-    its own estimate (``ends_from``). Without a fingerprint only its own-frame span counts."""
+    its own estimate (``ends_from``). Without a fingerprint only its own-frame span counts.
+    ``prior_shift_m``: where to look (this pass's metres minus the seed's), default the
+    difference of the two passes' middles."""
     from vbi_ros.dsp.align import align_window
 
     rec = PassInFrame(m.pass_key, m.vehicle_id, m.speed_mps, math.nan,
                       own_mid_m=0.5 * (m.entry_m + m.exit_m), own_entry_m=m.entry_m, own_exit_m=m.exit_m,
                       entry_lat=m.entry_lat, entry_lon=m.entry_lon, exit_lat=m.exit_lat, exit_lon=m.exit_lon)
     seed_mid = 0.5 * (seed_ref.entry_m + seed_ref.exit_m)
+    prior = rec.own_mid_m - seed_mid
+    if prior_shift_m is not None and math.isfinite(prior_shift_m):
+        prior = prior_shift_m
     acfg = AlignConfig(search_m=config.link_search_m, context_m=config.window_context_m,
-                       prior_shift_m=rec.own_mid_m - seed_mid,
+                       prior_shift_m=prior,
                        wheelbase_m=detector_config.wheelbase_m, vehicle=detector_config.vehicle,
                        extra={"wheelbase_residual_applied_m": 0.0, "odometer_scale": 1.0})
     try:
