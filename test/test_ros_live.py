@@ -80,10 +80,10 @@ class EventSink:
         return self.truth_x[-1] if self.truth_x else -1e9
 
 
-def _detector(session, refs: Path, log: Path, flush_after_silence_s: float = 1.0):
+def _detector(session, refs: Path, log: Path, flush_after_silence_s: float = 1.0, **params):
     from vbi_ros.ros import procs
     cmd = procs.node_command("detector_node", params={"references": [str(refs)],
-                                                      "flush_after_silence_s": flush_after_silence_s})
+                                                      "flush_after_silence_s": flush_after_silence_s, **params})
     return procs.start(cmd, session.env, log)
 
 
@@ -197,3 +197,84 @@ def test_detector_survives_sim_node_kill_and_restart_mid_bridge(ros_session, dri
     drive = simulate(load_scenario(drive_files / "drive.yaml"))
     for ev in sink.events:
         assert abs(_truth_error(drive, ev)) < 0.3, ev
+
+
+def _set_parameters(node, target: str, **values):
+    """SetParameters over DDS (as ``ros2 param set`` does); returns the results in order."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = node.create_client(SetParameters, f"{target}/set_parameters")
+    assert client.wait_for_service(timeout_sec=20.0), f"{target}/set_parameters not offered"
+    req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+    # a request sent while the server's reader is still matching the client is lost (the service
+    # is in the graph before the node spins): ask again, as `ros2 param set` users do
+    for _ in range(4):
+        future = client.call_async(req)
+        if wait_until(future.done, 5.0):
+            break
+    assert future.done(), "no answer from set_parameters"
+    node.destroy_client(client)
+    return future.result().results
+
+
+def test_parameters_rejected_with_a_reason_and_min_score_applied_live(ros_session, drive_files, tmp_path):
+    import rclpy
+
+    from vbi_ros.ros import procs
+
+    sink = EventSink(ros_session)
+    probe = ros_session.add(rclpy.create_node("param_probe", context=ros_session.context))
+    ros_session.spin()
+    det_log = tmp_path / "det.log"
+    # deep queues: on a machine loaded by other jobs a starved moment must not punch holes in the drive
+    det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=1.0, imu_queue_depth=8000,
+                    odom_queue_depth=1000)
+    try:
+        # invalid values and read-only parameters are refused, each with its reason
+        bad = _set_parameters(probe, "/detector_node", search_m=-10.0)
+        assert not bad[0].successful and "search_m" in bad[0].reason, bad[0].reason
+        ro = _set_parameters(probe, "/detector_node", step_m=0.005)
+        assert not ro[0].successful and "read-only" in ro[0].reason.lower(), ro[0].reason
+        ro = _set_parameters(probe, "/detector_node", wheelbase_m=3.0)
+        assert not ro[0].successful, "the wheelbase must not change under a running detector"
+        # a pass is detected with the start-up min_score ...
+        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.5)
+        assert sim.wait(timeout=60) == 0, (tmp_path / "sim1.log").read_text()[-2000:]
+        assert wait_until(lambda: len(sink.events) >= 2, 10.0), det_log.read_text()[-3000:]
+        scores = [e["score"] for e in sink.events]
+        assert all(s < 1.0 for s in scores), scores
+        # ... raised live above every score, the same drive played again gives no event
+        ok = _set_parameters(probe, "/detector_node", min_score=1.0)
+        assert ok[0].successful, ok[0].reason
+        n_before = len(sink.events)
+        time.sleep(1.5)     # the first drive has been flushed (1 s of silence)
+        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim2.log", subscribers=1, rate=1.5)
+        assert sim.wait(timeout=60) == 0, (tmp_path / "sim2.log").read_text()[-2000:]
+        time.sleep(3.0)     # silence: the detector flushes the second drive too
+    finally:
+        rc = procs.stop(det)
+    assert rc == 0
+    log = det_log.read_text()
+    assert len(sink.events) == n_before == 2, (sink.events, log[-3000:])
+    assert "min_score=1.0" in log and "below 1.0" in log, log[-3000:]
+
+
+def test_renamed_node_is_one_node_in_the_graph(ros_session, tmp_path):
+    import rclpy
+
+    from vbi_ros.ros import procs
+
+    probe = ros_session.add(rclpy.create_node("graph_probe", context=ros_session.context))
+    ros_session.spin()
+    cmd = procs.node_command("detector_node", remaps=["__node:=det7", "__ns:=/bus042"])
+    det = procs.start(cmd, ros_session.env, tmp_path / "det.log")
+    try:
+        names = lambda: probe.get_node_names_and_namespaces()  # noqa: E731
+        assert wait_until(lambda: ("det7", "/bus042") in names(), 20.0), (tmp_path / "det.log").read_text()
+        time.sleep(1.0)     # every participant of the process has been discovered by now
+        mine = [n for n in names() if n[1] == "/bus042"]
+    finally:
+        rc = procs.stop(det)
+    assert rc == 0
+    assert mine == [("det7", "/bus042")], mine

@@ -277,6 +277,27 @@ class Detector:
         self._flushed = False
         self._last_consumed: tuple[int, float] | None = None
 
+    def reconfigure(self, changes: dict) -> DetectorConfig:
+        """Apply ``DetectorConfig`` changes live (the ROS node's parameter updates): the new config
+        is validated whole and used from the next sample on, by this stream and the one it is still
+        finishing. Fields that shape the stream state (grid, vehicle, filters) and a search larger
+        than the history buffer was sized for are refused with ``ValueError`` giving the reason."""
+        fixed = {"vehicle_id", "vehicle", "wheelbase_m", "step_m", "gravity_mps2", "max_imu_gap_s",
+                 "max_odom_gap_s", "stuck_samples", "saturation_mps2"} & set(changes)
+        if fixed:
+            raise ValueError(f"{', '.join(sorted(fixed))}: fixed while the detector runs (restart it)")
+        new = dataclasses.replace(self.config, **changes)
+        new.validate()
+        longest = max([r.span_m for r in self.references] + [30.0])
+        history_m = longest + 2 * (new.search_m + new.context_m) + 40.0
+        if history_m > self.ring.capacity * new.step_m + 1e-9:
+            raise ValueError(f"search_m + context_m = {new.search_m + new.context_m:g} m needs more history "
+                             f"than the buffer sized at start-up holds (restart the detector)")
+        for det in (self, self._old):
+            if det is not None:
+                det.config = new
+        return new
+
     def prepare(self) -> int:
         """Warm the default alignment's per-reference cache (see
         :func:`vbi_ros.dsp.align.prepare_reference`) so a bridge's first event does not pay for

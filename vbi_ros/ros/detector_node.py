@@ -34,27 +34,24 @@ ensure_ament_prefix()
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType  # noqa: E402
-from rclpy.exceptions import ParameterUninitializedException  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult  # noqa: E402
+from rclpy.callback_groups import CallbackGroup  # noqa: E402
+from rclpy.exceptions import ParameterException, ParameterUninitializedException  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from vbi_ros.errors import UserError  # noqa: E402
-from vbi_ros.ros import qos  # noqa: E402
+from vbi_ros.ros import node_params, qos  # noqa: E402
+from vbi_ros.ros.health import Health  # noqa: E402
 from vbi_ros.ros.msg_codec import decode_batch  # noqa: E402
 from vbi_ros.ros.runtime import shutdown, spin_in_thread  # noqa: E402
 from vbi_ros.ros.streams import StreamMonitor  # noqa: E402
 from vbi_ros.ros.topics import DIAGNOSTICS_TOPIC, EVENTS_TOPIC, FRONT_IMU, GPS, ODOM, REAR_IMU, msg_class  # noqa: E402
 
 _STREAMS = {"front": FRONT_IMU, "rear": REAR_IMU, "odom": ODOM, "gps": GPS}
-_PTYPE = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
-
-
-def _desc(text: str, ptype: int) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, type=ptype)
+_SCALARS = (bool, int, float, str)
 
 
 def _core():
@@ -81,9 +78,25 @@ def config_fields(config_cls) -> list[dataclasses.Field]:
     defaults = config_cls()
     for f in dataclasses.fields(config_cls):
         value = getattr(defaults, f.name)
-        if type(value) in _PTYPE:
+        if type(value) in _SCALARS:
             out.append(f)
     return out
+
+
+class _TakenByWorker(CallbackGroup):
+    """Callback group of the input subscriptions in poll mode: the executor never waits on or
+    runs them (``can_execute`` is False, as the ROS 2 examples' custom_callback_group.py gates its
+    entities); the node's poller takes their queues in bursts, so the executor does not wake once
+    per message and no helper node is needed: one node per name."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
 
 
 class DetectorNode(Node):
@@ -91,34 +104,17 @@ class DetectorNode(Node):
 
     def __init__(self, *, detector_factory: Callable[[], Any] | None = None, **kwargs) -> None:
         super().__init__("detector_node", **kwargs)
-        P = ParameterType
+        self._core_lock = threading.RLock()
+        self._declare(node_params.NODE_PARAMS)
         self.declare_parameter("references", Parameter.Type.STRING_ARRAY,
-                               _desc("reference signature files or directories (a library)",
-                                     P.PARAMETER_STRING_ARRAY))
-        self.declare_parameter("imu_queue_depth", qos.IMU_DEPTH, _desc("IMU subscription depth (1 kHz: "
-                                                                      "0.1-1 s of samples)", P.PARAMETER_INTEGER))
-        self.declare_parameter("odom_queue_depth", qos.ODOM_DEPTH, _desc("odometry subscription depth",
-                                                                        P.PARAMETER_INTEGER))
-        self.declare_parameter("gps_queue_depth", qos.GPS_DEPTH, _desc("GPS subscription depth",
-                                                                      P.PARAMETER_INTEGER))
-        self.declare_parameter("events_depth", qos.EVENTS_DEPTH, _desc("bridge_events history kept for "
-                                                                      "late subscribers", P.PARAMETER_INTEGER))
-        self.declare_parameter("process_period_s", 0.05, _desc("decode + detect period, s", P.PARAMETER_DOUBLE))
-        self.declare_parameter("input_mode", "poll", _desc("poll: the worker takes bursts from the middleware "
-                                                           "queues; callback: executor callbacks drain them",
-                                                           P.PARAMETER_STRING))
-        self.declare_parameter("max_pending_messages", 200_000, _desc("messages waiting for the worker per "
-                                                                      "topic before new ones are dropped (counted)",
-                                                                      P.PARAMETER_INTEGER))
-        self.declare_parameter("diagnostics_period_s", 1.0, _desc("/diagnostics period, s", P.PARAMETER_DOUBLE))
-        self.declare_parameter("flush_after_silence_s", 2.0, _desc("no input for this long = end of the drive: "
-                                                                   "flush the core (0 = never), s",
-                                                                   P.PARAMETER_DOUBLE))
+                               ParameterDescriptor(description="reference signature files or directories "
+                                                   "(a library) [read-only: set at start-up]",
+                                                   type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True))
         g = lambda name: self.get_parameter(name).value  # noqa: E731
         self.flush_after_silence_s = float(g("flush_after_silence_s"))
         self._last_input_mono = time.monotonic()
         self._fed_since_flush = False
-
+        self.config = None
         if detector_factory is None:
             detector_factory, self.references_loaded = self._core_factory()
         else:
@@ -134,6 +130,7 @@ class DetectorNode(Node):
         self.monitors = {name: StreamMonitor(spec.kind if name in ("odom", "gps") else f"{name} imu")
                          for name, spec in _STREAMS.items()}
         self._pending: dict[str, list[bytes]] = {name: [] for name in _STREAMS}
+        self._last_arrival: dict[str, float | None] = {name: None for name in _STREAMS}
         self._first_arrival: float | None = None
         self._subs = {}
         depths = {"front": g("imu_queue_depth"), "rear": g("imu_queue_depth"), "odom": g("odom_queue_depth"),
@@ -141,19 +138,12 @@ class DetectorNode(Node):
         self.input_mode = str(g("input_mode"))
         if self.input_mode not in ("poll", "callback"):
             raise UserError(f"detector_node parameter input_mode must be 'poll' or 'callback', got {self.input_mode!r}")
-        self._data_node = None
-        if self.input_mode == "poll":
-            # the input subscriptions live on a helper node that no executor spins: the worker takes
-            # whole bursts straight from the middleware queues, so no executor wakes per message
-            self._data_node = rclpy.create_node(f"{self.get_name()}_input", namespace=self.get_namespace(),
-                                                context=self.context, start_parameter_services=False,
-                                                enable_rosout=False)
+        self.input_group = _TakenByWorker() if self.input_mode == "poll" else None
         for name, spec in _STREAMS.items():
-            topic = self.resolve_topic_name(spec.name)      # this node's remaps and namespace
-            host = self._data_node if self._data_node is not None else self
-            self._subs[name] = host.create_subscription(msg_class(spec.type_name), topic,
+            self._subs[name] = self.create_subscription(msg_class(spec.type_name), spec.name,
                                                         self._make_callback(name),
-                                                        qos.sensor_qos(int(depths[name])), raw=True)
+                                                        qos.sensor_qos(int(depths[name])), raw=True,
+                                                        callback_group=self.input_group)
         self.events_pub = self.create_publisher(String, EVENTS_TOPIC, qos.events_qos(int(g("events_depth"))))
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.reliable_qos(10))
         self.events_published = 0
@@ -168,6 +158,7 @@ class DetectorNode(Node):
         self.last_compute_s = math.nan
         self._diag_period = float(g("diagnostics_period_s"))
         self._diag_t = time.monotonic()
+        self.health = Health(silent_error_s=float(g("silent_error_s")))
         self._process_period = float(g("process_period_s"))
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -176,21 +167,29 @@ class DetectorNode(Node):
         self._poll_period = min(0.01, self._process_period)
         self.overflow_dropped = 0
         self._max_pending = int(g("max_pending_messages"))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"listening on {', '.join(s.topic_name for s in self._subs.values())}; "
                                f"events on {self.events_pub.topic_name}")
 
     # -- set-up ---------------------------------------------------------------------------------
+    def _declare(self, table: dict[str, tuple[Any, node_params.ParamSpec | None]]) -> None:
+        """Declare parameters with their descriptors; a start-up value outside a range or of the
+        wrong type is a one-line error (exit 2), not a traceback."""
+        for name, (default, spec) in table.items():
+            try:
+                self.declare_parameter(name, default, node_params.descriptor(name, default, spec))
+            except (ParameterException, TypeError) as exc:   # out of range, wrong type, ...
+                raise UserError(f"detector_node parameter {name}: {exc}") from None
+
     def _core_factory(self) -> tuple[Callable[[], Any], int]:
         core, reference = _core()
         cfg_cls = core.DetectorConfig
         defaults = cfg_cls()
         names = [f.name for f in config_fields(cfg_cls)]
-        for name in names:
-            default = getattr(defaults, name)
-            self.declare_parameter(name, default, _desc(f"DetectorConfig.{name} (detection core)",
-                                                        _PTYPE[type(default)]))
+        self._core_names = set(names)
+        self._declare({n: (getattr(defaults, n), node_params.core_spec(n)) for n in names})
         try:
-            config = cfg_cls.from_dict({n: self.get_parameter(n).value for n in names})
+            self.config = cfg_cls.from_dict({n: self.get_parameter(n).value for n in names})
         except ValueError as exc:
             raise UserError(f"detector_node parameters: {exc}") from None
         try:
@@ -205,7 +204,35 @@ class DetectorNode(Node):
         self.get_logger().info(f"{len(references)} reference(s) loaded"
                                + (f": {', '.join(r.bridge_id for r in references)}" if references else ""))
         logger = _LoggerAdapter(self.get_logger())
-        return (lambda: core.Detector(references, config, logger=logger)), len(references)
+        # the current config (live parameter changes included) for every detector made later
+        return (lambda: core.Detector(references, self.config, logger=logger)), len(references)
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate a parameter change (rclpy checked types, ranges and read_only already) and apply
+        it: the core's through ``Detector.reconfigure`` (its reason when it refuses), the node's own
+        from the next cycle."""
+        core_changes = {p.name: p.value for p in params if p.name in getattr(self, "_core_names", ())}
+        if core_changes and not hasattr(self.detector, "reconfigure"):
+            return SetParametersResult(successful=False, reason="this detector takes no live changes")
+        try:
+            if core_changes:
+                with self._core_lock:
+                    self.config = self.detector.reconfigure(core_changes)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        for p in params:
+            if p.name == "process_period_s":
+                self._process_period = float(p.value)
+                self._poll_period = min(0.01, self._process_period)
+            elif p.name == "diagnostics_period_s":
+                self._diag_period = float(p.value)
+            elif p.name == "flush_after_silence_s":
+                self.flush_after_silence_s = float(p.value)
+            elif p.name == "silent_error_s":
+                self.health.silent_error_s = float(p.value)
+        if params:
+            self.get_logger().info("parameters changed: " + ", ".join(f"{p.name}={p.value!r}" for p in params))
+        return SetParametersResult(successful=True)
 
     def _make_callback(self, name: str):
         def callback(raw: bytes) -> None:
@@ -216,6 +243,7 @@ class DetectorNode(Node):
         with self._lock:
             if self._first_arrival is None:
                 self._first_arrival = time.monotonic()
+            self._last_arrival[name] = time.monotonic()
             pending = self._pending[name]
             if len(pending) + len(msgs) > self._max_pending:
                 self.overflow_dropped += len(msgs)
@@ -229,16 +257,13 @@ class DetectorNode(Node):
         self._stop.clear()
         self._worker = threading.Thread(target=self._work, name="detector-worker", daemon=True)
         self._worker.start()
-        if self._data_node is not None:
+        if self.input_group is not None:
             # its own thread: a long alignment in the worker must not stop the queues being emptied
             self._poller = threading.Thread(target=self._poll_loop, name="detector-poller", daemon=True)
             self._poller.start()
 
     def destroy_node(self) -> None:
         self.stop_worker()
-        if self._data_node is not None:
-            self._data_node.destroy_node()
-            self._data_node = None
         super().destroy_node()
 
     def poll_inputs(self) -> None:
@@ -283,6 +308,10 @@ class DetectorNode(Node):
     # -- processing -------------------------------------------------------------------------------
     def process(self) -> None:
         """Decode what arrived, check for breaks, feed the core, publish its events."""
+        with self._core_lock:
+            self._process()
+
+    def _process(self) -> None:
         with self._lock:
             idle = not any(self._pending.values())
         if idle:
@@ -405,13 +434,10 @@ class DetectorNode(Node):
         status = DiagnosticStatus()
         status.name = f"{self.get_name()}: bridge detector"
         status.hardware_id = self.get_fully_qualified_name()
-        imu_ok = values["front.rate_hz"] > 0 and values["rear.rate_hz"] > 0
-        if self.references_loaded == 0:
-            status.level, status.message = DiagnosticStatus.WARN, "no references loaded"
-        elif not imu_ok:
-            status.level, status.message = DiagnosticStatus.WARN, "no IMU input"
-        else:
-            status.level, status.message = DiagnosticStatus.OK, "running"
+        with self._lock:
+            silent = {k: (None if t is None else now - t) for k, t in self._last_arrival.items()}
+        level, status.message = self.health.assess(values, silent, self.references_loaded)
+        status.level = bytes([level])
         status.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -484,7 +510,7 @@ def main(args: list[str] | None = None) -> int:
         if stop.is_set() and rclpy.ok():
             executor.shutdown(timeout_sec=2.0)   # the spin thread returns; nothing runs concurrently now
             spinner.join(timeout=2.0)
-            if node._data_node is not None:
+            if node.input_group is not None:
                 node.poll_inputs()
             node.process()
             if node.finish():
