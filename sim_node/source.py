@@ -76,11 +76,15 @@ class LazyRows:
 
 def playlist_from_drive(drive) -> Playlist:
     """Serialize a ``Drive`` with the bag writer's numpy CDR encoder (no bag file needed)."""
-    from vbi_ros.bag.writer import CONTRACT_TOPICS, encode_drive
+    from vbi_ros.bag.writer import CONTRACT_TOPICS, ODOM_TOPIC, encode_drive
+
+    from .covariance import with_covariances
 
     tracks = []
     for topic, (stamps, rows) in encode_drive(drive).items():
         stamps = np.asarray(stamps, np.int64)
+        if topic == ODOM_TOPIC:     # non-zero, documented odometry covariances (sim_node.covariance)
+            rows = with_covariances(rows if callable(rows) else (lambda i0, i1, a=rows: a[i0:i1]))
         if callable(rows):          # lazy encoder rows(i0, i1) -> uint8[n, size]
             payloads = LazyRows(rows, stamps.size)
         else:
