@@ -1,15 +1,26 @@
 """vbi_ros: on-vehicle bridge detection over ROS 2 (ament_python, also pip-installable without ROS)."""
+import os
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 PACKAGE = "vbi_ros"
+# colcon (--symlink-install) runs this from its build directory, where only symlinks to some of our
+# files exist: every path is taken relative to this file's real location, never the working directory
+HERE = Path(__file__).resolve().parent
+
+
+def files(pattern: str) -> list[str]:
+    """Our files matching ``pattern``, as paths relative to the working directory."""
+    return sorted(os.path.relpath(p) for p in glob(str(HERE / pattern)))
+
 
 setup(
     name=PACKAGE,
     version="0.1.0",
     description="Bridge entry/exit detection from two axle accelerometers, with a VBI simulator and ROS 2 nodes",
-    long_description=open("README.md", encoding="utf-8").read(),
+    long_description=(HERE / "README.md").read_text(encoding="utf-8"),
     long_description_content_type="text/markdown",
     license="Apache-2.0",
     python_requires=">=3.10",
@@ -17,11 +28,11 @@ setup(
     package_data={PACKAGE: ["config/*.yaml", "data/*.json", "data/*.yaml"]},
     include_package_data=True,
     data_files=[
-        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
-        (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/launch", glob("launch/*.py")),
-        (f"share/{PACKAGE}/config", glob(f"{PACKAGE}/config/*.yaml")),  # single source: package data
-        (f"share/{PACKAGE}/bags/references", glob("bags/references/*.npz")),
+        ("share/ament_index/resource_index/packages", files(f"resource/{PACKAGE}")),
+        (f"share/{PACKAGE}", files("package.xml")),
+        (f"share/{PACKAGE}/launch", files("launch/*.py")),
+        (f"share/{PACKAGE}/config", files(f"{PACKAGE}/config/*.yaml")),  # single source: package data
+        (f"share/{PACKAGE}/bags/references", files("bags/references/*.npz")),
     ],
     install_requires=[
         "numpy>=1.24",
@@ -42,8 +53,8 @@ setup(
     entry_points={
         "console_scripts": [
             "vbi-ros = vbi_ros.cli:main",
-            "detector_node = vbi_ros.ros.detector_node:main",
-            "sim_node = sim_node.sim_node:main",
+            "detector_node = vbi_ros.entry:detector_node",
+            "sim_node = vbi_ros.entry:sim_node",
         ],
     },
 )

@@ -11,6 +11,7 @@ import importlib
 import sys
 
 from vbi_ros.errors import UserError
+from vbi_ros.extras import extra_for, missing_extra_line
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("vbi_ros.commands.simulate", "simulate a drive over the VBI model and write a rosbag2 MCAP"),
@@ -50,11 +51,17 @@ def main(argv: list[str] | None = None) -> int:
     if not args.command:
         parser.print_help()
         return 2
-    module = importlib.import_module(COMMANDS[args.command][0])
     try:
+        module = importlib.import_module(COMMANDS[args.command][0])
         return int(module.run(args) or 0)
     except UserError as exc:
         print(f"vbi-ros {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:      # an optional extra not installed: one line, exit 2
+        extra = extra_for(exc)
+        if extra is None:
+            raise
+        print(missing_extra_line(f"vbi-ros {args.command}", extra, exc), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
