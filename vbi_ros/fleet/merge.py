@@ -1,6 +1,7 @@
 """Rebuild a fleet output directory's merged files from its per-bag results (the ledger).
 
     OUT/events.parquet, OUT/events.geojson   one row / feature per event of every done bag
+    OUT/events_by_date/date=YYYY-MM-DD/      the same rows partitioned by UTC date
     OUT/bridges.json, OUT/bridges.csv        per-bridge aggregation (:mod:`vbi_ros.fleet.aggregate`)
     OUT/failures.jsonl                       bags that failed and are not (since) done, with reasons
     OUT/summary.json                         counts
@@ -61,7 +62,7 @@ def merge_outputs(out_dir: str | Path, aggregate_options: dict | None = None) ->
     out = Path(out_dir)
     ledger = Ledger(out)
     headers, events = collect_events(out)
-    n_rows = write_events_parquet(events, out / "events.parquet")
+    n_rows = write_events_parquet(events, out / "events.parquet", out / "events_by_date")
     n_features = write_events_geojson(events, out / "events.geojson")
     bridges = aggregate(events, AggregateConfig.from_dict(aggregate_options))
     atomic_write_bytes(out / "bridges.json", json.dumps(

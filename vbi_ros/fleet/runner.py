@@ -58,10 +58,13 @@ class FleetSummary:
 
 
 class Progress:
-    """A one-line progress bar on a text stream (stderr), redrawn in place."""
+    """A one-line progress bar on a terminal (stderr), redrawn in place; on a stream that is not a
+    terminal (a log file, a pipe) only the final line is written, never ``\\r`` redraws."""
 
     def __init__(self, total: int, stream: TextIO | None = sys.stderr, width: int = 30) -> None:
         self.total, self.stream, self.width = total, stream, width
+        isatty = getattr(stream, "isatty", None)
+        self.live = bool(isatty()) if callable(isatty) else False
         self.done = self.failed = 0
         self.t0 = time.perf_counter()
 
@@ -71,12 +74,12 @@ class Progress:
         self.draw()
 
     def draw(self, final: bool = False) -> None:
-        if self.stream is None:
+        if self.stream is None or not (self.live or final):
             return
         frac = self.done / self.total if self.total else 1.0
         bar = "#" * int(round(frac * self.width))
         rate = self.done / max(time.perf_counter() - self.t0, 1e-9)
-        self.stream.write(f"\rfleet [{bar:<{self.width}}] {self.done}/{self.total} bags, "
+        self.stream.write(f"{chr(13) if self.live else ''}fleet [{bar:<{self.width}}] {self.done}/{self.total} bags, "
                           f"{self.failed} failed, {rate:.2f} bags/s")
         if final:
             self.stream.write("\n")
@@ -115,9 +118,10 @@ def _events_for_ledger(bag: BagRef, bag_hash: str, vehicle_id: str, events: list
     return out
 
 
-def _make_client(scheduler: str | None, workers: int, processes: bool, timeout_s: float = 10.0):
+def _make_client(scheduler: str | None, workers: int, processes: bool, timeout_s: float = 10.0,
+                 dashboard: str | None = None):
     try:
-        from dask.distributed import Client, LocalCluster
+        from dask.distributed import Client
     except ImportError as exc:  # pragma: no cover - the 'fleet' extra
         raise UserError("vbi-ros fleet needs dask[distributed] (pip install 'vbi_ros[fleet]')") from exc
     if scheduler:
@@ -127,9 +131,24 @@ def _make_client(scheduler: str | None, workers: int, processes: bool, timeout_s
             raise UserError(f"cannot connect to the Dask scheduler at --scheduler {scheduler}: {exc}") from exc
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = local_cluster(workers, processes, dashboard)
     return Client(cluster), cluster
+
+
+def local_cluster(workers: int, processes: bool, dashboard: str | None = None):
+    """A LocalCluster on loopback only, with no dashboard unless ``dashboard`` (an address such as
+    ``127.0.0.1:8787``) asks for one. ``dashboard_address=None`` alone is not enough: distributed's
+    scheduler and workers always open an HTTP server (default port 8787) on their host address,
+    which for in-process workers is a non-loopback interface. So the cluster listens on
+    127.0.0.1 and, without a dashboard, its HTTP servers have no routes (they serve nothing)."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    routes = {} if dashboard else {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
+    with dask.config.set(routes):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes, host="127.0.0.1",
+                            dashboard_address=dashboard, scheduler_kwargs={"dashboard": bool(dashboard)},
+                            silence_logs=logging.ERROR)
 
 
 def _hash_task(files: tuple[str, ...]) -> str:
@@ -176,7 +195,8 @@ class HashCache:
 def run_fleet(bags: list[BagRef], out_dir: str, options: dict, *, task: BagTask | None = None,
               scheduler: str | None = None, workers: int = 1, processes: bool = False,
               vehicle_id_from: str = "dirname", progress_stream: TextIO | None = sys.stderr,
-              merge: bool = True, client=None, scheduler_timeout_s: float = 10.0) -> FleetSummary:
+              merge: bool = True, client=None, scheduler_timeout_s: float = 10.0,
+              dashboard: str | None = None) -> FleetSummary:
     """Run ``task`` over ``bags`` on Dask, store each result in ``out_dir``'s ledger, then (if
     ``merge``) rebuild the merged outputs. Returns counts and throughput of this run.
 
@@ -206,7 +226,7 @@ def run_fleet(bags: list[BagRef], out_dir: str, options: dict, *, task: BagTask 
     cluster = None
     if needs_work:
         if own_client:
-            client, cluster = _make_client(scheduler, workers, processes, scheduler_timeout_s)
+            client, cluster = _make_client(scheduler, workers, processes, scheduler_timeout_s, dashboard)
         try:
             _submit_and_collect(client, task, entries, options, ledger, cache, summary, prog, vehicle_id_from)
         finally:
