@@ -4,6 +4,11 @@ Panels (paper Figs. 4-6, 10, 11): S1/S2 overlay against odometer distance, S1 vs
 the subtraction D = S1 - S2 (Eq. 12), the spectrogram of D (segments of ``--segment-m``
 metres, Fig. 10), and, with ``--reference``, the normalised cross-correlation of D with the
 reference's D over the bridge and the matched reference (Fig. 11). Matplotlib Agg, no display.
+
+The matched reference is drawn where the detector itself puts it (:func:`matched_reference`: the
+entry event of ``vbi-ros detect`` with the same options, i.e. the GPS prior, the road
+fingerprint and the wheelbase-lag correction included), not at the peak of a plain correlation of
+D, which on a rough road can sit metres away (the correlation is still shown, for the figure).
 """
 from __future__ import annotations
 
@@ -16,13 +21,26 @@ from vbi_ros.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("bag", metavar="BAG")
+    p.add_argument("bag", metavar="BAG", help="rosbag2 directory or .mcap file of one drive")
     p.add_argument("-o", "--output", required=True, help="output image (.png)")
-    p.add_argument("--reference", default=None, metavar="REF", help="reference to correlate with")
+    p.add_argument("--reference", default=None, metavar="REF",
+                   help="reference signature (.npz): draw where the detector matched it, and the correlation")
     p.add_argument("--from-odom", type=float, default=None, metavar="M", help="first odometer metre shown")
     p.add_argument("--to-odom", type=float, default=None, metavar="M", help="last odometer metre shown")
     p.add_argument("--segment-m", type=float, default=1.0, help="spectrogram segment length (m)")
-    p.add_argument("--wheelbase-m", type=float, default=3.75)
+    p.add_argument("--wheelbase-m", type=float, default=3.75, help="front-to-rear axle distance (m)")
+
+
+def matched_reference(bag, ref, cfg) -> tuple[float, object] | None:
+    """``(shift_m, entry event)`` of the detector's own match of ``ref`` in ``bag``: live odometer
+    minus reference odometer (the reference's entry lands on the event's ``odom_m``); None when
+    the detector finds no entry of that bridge."""
+    from vbi_ros.detector.offline import detect_bag
+
+    for ev in detect_bag(bag, [ref], cfg):
+        if ev.bridge_id == ref.bridge_id and ev.event == "entry":
+            return ev.odom_m - ref.entry_m, ev
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,30 +83,47 @@ def run(args: argparse.Namespace) -> int:
         ax[3].pcolormesh(w.x0_m + xs, f, 10 * np.log10(sxx + 1e-20), shading="auto")
     ax[3].set(xlabel="odometer distance (m)", ylabel="cycles/m",
               title=f"spectrogram of D ({args.segment_m:g} m segments, Fig. 10)")
+    match = None
     if ref is not None:
-        seg = ref.window.slice_m(ref.entry_m - 5.0, ref.exit_m + 5.0)
-        r = seg.subtraction
-        if dd.size > r.size:
-            from scipy.signal import correlate
-            rz = (r - r.mean()) / (np.linalg.norm(r - r.mean()) + 1e-30)
-            num = correlate(dd, rz, mode="valid", method="fft")
-            cs = np.concatenate(([0.0], np.cumsum(dd)))
-            cs2 = np.concatenate(([0.0], np.cumsum(dd * dd)))
-            n = r.size
-            var = np.maximum((cs2[n:] - cs2[:-n]) - (cs[n:] - cs[:-n]) ** 2 / n, 1e-30)
-            ncc = num / np.sqrt(var)
-            shift = w.x0_m + np.arange(ncc.size) * w.step_m - seg.x0_m
-            i = int(np.argmax(ncc))
-            ax[4].plot(shift, ncc, lw=0.7)
-            ax[4].axvline(shift[i], color="r", lw=0.8)
-            ax[4].set(xlabel="shift (m) = live odometer - reference odometer", ylabel="NCC",
-                      title=f"cross-correlation with {ref.bridge_id}: peak {ncc[i]:.2f} at {shift[i]:+.2f} m "
-                            f"(entry ~ {ref.entry_m + shift[i]:.2f} m)")
-            ax[2].plot(seg.x_m + shift[i], r, lw=0.6, color="r", alpha=0.7, label="reference D, matched")
-            ax[2].legend(loc="upper right", fontsize=8)
-        else:
-            ax[4].set_title("window shorter than the reference signature")
+        match = matched_reference(args.bag, ref, cfg)
+        _reference_panels(ax, w, dd, ref, match)
     fig.savefig(args.output, dpi=110)
     plt.close(fig)
+    if ref is not None:
+        print(f"{ref.bridge_id}: " + (f"matched reference drawn with its entry at {match[1].odom_m:.2f} m of odometer "
+                                      f"(the detector's entry event)" if match else "not detected, not drawn"),
+              file=sys.stderr)
     print(f"wrote {args.output}", file=sys.stderr)
     return 0
+
+
+def _reference_panels(ax, w, dd, ref, match) -> None:
+    """Fig. 11: the plain NCC of D with the reference's D (for the figure) and the matched
+    reference drawn at the detector's shift."""
+    seg = ref.window.slice_m(ref.entry_m - 5.0, ref.exit_m + 5.0)
+    r = seg.subtraction
+    title = f"{ref.bridge_id}: not detected"
+    if match is not None:
+        shift, ev = match
+        title = (f"{ref.bridge_id}: detector entry {ev.odom_m:.2f} m (score {ev.score:.2f}, {ev.method}), "
+                 f"shift {shift:+.2f} m")
+        ax[2].plot(seg.x_m + shift, r, lw=0.6, color="r", alpha=0.7, label="reference D, matched by the detector")
+        ax[2].axvline(ev.odom_m, color="r", lw=0.8, ls="--")
+        ax[2].legend(loc="upper right", fontsize=8)
+    if dd.size > r.size:
+        from scipy.signal import correlate
+        rz = (r - r.mean()) / (np.linalg.norm(r - r.mean()) + 1e-30)
+        num = correlate(dd, rz, mode="valid", method="fft")
+        cs = np.concatenate(([0.0], np.cumsum(dd)))
+        cs2 = np.concatenate(([0.0], np.cumsum(dd * dd)))
+        n = r.size
+        var = np.maximum((cs2[n:] - cs2[:-n]) - (cs[n:] - cs[:-n]) ** 2 / n, 1e-30)
+        ncc = num / np.sqrt(var)
+        shifts = w.x0_m + np.arange(ncc.size) * w.step_m - seg.x0_m
+        ax[4].plot(shifts, ncc, lw=0.7, label="NCC of plain D (no GPS prior, no fingerprint)")
+        if match is not None:
+            ax[4].axvline(match[0], color="r", lw=0.8, label="detector's match")
+        ax[4].legend(loc="upper right", fontsize=8)
+        ax[4].set(xlabel="shift (m) = live odometer - reference odometer", ylabel="NCC", title=title)
+    else:
+        ax[4].set_title(title + " (window shorter than the reference signature)")

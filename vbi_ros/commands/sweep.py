@@ -81,6 +81,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="processes (default: 1, or 2 when the machine has >= 4 cores)")
     p.add_argument("--out", "-o", default="sweep_out", help="output directory (default sweep_out)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    p.add_argument("--check", action="store_true",
+                   help="exit 1 when a case misses its target (default: exit 0 whenever the sweep ran)")
 
 
 def _floats(text: str | None, default: list[float], what: str) -> list[float]:
@@ -309,11 +311,16 @@ def format_summary(summary: dict[str, dict]) -> str:
 
 
 class _Progress:
+    """Progress bar redrawn in place on a terminal only (a redirected stderr gets no ``\\r`` lines)."""
+
     def __init__(self, total: int, stream=sys.stderr) -> None:
         self.total, self.done, self.t0, self.stream = total, 0, time.perf_counter(), stream
+        self.live = bool(getattr(stream, "isatty", lambda: False)())
 
     def step(self, label: str = "") -> None:
         self.done += 1
+        if not self.live:
+            return
         frac = self.done / max(self.total, 1)
         el = time.perf_counter() - self.t0
         eta = el / frac - el if frac > 0 else 0.0
@@ -372,4 +379,6 @@ def run(args) -> int:
     summary = summarise(results)
     print(format_summary(summary))
     print(f"wrote {out / 'errors.csv'}" + ("" if args.no_plots else f" and PNGs in {out}"))
-    return 0 if all(s["pass"] for s in summary.values()) else 1
+    if args.check:         # targets as the exit code (CI); a run that completed is 0 otherwise
+        return 0 if all(s["pass"] for s in summary.values()) else 1
+    return 0

@@ -192,8 +192,7 @@ def aggregate_bridge(bridge_id: str, passes: list[Pass], config: AggregateConfig
         t_days = np.array([p["stamp_ns"] for p in per_pass], dtype=float) * 1e-9 / SECONDS_PER_DAY
         f = np.array([p["peak_frequency_hz"] for p in per_pass], dtype=float)
         if np.ptp(t_days) > 0:
-            slope, _ = np.polyfit(t_days - t_days.mean(), f, 1)
-            indicator["trend_hz_per_day"] = float(slope)
+            indicator.update(trend_with_error(t_days, f))
     bins: dict[int, list] = {}
     for s, i in inds:
         bins.setdefault(int(s * 1e-9 // config.trend_bin_s), []).append(i)
@@ -205,6 +204,18 @@ def aggregate_bridge(bridge_id: str, passes: list[Pass], config: AggregateConfig
     out["indicator"] = indicator
     out["passes"] = [_pass_row(p) for p in sorted(passes, key=lambda p: p.stamp_ns)]
     return out
+
+
+def trend_with_error(t_days: np.ndarray, f_hz: np.ndarray) -> dict:
+    """Least-squares slope of ``f_hz`` against ``t_days`` and its standard error
+    ``sqrt(sum(residual^2) / (n - 2) / sum((t - mean t)^2))`` (n >= 3; infinite for n = 2)."""
+    t = np.asarray(t_days, float) - float(np.mean(t_days))
+    f = np.asarray(f_hz, float)
+    sxx = float(np.sum(t * t))
+    slope = float(np.sum(t * (f - f.mean())) / sxx)
+    resid = f - f.mean() - slope * t
+    se = math.sqrt(float(np.sum(resid * resid)) / (f.size - 2) / sxx) if f.size > 2 else math.inf
+    return {"trend_hz_per_day": slope, "trend_se_hz_per_day": se}
 
 
 def _pass_row(p: Pass) -> dict:
@@ -237,7 +248,7 @@ CSV_FIELDS = ("bridge_id", "n_passes", "n_complete_passes", "entry_latitude", "e
               "entry_along_median_m", "entry_along_mad_m", "exit_latitude", "exit_longitude",
               "exit_along_median_m", "exit_along_mad_m", "span_m", "entry_truth_chainage_median_m",
               "exit_truth_chainage_median_m", "frequency_hz", "per_pass_frequency_mad_hz",
-              "trend_hz_per_day", "vehicles")
+              "trend_hz_per_day", "trend_se_hz_per_day", "vehicles")
 
 
 def csv_row(b: dict) -> dict:
@@ -253,6 +264,6 @@ def csv_row(b: dict) -> dict:
         "exit_truth_chainage_median_m": ex.get("truth_chainage_m", {}).get("median"),
         "frequency_hz": ind.get("frequency_hz"),
         "per_pass_frequency_mad_hz": ind.get("per_pass_frequency_hz", {}).get("mad"),
-        "trend_hz_per_day": ind.get("trend_hz_per_day"),
+        "trend_hz_per_day": ind.get("trend_hz_per_day"), "trend_se_hz_per_day": ind.get("trend_se_hz_per_day"),
         "vehicles": " ".join(b.get("vehicles", [])),
     }

@@ -31,6 +31,22 @@ def _dates(stamps_ns) -> list:
     return [_dt.datetime.fromtimestamp(int(s) / 1e9, tz=_dt.timezone.utc) for s in stamps_ns]
 
 
+def _time_axis(ax) -> None:
+    """Dates with the year and the time zone (UTC) on a time axis."""
+    import matplotlib.dates as mdates
+    ax.xaxis.set_major_formatter(mdates.DateFormatter("%Y-%m-%d %H:%M", tz=_dt.timezone.utc))
+    ax.set_xlabel("time (UTC)")
+    ax.tick_params(axis="x", labelrotation=30, labelsize=8)
+
+
+def detector_error(end: dict) -> tuple[str, float | None]:
+    """The detector's own error statistic of one bridge end, as (what, metres): the spread (MAD)
+    of the true chainage at the event stamps when the bags carry ground truth (simulation), else
+    None. Never the GPS spread, which measures the receivers, not the detector."""
+    mad = (end.get("truth_chainage_m") or {}).get("mad")
+    return ("MAD of the true chainage at the events", mad) if mad is not None else ("no ground truth", None)
+
+
 def bridge_figures(b: dict) -> list[tuple[str, str]]:
     """(title, base64 PNG) figures for one bridge summary of bridges.json."""
     import matplotlib
@@ -56,7 +72,7 @@ def bridge_figures(b: dict) -> list[tuple[str, str]]:
             ax.axhline(0.0, color="k", lw=0.8)
             ax.set_ylabel(f"offset from consensus\n{label}")
             ax.legend(fontsize=8)
-            ax.tick_params(axis="x", labelrotation=30, labelsize=8)
+            _time_axis(ax)
         if len(panels) == 1:
             axes[1].set_visible(False)
         fig.suptitle(f"{b['bridge_id']}: end positions per pass ({b['n_passes']} passes)")
@@ -76,12 +92,16 @@ def bridge_figures(b: dict) -> list[tuple[str, str]]:
         if ind.get("frequency_hz") is not None:
             ax1.axhline(ind["frequency_hz"], color="k", ls="--", lw=0.8,
                         label=f"fleet {ind['frequency_hz']:.3f} Hz")
+        trend, se = ind.get("trend_hz_per_day"), ind.get("trend_se_hz_per_day")
+        if trend is not None:
+            ax1.set_title(f"trend {trend:+.4f} ± {se:.4f} Hz/day (slope ± 1 s.e.)" if se is not None
+                          else f"trend {trend:+.4f} Hz/day", fontsize=9)
         ax1.set_ylabel("first bridge frequency (Hz)")
         ax1.legend(fontsize=8)
-        ax1.tick_params(axis="x", labelrotation=30, labelsize=8)
+        _time_axis(ax1)
         ax2.plot(_dates([t for t, _, _ in fpass]), [e for _, _, e in fpass], "o", ms=4)
         ax2.set_ylabel("band energy of D on the bridge\n((m/s²)² s)")
-        ax2.tick_params(axis="x", labelrotation=30, labelsize=8)
+        _time_axis(ax2)
         spec = ind.get("spectrum")
         if spec:
             dens = np.asarray(spec["density"])
@@ -128,19 +148,29 @@ def write_report(out_dir: str | Path, path: str | Path | None = None) -> Path:
              f"<h1>Bridge fleet report</h1><p>{html.escape(str(out))}: {summary.get('n_bags_done', '?')} bags, "
              f"{summary.get('n_events', '?')} events, {summary.get('n_failed', 0)} failed bags, "
              f"{len(bridges)} bridges.</p>",
-             "<table><tr><th>bridge</th><th>passes</th><th>vehicles</th><th>entry lat, lon</th>"
-             "<th>exit lat, lon</th><th>entry MAD (m)</th><th>exit MAD (m)</th><th>span (m)</th>"
-             "<th>f₁ fleet (Hz)</th><th>f₁ per-pass MAD (Hz)</th><th>trend (Hz/day)</th></tr>"]
+             "<p>Detector error: the spread (MAD) of the true chainage at the event stamps over passes "
+             "(simulated bags with ground truth); the GPS spread of the event positions measures the "
+             "receivers, not the detector, and is listed last. Trend: least-squares slope of the per-pass "
+             "first frequency against time ± its standard error. Times are UTC.</p>",
+             "<table><tr><th>bridge</th><th>passes</th><th>vehicles</th>"
+             "<th>entry detector error MAD (m)</th><th>exit detector error MAD (m)</th>"
+             "<th>span by odometer, median ± MAD (m)</th><th>entry lat, lon</th><th>exit lat, lon</th>"
+             "<th>f₁ fleet (Hz)</th><th>f₁ per-pass MAD (Hz)</th><th>trend ± s.e. (Hz/day)</th>"
+             "<th>entry / exit GPS spread MAD (m)</th></tr>"]
     for b in bridges:
         en, ex, ind = b.get("entry", {}), b.get("exit", {}), b.get("indicator", {})
+        span = b.get("span_odom_m") or {}
+        trend, se = ind.get("trend_hz_per_day"), ind.get("trend_se_hz_per_day")
         parts.append(
             f"<tr><td>{html.escape(b['bridge_id'])}</td><td>{b['n_passes']}</td><td>{len(b.get('vehicles', []))}</td>"
+            f"<td>{_fmt(detector_error(en)[1])}</td><td>{_fmt(detector_error(ex)[1])}</td>"
+            f"<td>{_fmt(span.get('median'))} ± {_fmt(span.get('mad'))}</td>"
             f"<td>{_fmt(en.get('latitude'), 7)}, {_fmt(en.get('longitude'), 7)}</td>"
             f"<td>{_fmt(ex.get('latitude'), 7)}, {_fmt(ex.get('longitude'), 7)}</td>"
-            f"<td>{_fmt(en.get('along_m', {}).get('mad'))}</td><td>{_fmt(ex.get('along_m', {}).get('mad'))}</td>"
-            f"<td>{_fmt(b.get('span_m'))}</td><td>{_fmt(ind.get('frequency_hz'))}</td>"
+            f"<td>{_fmt(ind.get('frequency_hz'))}</td>"
             f"<td>{_fmt(ind.get('per_pass_frequency_hz', {}).get('mad'))}</td>"
-            f"<td>{_fmt(ind.get('trend_hz_per_day'), 4)}</td></tr>")
+            f"<td>{_fmt(trend, 4)} ± {_fmt(se, 4)}</td>"
+            f"<td>{_fmt(en.get('along_m', {}).get('mad'))} / {_fmt(ex.get('along_m', {}).get('mad'))}</td></tr>")
     parts.append("</table>")
     for b in bridges:
         parts.append(f"<h2>{html.escape(b['bridge_id'])}</h2>")
