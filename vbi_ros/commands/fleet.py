@@ -28,6 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="existing Dask scheduler to use")
     p.add_argument("--workers", type=int, default=1, help="local workers (default 1; this is I/O + numpy work)")
     p.add_argument("--processes", action="store_true", help="local workers as processes (default: threads)")
+    p.add_argument("--dashboard", nargs="?", const="127.0.0.1:8787", default=None, metavar="ADDRESS",
+                   help="serve the Dask dashboard of the local cluster (default: none; ADDRESS default "
+                        "127.0.0.1:8787)")
     p.add_argument("--vehicle-id-from", choices=("dirname", "metadata"), default="dirname",
                    help="vehicle id = the directory holding each bag (default) or custom_data.vehicle_id")
     p.add_argument("--detector-config", default=None, metavar="YAML",
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     options = {"references": [str(p) for p in args.references], "detector": detector,
                "with_truth": not args.no_truth}
     summary = run_fleet(bags, args.output, options, scheduler=args.scheduler, workers=args.workers,
-                        processes=args.processes, vehicle_id_from=args.vehicle_id_from,
+                        processes=args.processes, vehicle_id_from=args.vehicle_id_from, dashboard=args.dashboard,
                         progress_stream=None if args.quiet else sys.stderr)
     d = summary.to_dict()
     print(json.dumps({"bags": d["n_bags"], "processed": d["n_processed"], "skipped_done": d["n_skipped"],

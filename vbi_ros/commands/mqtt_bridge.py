@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--client-id", default="", help="MQTT client id (default vbi-ros-<host>-...)")
     p.add_argument("--qos", type=int, default=1, choices=(0, 1, 2), help="MQTT QoS (default 1)")
     p.add_argument("--vehicle-id", default="unknown", help="vehicle id for events that carry none")
-    p.add_argument("--username", default=None)
+    p.add_argument("--username", default=None, help="broker user name (password from --password-env)")
     p.add_argument("--password-env", default=None, help="name of an environment variable holding the password")
     p.add_argument("--tls", action="store_true", help="connect with TLS (system CA certificates)")
     p.add_argument("--follow", action="store_true", help="keep reading lines appended to INPUT")

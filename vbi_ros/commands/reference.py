@@ -21,19 +21,21 @@ from vbi_ros.errors import UserError
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
     b = sub.add_parser("build", help="build a reference signature from a reference pass")
-    b.add_argument("bag", metavar="BAG")
+    b.add_argument("bag", metavar="BAG", help="drive bag (rosbag2 directory or .mcap) over the bridge")
     b.add_argument("-o", "--output", required=True, metavar="REF", help="output file (.npz)")
-    b.add_argument("--bridge-id", required=True)
+    b.add_argument("--bridge-id", required=True, help="id of the bridge (events carry it)")
     b.add_argument("--entry-odom", type=float, default=None, metavar="M", help="surveyed entry (odometer m)")
     b.add_argument("--exit-odom", type=float, default=None, metavar="M", help="surveyed exit (odometer m)")
     b.add_argument("--span-m", type=float, default=None, help="known span for estimated ends")
     b.add_argument("--near-odom", type=float, default=None, metavar="M",
                    help="approximate entry (odometer m) to restrict the end estimate")
-    b.add_argument("--wheelbase-m", type=float, default=3.75)
-    b.add_argument("--search-m", type=float, default=30.0)
-    b.add_argument("--context-m", type=float, default=20.0)
+    b.add_argument("--wheelbase-m", type=float, default=3.75, help="front-to-rear axle distance (m)")
+    b.add_argument("--search-m", type=float, default=30.0,
+                   help="search around the given/estimated ends (m, default 30)")
+    b.add_argument("--context-m", type=float, default=20.0,
+                   help="road kept on both sides of the bridge for the fingerprint (m, default 20)")
     i = sub.add_parser("info", help="print what a reference file holds (validates it)")
-    i.add_argument("refs", nargs="+", metavar="REF")
+    i.add_argument("refs", nargs="+", metavar="REF", help="reference files or directories")
 
 
 def _maxmin_ends(grid, lo_m: float, hi_m: float, span_m: float | None):

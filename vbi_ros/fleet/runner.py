@@ -120,10 +120,7 @@ def _events_for_ledger(bag: BagRef, bag_hash: str, vehicle_id: str, events: list
 
 def _make_client(scheduler: str | None, workers: int, processes: bool, timeout_s: float = 10.0,
                  dashboard: str | None = None):
-    try:
-        from dask.distributed import Client
-    except ImportError as exc:  # pragma: no cover - the 'fleet' extra
-        raise UserError("vbi-ros fleet needs dask[distributed] (pip install 'vbi_ros[fleet]')") from exc
+    from dask.distributed import Client     # the 'fleet' extra: the CLI names it when missing
     if scheduler:
         try:
             return Client(scheduler, timeout=f"{timeout_s}s"), None

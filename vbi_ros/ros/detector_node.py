@@ -43,7 +43,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from vbi_ros.errors import UserError  # noqa: E402
-from vbi_ros.ros import node_params, qos  # noqa: E402
+from vbi_ros.ros import node_params, qos, tf_frames, typed_events  # noqa: E402
 from vbi_ros.ros.health import Health  # noqa: E402
 from vbi_ros.ros.msg_codec import decode_batch  # noqa: E402
 from vbi_ros.ros.runtime import shutdown, spin_in_thread  # noqa: E402
@@ -145,6 +145,9 @@ class DetectorNode(Node):
                                                         qos.sensor_qos(int(depths[name])), raw=True,
                                                         callback_group=self.input_group)
         self.events_pub = self.create_publisher(String, EVENTS_TOPIC, qos.events_qos(int(g("events_depth"))))
+        self.event_format, self.typed_pub, self._typed_cls = self._typed_events(str(g("event_format")),
+                                                                               int(g("events_depth")))
+        self.tf_pub = self._publish_static_tf() if bool(g("publish_tf")) else None
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.reliable_qos(10))
         self.events_published = 0
         self.detector_restarts = 0
@@ -206,6 +209,33 @@ class DetectorNode(Node):
         logger = _LoggerAdapter(self.get_logger())
         # the current config (live parameter changes included) for every detector made later
         return (lambda: core.Detector(references, self.config, logger=logger)), len(references)
+
+    def _typed_events(self, fmt: str, depth: int):
+        """(format in effect, typed publisher or None, message class or None); typed events need
+        vbi_ros_interfaces: without it the node falls back to JSON and says so once."""
+        if fmt not in typed_events.FORMATS:
+            raise UserError(f"detector_node parameter event_format must be one of {', '.join(typed_events.FORMATS)}, "
+                            f"got {fmt!r}")
+        if fmt == "json":
+            return fmt, None, None
+        cls = typed_events.bridge_event_type()
+        if cls is None:
+            self.get_logger().warn(f"event_format {fmt}: vbi_ros_interfaces is not installed (build it: "
+                                   ".ci/build_interfaces); publishing the JSON line only")
+            return "json", None, None
+        return fmt, self.create_publisher(cls, typed_events.TYPED_TOPIC, qos.events_qos(depth)), cls
+
+    def _publish_static_tf(self):
+        """front_axle, rear_axle, gps relative to base_link on /tf_static, once (transient local)."""
+        msg_cls = tf_frames.tf_message_type()
+        if msg_cls is None:
+            self.get_logger().warn("tf2_msgs is not installed (build it: .ci/build_interfaces): no /tf_static")
+            return None
+        from vbi_ros.params import VehicleParams
+        vehicle = getattr(self.config, "vehicle", None) or VehicleParams()
+        pub = self.create_publisher(msg_cls, tf_frames.TF_STATIC_TOPIC, tf_frames.tf_static_qos())
+        pub.publish(tf_frames.static_transforms(msg_cls, vehicle, self.get_clock().now().to_msg()))
+        return pub
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate a parameter change (rclpy checked types, ranges and read_only already) and apply
@@ -378,7 +408,10 @@ class DetectorNode(Node):
 
     def _publish_event(self, event, arrival: float | None) -> None:
         line = event.to_json()
-        self.events_pub.publish(String(data=line))
+        if self.event_format in ("json", "both"):
+            self.events_pub.publish(String(data=line))
+        if self.typed_pub is not None:
+            self.typed_pub.publish(typed_events.to_message(self._typed_cls, event))
         now_mono, now_wall = time.monotonic(), time.time_ns()
         self.events_published += 1
         self.last_latency_s = (now_mono - arrival) if arrival is not None else math.nan
@@ -406,6 +439,7 @@ class DetectorNode(Node):
             for k, v in mon.as_dict().items():
                 out[f"{name}.{k}"] = v
         out.update({"references_loaded": self.references_loaded, "events_published": self.events_published,
+                    "event_format": self.event_format, "tf_static": self.tf_pub is not None,
                     "detector_restarts": self.detector_restarts, "last_restart_reason": self.last_restart_reason,
                     "decode_rejected": self.decode_rejected, "overflow_dropped": self.overflow_dropped,
                     "pending_messages": sum(len(v) for v in self._pending.values()), "last_score": self.last_score,

@@ -76,7 +76,7 @@ NODE_PARAMS: dict[str, tuple[Any, ParamSpec]] = {
     "odom_queue_depth": (qos.ODOM_DEPTH, ParamSpec("odometry subscription depth", (1, 100_000))),
     "gps_queue_depth": (qos.GPS_DEPTH, ParamSpec("GPS subscription depth", (1, 100_000))),
     "events_depth": (qos.EVENTS_DEPTH, ParamSpec("bridge_events history kept for late subscribers", (1, 100_000))),
-    "event_format": ("json", ParamSpec("bridge_events as: json (std_msgs/String), typed "
+    "event_format": ("both", ParamSpec("bridge_events as: json (std_msgs/String), typed "
                                        "(vbi_ros_interfaces/BridgeEvent on bridge_events_typed) or both")),
     "process_period_s": (0.05, ParamSpec("decode + detect period, s", (0.001, 1.0), True)),
     "input_mode": ("poll", ParamSpec("poll: the worker takes bursts from the middleware queues; "
