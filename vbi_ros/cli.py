@@ -29,7 +29,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def _build_parser(selected: str | None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vbi-ros", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="vbi-ros", description="vbi-ros: bridge entry/exit detection from two "
+                                     "axle accelerometers (simulate, detect, live ROS 2 nodes, fleet tools)")
     parser.add_argument("--version", action="store_true", help="print the version and exit")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
