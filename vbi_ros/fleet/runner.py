@@ -136,14 +136,18 @@ def local_cluster(workers: int, processes: bool, dashboard: str | None = None):
     """A LocalCluster on loopback only, with no dashboard unless ``dashboard`` (an address such as
     ``127.0.0.1:8787``) asks for one. ``dashboard_address=None`` alone is not enough: distributed's
     scheduler and workers always open an HTTP server (default port 8787) on their host address,
-    which for in-process workers is a non-loopback interface. So the cluster listens on
-    127.0.0.1 and, without a dashboard, its HTTP servers have no routes (they serve nothing)."""
+    which for in-process (inproc://) workers is a non-loopback interface. So the cluster talks tcp
+    on 127.0.0.1 and, without a dashboard, its HTTP servers have no routes (they serve nothing).
+    Asked for, the dashboard needs bokeh (else distributed serves a page saying it is missing)."""
     import dask
     from dask.distributed import LocalCluster
 
     routes = {} if dashboard else {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
     with dask.config.set(routes):
+        # tcp on loopback also for in-process workers: an inproc:// address names the host's IP,
+        # where their HTTP servers would then listen
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes, host="127.0.0.1",
+                            protocol="tcp://",
                             dashboard_address=dashboard, scheduler_kwargs={"dashboard": bool(dashboard)},
                             silence_logs=logging.ERROR)
 

@@ -39,7 +39,7 @@ EVENT_COLUMNS: tuple[tuple[str, pa.DataType, str], ...] = (
     ("latitude", pa.float64(), "event position, WGS 84 degrees (from GPS and the odometer)"),
     ("longitude", pa.float64(), "event position, WGS 84 degrees"),
     ("score", pa.float64(), "alignment score in [0, 1] (higher = surer; README 'score')"),
-    ("method", pa.string(), "what decided the alignment (fingerprint, xcorr, ...)"),
+    ("method", pa.string(), "name of the alignment method that decided the match (e.g. fingerprint)"),
     ("gps_offset_m", pa.float64(), "GPS along-road error the alignment measured, m"),
     ("event_id", pa.string(), "stable event id (duplicates across reruns share it)"),
     ("speed_mps", pa.float64(), "vehicle speed at the event, m/s"),
