@@ -155,3 +155,25 @@ def test_progress_bars_redraw_only_on_a_terminal(tty):
     else:
         assert "\r" not in a.getvalue() and "\r" not in b.getvalue()
         assert a.getvalue().count("\n") == 1 and "3/3 bags" in a.getvalue()   # one final line
+
+
+@pytest.mark.slow
+def test_colcon_symlink_install_builds_the_package(tmp_path):
+    import os
+    import shutil
+    colcon = shutil.which("colcon") or str(Path(sys.executable).parent / "colcon")
+    if not Path(colcon).exists():
+        pytest.skip("colcon not installed (the interfaces extra brings it)")
+    env = {**os.environ, "AMENT_PREFIX_PATH": sys.prefix}
+    res = subprocess.run([colcon, "--log-base", str(tmp_path / "log"), "build", "--symlink-install",
+                          "--base-paths", str(REPO), "--packages-select", "vbi_ros",
+                          "--build-base", str(tmp_path / "build"), "--install-base", str(tmp_path / "install")],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
+    inst = tmp_path / "install" / "vbi_ros"
+    for exe in ("detector_node", "sim_node", "vbi-ros"):
+        assert (inst / "lib" / "vbi_ros" / exe).is_file(), exe
+    launch = inst / "share" / "vbi_ros" / "launch" / "demo.launch.py"
+    assert launch.is_symlink() and launch.resolve() == (REPO / "launch" / "demo.launch.py").resolve()
+    assert (inst / "share" / "vbi_ros" / "package.xml").exists()
+    assert (inst / "share" / "ament_index" / "resource_index" / "packages" / "vbi_ros").exists()

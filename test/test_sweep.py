@@ -60,3 +60,11 @@ def test_cli_bad_options(tmp_path, capsys, argv, msg):
     rc = main(["sweep", *argv, "-o", str(tmp_path / "o")])
     assert rc == 2
     assert msg in capsys.readouterr().err
+
+
+def test_sweep_exits_0_when_it_ran_and_check_makes_the_targets_the_exit_code(tmp_path, capsys):
+    # a GPS offset far outside the search window: the pass is not found, the case misses its target
+    argv = ["sweep", "--cases", "smooth", "--speeds", "12", "--noise", "1", "--gps-offset-m", "150", "--no-plots"]
+    assert main(argv + ["-o", str(tmp_path / "a")]) == 0
+    assert "FAIL" in capsys.readouterr().out
+    assert main(argv + ["--check", "-o", str(tmp_path / "b")]) == 1
