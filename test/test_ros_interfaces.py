@@ -199,3 +199,62 @@ def test_health_levels_follow_the_counters():
     assert lvl == ERROR and "rear input silent for 2.5 s" in msg
     assert h.assess(base, {k: 30.0 for k in flowing}, 2) == (OK, "idle: no input")     # vehicle off
     assert h.assess(base, {k: None for k in flowing}, 0) == (WARN, "no references loaded")
+
+
+def test_record_writes_bridge_events_and_diagnostics_with_qos_crcs_and_distro(ros_session, tmp_path):
+    import sys
+
+    import yaml
+
+    from vbi_ros.ros import procs
+    node = _node(ros_session, diagnostics_period_s=0.2)
+    node.start_worker()
+    ros_session.spin()
+    bag = tmp_path / "events_bag"
+    rec = procs.start([sys.executable, "-m", "vbi_ros.cli", "record", "-o", str(bag), "--duration", "6", "--quiet",
+                       "--topics", "bridge_events", "/diagnostics", "bridge_events_typed", "/never/published"],
+                      ros_session.env, tmp_path / "rec.log")
+    try:
+        assert wait_until(lambda: node.events_pub.get_subscription_count() >= 1, 15.0), \
+            (tmp_path / "rec.log").read_text()
+        sent = [_event(stamp_ns=1_767_225_600_000_000_000 + k * 10**9, event=("entry", "exit")[k % 2])
+                for k in range(4)]
+        for ev in sent:
+            node._publish_event(ev, None)
+        assert rec.wait(timeout=30) == 0, (tmp_path / "rec.log").read_text()
+    finally:
+        procs.stop(rec)
+        node.stop_worker()
+    assert "no publisher appeared on /never/published" in (tmp_path / "rec.log").read_text()
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["ros_distro"] == "jazzy"
+    topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
+    ev_meta = topics["/bridge_events"]
+    assert ev_meta["topic_metadata"]["type"] == "std_msgs/msg/String" and ev_meta["message_count"] == 4
+    offered = ev_meta["topic_metadata"]["offered_qos_profiles"]
+    offered = yaml.safe_load(offered) if isinstance(offered, str) else offered
+    assert offered and offered[0]["reliability"] in (1, "reliable"), offered
+    assert offered[0]["durability"] in (1, "transient_local"), offered          # what the node offers
+    assert topics["/diagnostics"]["message_count"] >= 3
+    # the events decode back to what was published, in order
+    from rosbags.highlevel import AnyReader
+    from vbi_ros.bag.typestore import get_typestore
+    with AnyReader([bag], default_typestore=get_typestore()) as reader:
+        conns = [c for c in reader.connections if c.topic == "/bridge_events"]
+        got = [json.loads(reader.deserialize(raw, c.msgtype).data) for c, _, raw in reader.messages(conns)]
+    assert [g["event_id"] for g in got] == [e.event_id for e in sent]
+    if "/bridge_events_typed" in topics:
+        assert topics["/bridge_events_typed"]["message_count"] == 4
+    # chunk CRCs are written and right (the mcap reader checks them)
+    from mcap.reader import make_reader
+    mcap_file = next(bag.glob("*.mcap"))
+    with open(mcap_file, "rb") as fh:
+        reader = make_reader(fh, validate_crcs=True)
+        n = sum(1 for _ in reader.iter_messages())
+    assert n == meta["message_count"]
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+    with open(mcap_file, "rb") as fh:    # validate_crcs: a chunk whose records do not match its CRC raises
+        crcs = [r.uncompressed_crc for r in StreamReader(fh, emit_chunks=True, validate_crcs=True).records
+                if isinstance(r, Chunk)]
+    assert crcs and all(c != 0 for c in crcs), crcs

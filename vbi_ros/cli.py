@@ -21,7 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("vbi_ros.commands.sweep", "the paper's speed x noise experiment and accuracy suites"),
     "plot": ("vbi_ros.commands.plot", "draw the paper's per-pass figures for a bag"),
     "demo": ("vbi_ros.commands.demo", "live demo: sim_node + detector over ROS 2 on an isolated domain"),
-    "record": ("vbi_ros.commands.record", "record the contract topics from a live ROS 2 graph to MCAP"),
+    "record": ("vbi_ros.commands.record", "record topics (any type; contract topics by default) from a live ROS 2 graph to MCAP"),
     "fleet": ("vbi_ros.commands.fleet", "run the detector over many bags on Dask"),
     "report": ("vbi_ros.commands.report", "per-bridge report (HTML/PNG) from a fleet output directory"),
     "mqtt-bridge": ("vbi_ros.commands.mqtt_bridge", "forward bridge events to an MQTT broker (QoS 1, disk-backed)"),

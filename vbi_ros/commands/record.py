@@ -1,4 +1,8 @@
-"""``vbi-ros record -o BAG [--topics ...]``: record contract topics from a live ROS 2 graph to MCAP.
+"""``vbi-ros record -o BAG [--topics ...]``: record topics from a live ROS 2 graph to MCAP.
+
+Any topic (the contract topics by default; ``bridge_events``, ``/diagnostics``, ``/tf_static``...
+by the type the graph advertises), with its publishers' QoS profiles, chunk CRCs and
+``ros_distro: jazzy`` (:mod:`vbi_ros.ros.recorder`).
 
 Stops on SIGINT/SIGTERM, after ``--duration`` seconds, or ``--idle-stop`` seconds after the last
 message; the bag is closed properly in every case. Uses the current ROS_DOMAIN_ID.
@@ -6,17 +10,20 @@ message; the bag is closed properly in every case. Uses the current ROS_DOMAIN_I
 from __future__ import annotations
 
 import argparse
+import shutil
 import signal
 import sys
 import threading
 import time
+
+from vbi_ros.errors import UserError
 
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", required=True, help="bag directory to create (rosbag2 MCAP)")
     parser.add_argument("--topics", nargs="+", default=None,
-                        help="topics to record (default: all contract topics, ground truth included)")
+                        help="topics to record, any type (default: all contract topics, ground truth included)")
     parser.add_argument("--namespace", default="", help="vehicle namespace, e.g. /bus042")
     parser.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = no limit)")
     parser.add_argument("--idle-stop", type=float, default=0.0,
@@ -55,9 +62,13 @@ def record(output: str, topics: list[str] | None = None, namespace: str = "", du
             ready_event.set()
         t0 = time.monotonic()
         last_total, last_change = 0, t0
+        next_discovery = t0
         while not stop.is_set() and spinner.is_alive():
             stop.wait(0.1)
             now = time.monotonic()
+            if now >= next_discovery:      # topics whose publisher appears later are picked up
+                node.discover()
+                next_discovery = now + 0.5
             total = sum(node.counts.values())
             if total != last_total:
                 last_total, last_change = total, now
@@ -67,7 +78,14 @@ def record(output: str, topics: list[str] | None = None, namespace: str = "", du
                 break
         executor.shutdown(timeout_sec=2.0)
         spinner.join(timeout=2.0)
-        return node.close()
+        missing = node.missing
+        counts = node.close()
+        if not counts:
+            shutil.rmtree(output, ignore_errors=True)      # no empty bag left behind
+            raise UserError(f"nothing recorded: no publisher appeared on {', '.join(missing)}")
+        for topic in missing:
+            print(f"vbi-ros record: warning: no publisher appeared on {topic}: not recorded", file=sys.stderr)
+        return counts
     finally:
         if node is not None:
             node.close()
