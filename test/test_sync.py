@@ -232,7 +232,7 @@ def test_compiled_kernels_match_the_numpy_references():
     """The numba grid, collapse and odometry kernels give bit-identical results to the
     vectorised numpy references (breaks, unusable samples, exact hits, a lone odometry sample)."""
     from vbi_ros.dsp import odometry, sync
-    if sync._grid_kernel is None:
+    if not sync.compile_kernels():
         pytest.skip("numba not installed: the numpy path is the only one")
     rng = np.random.default_rng(3)
     n = 20_000
@@ -262,13 +262,16 @@ def test_compiled_kernels_match_the_numpy_references():
     (a1, c1, p1, l1), (a2, c2, p2, l2) = runs
     assert all(np.array_equal(x, y) for x, y in zip(a1, a2)) and c1 == c2 and c1["gaps"] == 10
     assert p1 == p2 and l1 == l2
-    # odometry interpolation
+    # odometry interpolation (the compiled kernel exists once numba is loaded, as in the simulator)
+    import numba  # noqa: F401
+    kernel = odometry._compiled_kernel()
+    assert kernel is not None
     for m in (1, 2, 500):
         to = np.cumsum(rng.integers(1, 20_000_000, m)).astype(np.int64)
         do, vo = np.cumsum(rng.uniform(0, 0.2, m)), rng.uniform(0, 20, m)
         s = np.concatenate((np.sort(rng.integers(to[0] - 10**8, to[-1] + 1, 5000)), to[:10])).astype(np.int64)
         for x, y in zip(odometry.resolve_numpy(s, to, do, vo, 0.005),
-                        odometry._resolve_kernel(s, to, do, vo, 0.005)):
+                        kernel(s, to, do, vo, 0.005)):
             assert np.array_equal(x, y)
 
 

@@ -8,6 +8,8 @@ so the result never depends on how the input was chunked.
 """
 from __future__ import annotations
 
+import sys
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -154,8 +156,9 @@ class OdometerInterpolator:
             return Resolved(0, np.zeros(0), np.zeros(0), np.zeros(0, bool))
         n = int(np.searchsorted(s, self._t[-1], side="right"))
         s = s[:n]
-        if _resolve_kernel is not None:
-            d, v, ok = _resolve_kernel(s, self._t, self._d, self._v, float(self.max_gap_s))
+        kernel = _compiled_kernel()
+        if kernel is not None:
+            d, v, ok = kernel(s, self._t, self._d, self._v, float(self.max_gap_s))
             return Resolved(n, d, v, ok)
         return Resolved(n, *resolve_numpy(s, self._t, self._d, self._v, self.max_gap_s))
 
@@ -216,8 +219,18 @@ def _resolve_kernel_py(s, t, d_, v_, max_gap_s):
     return d, v, ok
 
 
-try:
-    from numba import njit as _njit
-    _resolve_kernel = _njit(cache=True)(_resolve_kernel_py)
-except ImportError:  # pragma: no cover - numba is a dependency (physics); numpy fallback
-    _resolve_kernel = None
+_resolve_kernel = None      # compiled on first use, see _compiled_kernel
+
+
+def _compiled_kernel():
+    """The numba-compiled :func:`_resolve_kernel_py` when numba is loaded already (the simulator
+    loads it), else None: :func:`resolve_numpy` gives bit-identical results, and importing numba
+    only for this would cost about half a second of every command's start-up."""
+    global _resolve_kernel
+    if _resolve_kernel is None and "numba" in sys.modules:
+        try:
+            from numba import njit
+            _resolve_kernel = njit(cache=True)(_resolve_kernel_py)
+        except ImportError:  # pragma: no cover
+            _resolve_kernel = False
+    return _resolve_kernel or None

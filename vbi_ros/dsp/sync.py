@@ -21,6 +21,7 @@ Three streaming stages, all chunk-invariant:
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -189,12 +190,27 @@ def _collapse_kernel_py(t, d, a, v, ok, last_t, gap_s, pending, last_cell, merge
     return od[:k], oa[:k], ov[:k], ot[:k], ob[:k], pending, last_cell, n_gaps, longest, n_usable - k
 
 
-try:
-    from numba import njit as _njit
-    _grid_kernel = _njit(cache=True)(_grid_kernel_py)
-    _collapse_kernel = _njit(cache=True)(_collapse_kernel_py)
-except ImportError:  # pragma: no cover - numba is a dependency (physics); numpy fallback
-    _grid_kernel = _collapse_kernel = None
+_grid_kernel = _collapse_kernel = None
+
+
+def compile_kernels() -> bool:
+    """Use the numba-compiled grid and collapse kernels from now on (bit-identical to the numpy
+    references, faster per sample). Long-running processes (detector_node, the simulator) call
+    this; a one-shot command keeps the numpy path and does not pay numba's import (about half a
+    second of start-up). Returns False without numba."""
+    global _grid_kernel, _collapse_kernel
+    if _grid_kernel is None:
+        try:
+            from numba import njit
+        except ImportError:  # pragma: no cover - numba is a dependency (physics); numpy fallback
+            return False
+        _grid_kernel = njit(cache=True)(_grid_kernel_py)
+        _collapse_kernel = njit(cache=True)(_collapse_kernel_py)
+    return True
+
+
+if "numba" in sys.modules:     # loaded anyway (the simulator): compile
+    compile_kernels()
 
 
 @dataclass

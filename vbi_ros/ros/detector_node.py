@@ -186,6 +186,8 @@ class DetectorNode(Node):
 
     def _core_factory(self) -> tuple[Callable[[], Any], int]:
         core, reference = _core()
+        from vbi_ros.dsp import sync
+        sync.compile_kernels()       # a long-running process: the compiled per-sample kernels pay off
         cfg_cls = core.DetectorConfig
         defaults = cfg_cls()
         names = [f.name for f in config_fields(cfg_cls)]
