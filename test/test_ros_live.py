@@ -271,8 +271,10 @@ def test_renamed_node_is_one_node_in_the_graph(ros_session, tmp_path):
     det = procs.start(cmd, ros_session.env, tmp_path / "det.log")
     try:
         names = lambda: probe.get_node_names_and_namespaces()  # noqa: E731
-        assert wait_until(lambda: ("det7", "/bus042") in names(), 20.0), (tmp_path / "det.log").read_text()
-        time.sleep(1.0)     # every participant of the process has been discovered by now
+        # start-up is complete once its last entity, the events publisher, is in the graph
+        assert wait_until(lambda: probe.count_publishers("/bus042/bridge_events") >= 1, 30.0), \
+            (tmp_path / "det.log").read_text()
+        time.sleep(2.0)     # the graph has caught up with every node of the process by now
         mine = [n for n in names() if n[1] == "/bus042"]
     finally:
         rc = procs.stop(det)
