@@ -177,7 +177,7 @@ def test_detector_survives_sim_node_kill_and_restart_mid_bridge(ros_session, dri
     # by the stamps jumping back (fast mode replays the same stamps)
     det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=30.0)
     try:
-        first = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.5)
+        first = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.0)
         assert wait_until(lambda: sink.chainage() >= 15.0, 40.0), "first pass never reached mid-bridge"
         first.send_signal(signal.SIGKILL)
         first.wait(timeout=5)
@@ -228,7 +228,9 @@ def test_parameters_rejected_with_a_reason_and_min_score_applied_live(ros_sessio
     ros_session.spin()
     det_log = tmp_path / "det.log"
     # deep queues: on a machine loaded by other jobs a starved moment must not punch holes in the drive
-    det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=1.0, imu_queue_depth=8000,
+    # no flush between the drives: the second one (same stamps again: a stream break) runs through
+    # the very detector whose min_score was changed
+    det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=60.0, imu_queue_depth=8000,
                     odom_queue_depth=1000)
     try:
         # invalid values and read-only parameters are refused, each with its reason
@@ -239,7 +241,7 @@ def test_parameters_rejected_with_a_reason_and_min_score_applied_live(ros_sessio
         ro = _set_parameters(probe, "/detector_node", wheelbase_m=3.0)
         assert not ro[0].successful, "the wheelbase must not change under a running detector"
         # a pass is detected with the start-up min_score ...
-        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.5)
+        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.0)
         assert sim.wait(timeout=60) == 0, (tmp_path / "sim1.log").read_text()[-2000:]
         assert wait_until(lambda: len(sink.events) >= 2, 10.0), det_log.read_text()[-3000:]
         scores = [e["score"] for e in sink.events]
@@ -248,15 +250,15 @@ def test_parameters_rejected_with_a_reason_and_min_score_applied_live(ros_sessio
         ok = _set_parameters(probe, "/detector_node", min_score=1.0)
         assert ok[0].successful, ok[0].reason
         n_before = len(sink.events)
-        time.sleep(1.5)     # the first drive has been flushed (1 s of silence)
-        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim2.log", subscribers=1, rate=1.5)
+        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim2.log", subscribers=1, rate=1.0)
         assert sim.wait(timeout=60) == 0, (tmp_path / "sim2.log").read_text()[-2000:]
-        time.sleep(3.0)     # silence: the detector flushes the second drive too
+        time.sleep(3.0)     # the second drive's pass is decided (road after the bridge)
     finally:
         rc = procs.stop(det)
     assert rc == 0
     log = det_log.read_text()
-    assert len(sink.events) == n_before == 2, (sink.events, log[-3000:])
+    summary = [(e["event"], round(e["score"], 3), e["stamp_ns"]) for e in sink.events]
+    assert len(sink.events) == n_before == 2, (n_before, summary, log[-3000:])
     assert "min_score=1.0" in log and "below 1.0" in log, log[-3000:]
 
 

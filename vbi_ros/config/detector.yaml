@@ -21,6 +21,9 @@
     events_depth: 100          # bridge_events kept for late subscribers (transient local)
     process_period_s: 0.05     # decode + detect period (latency +<= 50 ms, fewer core calls)
     diagnostics_period_s: 1.0
+    silent_error_s: 1.0        # /diagnostics ERROR when a flowing input is silent this long, s
+    event_format: both         # json | typed (vbi_ros_interfaces/BridgeEvent on bridge_events_typed) | both
+    publish_tf: true           # front_axle, rear_axle, gps relative to base_link on /tf_static
     flush_after_silence_s: 3.0 # no input this long = end of drive: flush the core
     break_backjump_s: 0.5      # stamps going back more than this: drop the pass, restart
     break_gap_s: 2.0           # a hole in the stamps longer than this: drop the pass, restart
