@@ -32,7 +32,7 @@ def _run(code: str, cwd: Path) -> tuple[float, float]:
     """(wall s, CPU s) of ``python -c code`` as a child process."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    res = subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if res.returncode != 0:
@@ -42,7 +42,7 @@ def _run(code: str, cwd: Path) -> tuple[float, float]:
 
 def _import_s(module: str) -> float:
     res = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"], capture_output=True,
-                         text=True, cwd=REPO)
+                         text=True, cwd=REPO, check=False)
     total = 0
     for line in res.stderr.splitlines():
         parts = line.split("|")

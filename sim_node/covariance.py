@@ -17,7 +17,7 @@ Ground truth (``ground_truth/odom``) keeps zero covariances: it is the simulatio
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

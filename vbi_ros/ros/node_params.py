@@ -9,11 +9,15 @@ next worker cycle.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
 
 from vbi_ros.ros import qos
 
@@ -110,7 +114,3 @@ def descriptor(name: str, value: Any, spec: ParamSpec | None) -> ParameterDescri
 
 def core_spec(name: str) -> ParamSpec | None:
     return CORE_PARAMS.get(name)
-
-
-def finite(value: Any) -> bool:
-    return not isinstance(value, float) or math.isfinite(value)

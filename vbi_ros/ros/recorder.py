@@ -19,9 +19,17 @@ import time
 import zlib
 from pathlib import Path
 
+from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2.storage_mcap import McapWriter, write_uint32
@@ -122,7 +130,7 @@ class Recorder(Node):
             raise BagError("--topics: empty topic name")
         try:
             self._wanted = {self.resolve_topic_name(n): n for n in names}   # namespace applied, as in the bag
-        except Exception as exc:   # rclpy's InvalidTopicNameException & co.
+        except (NameValidationException, RuntimeError, ValueError) as exc:   # an invalid topic name
             raise BagError(f"--topics: {exc}") from None
         self._writer = _Rosbag2Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         if compression == "zstd":
