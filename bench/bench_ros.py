@@ -13,7 +13,8 @@ Printed: CPU (% of one core) per second of 2 x 1 kHz IMU input for both subscrib
 /proc/<pid>/stat over the playback; event latency = arrival of the event - the wall time at which
 its signature window was complete (the rear axle past the window's far end: stamps follow the wall
 clock in real-time mode); sim_node's real-time factor and p99 stamp-to-publish delay.
-Targets (issue 4): detector <= 15 % of a core (naive ~50 %), latency <= 0.2 s, RTF >= 1, p99 <= 20 ms.
+Targets (issue 4): detector <= 15 % of a core (naive ~50 %), latency <= 0.2 s, RTF >= 1, p99 <= 20 ms;
+issue 12: detector <= 8 % of a core, latency <= 0.10 s after the signature window.
 """
 from __future__ import annotations
 
