@@ -32,7 +32,7 @@
   <!-- Python libraries without a rosdep key: install them with pip beside a native ROS install,
        exactly as setup.py's install_requires pins them (README "Install"):
          pip install 'rosbags>=0.11.9,<0.12' 'mcap>=1.1'
-       and for the fleet tools: pip install 'dask[distributed]>=2024.1' 'pyarrow>=14' 'paho-mqtt>=2.0' -->
+       and for the fleet tools: pip install 'dask[distributed]>=2024.1' 'pyarrow>=14' 'pandas>=2.0' 'paho-mqtt>=2.0' -->
 
   <test_depend>python3-pytest</test_depend>
 

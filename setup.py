@@ -46,7 +46,9 @@ setup(
     extras_require={
         # The ROS 2 Jazzy client library from PyPI wheels. A native Jazzy install (colcon) brings its own.
         "ros": ["ros-jazzy-rclpy[fastrtps]==7.1.6", "ros-jazzy-common-interfaces==5.3.6"],
-        "fleet": ["dask[distributed]>=2024.1", "pyarrow>=14", "paho-mqtt>=2.0"],
+        # pandas: pyarrow converts the timestamp[ns, UTC] column of events.parquet to Python objects
+        # (Table.to_pylist) through it
+        "fleet": ["dask[distributed]>=2024.1", "pyarrow>=14", "pandas>=2.0", "paho-mqtt>=2.0"],
         "test": ["pytest>=7", "amqtt>=0.11", "duckdb>=1.0"],
         # colcon and the ROS 2 Jazzy build tools from the wheels: `.ci/build_interfaces` builds the
         # typed event (vbi_ros_interfaces) and tf2_msgs into the venv with them
