@@ -11,6 +11,7 @@ import importlib
 import sys
 
 from vbi_ros.errors import UserError
+from vbi_ros.extras import extra_for, missing_extra_line
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("vbi_ros.commands.simulate", "simulate a drive over the VBI model and write a rosbag2 MCAP"),
@@ -20,7 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("vbi_ros.commands.sweep", "the paper's speed x noise experiment and accuracy suites"),
     "plot": ("vbi_ros.commands.plot", "draw the paper's per-pass figures for a bag"),
     "demo": ("vbi_ros.commands.demo", "live demo: sim_node + detector over ROS 2 on an isolated domain"),
-    "record": ("vbi_ros.commands.record", "record the contract topics from a live ROS 2 graph to MCAP"),
+    "record": ("vbi_ros.commands.record", "record topics (any type; contract topics by default) from a live ROS 2 graph to MCAP"),
     "fleet": ("vbi_ros.commands.fleet", "run the detector over many bags on Dask"),
     "report": ("vbi_ros.commands.report", "per-bridge report (HTML/PNG) from a fleet output directory"),
     "mqtt-bridge": ("vbi_ros.commands.mqtt_bridge", "forward bridge events to an MQTT broker (QoS 1, disk-backed)"),
@@ -28,7 +29,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def _build_parser(selected: str | None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vbi-ros", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="vbi-ros", description="vbi-ros: bridge entry/exit detection from two "
+                                     "axle accelerometers (simulate, detect, live ROS 2 nodes, fleet tools)")
     parser.add_argument("--version", action="store_true", help="print the version and exit")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
@@ -50,11 +52,17 @@ def main(argv: list[str] | None = None) -> int:
     if not args.command:
         parser.print_help()
         return 2
-    module = importlib.import_module(COMMANDS[args.command][0])
     try:
+        module = importlib.import_module(COMMANDS[args.command][0])
         return int(module.run(args) or 0)
     except UserError as exc:
         print(f"vbi-ros {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:      # an optional extra not installed: one line, exit 2
+        extra = extra_for(exc)
+        if extra is None:
+            raise
+        print(missing_extra_line(f"vbi-ros {args.command}", extra, exc), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
