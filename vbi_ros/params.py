@@ -85,6 +85,7 @@ class BridgeParams:
     flexural_rigidity_nm2: float = 1.56e10
     damping_ratio: float = 0.0
     start_chainage_m: float = 0.0
+    interior_supports_m: tuple[float, ...] = ()   # continuous deck: extra supports, metres from the entry
 
     @property
     def end_chainage_m(self) -> float:
@@ -96,6 +97,12 @@ class BridgeParams:
             raise ValueError(f"{where}.n_elements must be an integer >= 1, got {self.n_elements!r}")
         if not (0.0 <= self.damping_ratio < 1.0):
             raise ValueError(f"{where}.damping_ratio must be in [0, 1), got {self.damping_ratio!r}")
+        le = self.span_m / self.n_elements
+        for i, x in enumerate(self.interior_supports_m):
+            k = x / le
+            if not (0.0 < x < self.span_m) or abs(k - round(k)) > 1e-6:
+                raise ValueError(f"{where}.interior_supports_m[{i}] = {x!r} must lie strictly inside the "
+                                 f"span on an element node (every {le:g} m)")
 
 
 @dataclass(frozen=True)

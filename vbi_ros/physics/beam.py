@@ -59,7 +59,8 @@ def element_matrices(length_m: float, ei_nm2: float, rho_a_kgpm: float) -> tuple
 
 
 def assemble_beam(b: BridgeParams) -> BeamModel:
-    """Assemble M, K, C of a simply supported beam (Table II defaults) on its free DOFs."""
+    """Assemble M, K, C of a simply supported beam (Table II defaults) on its free DOFs; a
+    continuous deck also loses the deflection DOF at each of ``interior_supports_m``."""
     b.validate()
     ne = b.n_elements
     le = b.span_m / ne
@@ -71,7 +72,7 @@ def assemble_beam(b: BridgeParams) -> BeamModel:
         s = slice(2 * e, 2 * e + 4)
         Kg[s, s] += ke
         Mg[s, s] += me
-    removed = [0, 2 * ne]
+    removed = [0, 2 * ne] + [2 * int(round(x / le)) for x in b.interior_supports_m]
     free = np.array([d for d in range(ng) if d not in removed])
     g2f = -np.ones(ng, dtype=np.int64)
     g2f[free] = np.arange(free.size)
