@@ -15,6 +15,7 @@ from pathlib import Path
 
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.errors import UserError
+from vbi_ros.vehicle_file import add_vehicle_argument, vehicle_settings
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="reference file(s) or directory (library)")
     p.add_argument("-o", "--output", default=None, help="events JSON-lines file (default stdout)")
     p.add_argument("--vehicle-id", default="vehicle", help="vehicle id stamped on events")
-    p.add_argument("--wheelbase-m", type=float, default=3.75, help="front-to-rear axle distance (m)")
+    add_vehicle_argument(p)
     p.add_argument("--search-m", type=float, default=DetectorConfig.search_m,
                    help=f"GPS search window (m, default {DetectorConfig.search_m:g})")
     p.add_argument("--min-score", type=float, default=0.5, help="reject alignments scoring below")
@@ -40,8 +41,8 @@ def run(args: argparse.Namespace) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     refs = load_library(args.references)
     try:
-        cfg = DetectorConfig(vehicle_id=args.vehicle_id, wheelbase_m=args.wheelbase_m,
-                             search_m=args.search_m, min_score=args.min_score)
+        cfg = DetectorConfig(vehicle_id=args.vehicle_id, search_m=args.search_m, min_score=args.min_score,
+                             **vehicle_settings(args))
         cfg.validate()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None

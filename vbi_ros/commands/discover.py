@@ -23,12 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from vbi_ros.errors import UserError
+from vbi_ros.vehicle_file import add_vehicle_argument, vehicle_settings
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directory or .mcap file")
     p.add_argument("--json", action="store_true", help="one JSON object per candidate")
-    p.add_argument("--wheelbase-m", type=float, default=3.75, help="front-to-rear axle distance (m)")
+    add_vehicle_argument(p)
     p.add_argument("--threshold-db", type=float, default=None, help="energy ratio for a candidate (dB)")
     p.add_argument("--min-length-m", type=float, default=None, help="shortest candidate (m)")
     p.add_argument("--method", choices=("wheel_inputs", "subtraction"), default="wheel_inputs",
@@ -39,7 +40,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _config(args):
     import dataclasses
     from vbi_ros.dsp.discovery import DiscoveryConfig
-    kw = {"wheelbase_m": args.wheelbase_m, "method": args.method}
+    kw = {"wheelbase_m": 3.75, "method": args.method, **vehicle_settings(args)}
     if args.threshold_db is not None:
         kw["threshold_db"] = args.threshold_db
     if args.min_length_m is not None:
@@ -79,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     try:
-        dcfg = DetectorConfig(wheelbase_m=args.wheelbase_m)
+        dcfg = DetectorConfig(**vehicle_settings(args))
         dcfg.validate()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None

@@ -32,6 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="vehicle id = the directory holding each bag (default) or custom_data.vehicle_id")
     p.add_argument("--detector-config", default=None, metavar="YAML",
                    help="flat mapping of DetectorConfig overrides (YAML/JSON)")
+    p.add_argument("--vehicle", default=None, metavar="FILE.yaml",
+                   help="the vehicles' half-car (vehicle file; wheelbase = d1_m + d2_m)")
     p.add_argument("--no-truth", action="store_true",
                    help="ignore /ground_truth/odom even when present (it is only used for evaluation columns)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -63,11 +65,20 @@ def run(args: argparse.Namespace) -> int:
             DetectorConfig.from_dict(detector)
         except (TypeError, ValueError) as exc:
             raise UserError(f"--detector-config {args.detector_config}: {exc}") from exc
+    if args.vehicle:
+        import dataclasses
+        from vbi_ros.vehicle_file import load_vehicle_file
+        veh = load_vehicle_file(args.vehicle)
+        if "wheelbase_m" in detector and abs(float(detector["wheelbase_m"]) - veh.wheelbase_m) > 1e-6:
+            raise UserError(f"--detector-config wheelbase_m {detector['wheelbase_m']} contradicts --vehicle "
+                            f"{args.vehicle} (d1_m + d2_m = {veh.wheelbase_m:g} m)")
+        detector = {**detector, "wheelbase_m": veh.wheelbase_m}
     # fail early and clearly on a bad reference library (rather than once per bag)
     from vbi_ros.detector.reference import load_library
     refs = load_library(args.references)
     bags = discover_bags(args.bags)
     options = {"references": [str(p) for p in args.references], "detector": detector,
+               "vehicle": dataclasses.asdict(veh) if args.vehicle else None,
                "with_truth": not args.no_truth}
     summary = run_fleet(bags, args.output, options, scheduler=args.scheduler, workers=args.workers,
                         processes=args.processes, vehicle_id_from=args.vehicle_id_from,

@@ -13,6 +13,7 @@ import sys
 import numpy as np
 
 from vbi_ros.errors import UserError
+from vbi_ros.vehicle_file import add_vehicle_argument, vehicle_settings
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -22,7 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--from-odom", type=float, default=None, metavar="M", help="first odometer metre shown")
     p.add_argument("--to-odom", type=float, default=None, metavar="M", help="last odometer metre shown")
     p.add_argument("--segment-m", type=float, default=1.0, help="spectrogram segment length (m)")
-    p.add_argument("--wheelbase-m", type=float, default=3.75)
+    add_vehicle_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not (args.segment_m > 0):
         raise UserError("--segment-m must be > 0")
-    cfg = DetectorConfig(wheelbase_m=args.wheelbase_m)
+    cfg = DetectorConfig(**vehicle_settings(args))
     ref = load_reference(args.reference) if args.reference else None
     gp = gridded_pass(args.bag, cfg)
     g = gp.grid

@@ -16,6 +16,7 @@ import sys
 import numpy as np
 
 from vbi_ros.errors import UserError
+from vbi_ros.vehicle_file import add_vehicle_argument, vehicle_settings
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     b.add_argument("--span-m", type=float, default=None, help="known span for estimated ends")
     b.add_argument("--near-odom", type=float, default=None, metavar="M",
                    help="approximate entry (odometer m) to restrict the end estimate")
-    b.add_argument("--wheelbase-m", type=float, default=3.75)
+    add_vehicle_argument(b)
     b.add_argument("--search-m", type=float, default=30.0)
     b.add_argument("--context-m", type=float, default=20.0)
     i = sub.add_parser("info", help="print what a reference file holds (validates it)")
@@ -73,7 +74,7 @@ def _build(args) -> int:
     if (args.entry_odom is None) != (args.exit_odom is None):
         raise UserError("give both --entry-odom and --exit-odom (surveyed ends), or neither")
     try:
-        cfg = DetectorConfig(wheelbase_m=args.wheelbase_m, search_m=args.search_m, context_m=args.context_m)
+        cfg = DetectorConfig(search_m=args.search_m, context_m=args.context_m, **vehicle_settings(args))
         cfg.validate()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
@@ -92,7 +93,7 @@ def _build(args) -> int:
             estimate_ends = None
         est = None
         if estimate_ends is not None:
-            acfg = AlignConfig(search_m=args.search_m, context_m=args.context_m, wheelbase_m=args.wheelbase_m,
+            acfg = AlignConfig(search_m=args.search_m, context_m=args.context_m, wheelbase_m=cfg.wheelbase_m,
                                vehicle=cfg.vehicle)
             est = estimate_ends(grid.slice_m(lo, hi), acfg, span_m=args.span_m)
             if not est.ok:

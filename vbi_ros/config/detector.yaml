@@ -6,6 +6,7 @@
     # references: ["bags/references"]   # reference files or directories (a library); set per deployment
     # --- detection core (vbi_ros.detector.config.DetectorConfig); the paper's vehicle (Table I) ---
     vehicle_id: vehicle
+    # vehicle_file: /etc/vbi/bus042.yaml   # the half-car (vbi_ros.vehicle_file); sets wheelbase_m to d1_m + d2_m
     wheelbase_m: 3.75          # d1 + d2 = 1.875 + 1.875 m
     step_m: 0.01               # distance grid, m
     search_m: 45.0             # look for a referenced bridge when GPS is within this, m (covers +-40 m GPS errors)

@@ -61,6 +61,10 @@ def process_bag(bag_path: str, options: dict) -> dict:
     if options.get("vehicle_id"):
         det_opts.setdefault("vehicle_id", str(options["vehicle_id"]))
     config = DetectorConfig.from_dict(det_opts)
+    if options.get("vehicle"):          # --vehicle FILE.yaml (already validated by the command)
+        import dataclasses
+        from vbi_ros.params import VehicleParams
+        config = dataclasses.replace(config, vehicle=VehicleParams(**options["vehicle"]))
     icfg = indicator_config(options, config.vehicle)
     det = Detector(refs, config, indicator=icfg)
 

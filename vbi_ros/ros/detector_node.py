@@ -42,6 +42,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from vbi_ros.errors import UserError  # noqa: E402
+from vbi_ros.vehicle_file import with_vehicle_file  # noqa: E402
 from vbi_ros.ros import qos  # noqa: E402
 from vbi_ros.ros.msg_codec import decode_batch  # noqa: E402
 from vbi_ros.ros.runtime import shutdown, spin_in_thread  # noqa: E402
@@ -193,6 +194,9 @@ class DetectorNode(Node):
             config = cfg_cls.from_dict({n: self.get_parameter(n).value for n in names})
         except ValueError as exc:
             raise UserError(f"detector_node parameters: {exc}") from None
+        self.declare_parameter("vehicle_file", "", _desc("vehicle file (YAML, vbi_ros.vehicle_file): the "
+                                                         "half-car; wheelbase_m = its d1_m + d2_m", ParameterType.PARAMETER_STRING))
+        config = with_vehicle_file(config, self.get_parameter("vehicle_file").value or "", "detector_node parameter vehicle_file")
         try:
             paths = list(self.get_parameter("references").value or [])
         except ParameterUninitializedException:
