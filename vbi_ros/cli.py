@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("vbi_ros.commands.record", "record the contract topics from a live ROS 2 graph to MCAP"),
     "fleet": ("vbi_ros.commands.fleet", "run the detector over many bags on Dask"),
     "report": ("vbi_ros.commands.report", "per-bridge report (HTML/PNG) from a fleet output directory"),
+    "vehicle": ("vbi_ros.commands.vehicle", "identify the vehicle from ordinary driving; check a vehicle file"),
     "mqtt-bridge": ("vbi_ros.commands.mqtt_bridge", "forward bridge events to an MQTT broker (QoS 1, disk-backed)"),
 }
 

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vbi_ros.detector.config import DetectorConfig
+from vbi_ros.detector.confidence import assess as assess_confidence
 from vbi_ros.detector.events import BridgeEvent
 from vbi_ros.detector.reference import ReferenceSignature, fill_short_gaps
 from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators, vehicle_exclusion_bands
@@ -812,17 +813,22 @@ class Detector:
                 self.counts["passes_rejected_gap"] += 1
             return self._reject(p, "; ".join(reasons))
         al, win = got
+        conf = assess_confidence(al, ref, win)          # issue 14: per-end sigma, score, abstention
+        if conf.abstain_reason:
+            self.counts["passes_abstained"] += 1
+            return self._reject(p, f"abstained: {conf.abstain_reason}")
         if len(searches) > 1 and search_m != searches[0]:
             self.counts["passes_wide_search"] += 1
         pass_id = str(uuid.uuid5(_PASS_NS, f"{c.vehicle_id}/{ref.bridge_id}/{p.first_stamp_ns}"))
         offset = float(al.entry_m - pred)
         indicator = self._indicator(win, al, ref.bridge_id)
         out = []
-        for kind, x, lat, lon in (("entry", al.entry_m, ref.entry_lat, ref.entry_lon),
-                                  ("exit", al.exit_m, ref.exit_lat, ref.exit_lon)):
+        for kind, x, lat, lon, sc, unc in (
+                ("entry", al.entry_m, ref.entry_lat, ref.entry_lon, conf.entry_score, conf.entry_sigma_m),
+                ("exit", al.exit_m, ref.exit_lat, ref.exit_lon, conf.exit_score, conf.exit_sigma_m)):
             out.append(BridgeEvent(
                 bridge_id=ref.bridge_id, event=kind, stamp_ns=win.stamp_at(float(x)), odom_m=float(x),
-                latitude=lat, longitude=lon, score=float(al.score), method=al.method,
+                latitude=lat, longitude=lon, score=float(sc), method=al.method, uncertainty_m=float(unc),
                 gps_offset_m=offset, vehicle_id=c.vehicle_id, speed_mps=win.speed_at(float(x)),
                 ends_source=ref.ends_source, pass_id=pass_id,
                 indicator=indicator if kind == "exit" else None))
@@ -1005,6 +1011,7 @@ class Detector:
                  streams_restarted=self.counts["streams_restarted"],
                  wheelbase_lag_corrected=self.counts["wheelbase_lag_corrected"],
                  passes_rejected=self.counts["passes_rejected"], events=self.counts["events"],
+                 passes_abstained=self.counts["passes_abstained"],
                  alignment_errors=self.counts["alignment_errors"], last_score=self.last_score,
                  last_method=self.last_method, last_reason=self.last_reason,
                  last_wheelbase_residual_m=self.last_wheelbase_residual_m,

@@ -5,9 +5,11 @@ Schema ``vbi_ros/bridge_event/1`` (one JSON object per line)::
     {"schema": "vbi_ros/bridge_event/1", "bridge_id": str, "event": "entry"|"exit",
      "stamp_ns": int (time the FRONT axle crossed that end), "odom_m": float (odometer there),
      "latitude": float, "longitude": float (the reference's surveyed coordinates of that end),
-     "score": float in [0, 1], "method": str, "gps_offset_m": float (true minus GPS-predicted
+     "score": float in [0, 1] (the probability that the end is within 0.3 m, calibrated on the
+     envelope suite), "method": str, "gps_offset_m": float (true minus GPS-predicted
      position along the road), "event_id": str (uuid5 of vehicle/bridge/end/stamp),
      "vehicle_id": str, "speed_mps": float, "ends_source": str, "pass_id": str,
+     "uncertainty_m": float (1-sigma of that end's position, m; absent in older events),
      "indicator": {...} (exit events only, when computed: ``vbi_ros.dsp.indicators.bridge_indicators``
      on the aligned on-bridge stretch; the key is omitted when absent, null is read as absent)}
 """
@@ -47,6 +49,7 @@ class BridgeEvent:
     event_id: str = ""
     schema: str = SCHEMA
     indicator: dict | None = None
+    uncertainty_m: float = float("nan")    # 1-sigma of this end's position (m), issue 14
 
     def __post_init__(self) -> None:
         if self.event not in ("entry", "exit"):
@@ -74,7 +77,7 @@ class BridgeEvent:
         d = self.to_dict()
         order = ["schema", "bridge_id", "event", "stamp_ns", "odom_m", "latitude", "longitude",
                  "score", "method", "gps_offset_m", "event_id", "vehicle_id", "speed_mps",
-                 "ends_source", "pass_id", "indicator"]
+                 "ends_source", "pass_id", "uncertainty_m", "indicator"]
         return json.dumps({k: d[k] for k in order if k in d}, separators=(", ", ": "), allow_nan=False)
 
     @classmethod
@@ -94,7 +97,7 @@ class BridgeEvent:
         if missing:
             raise ValueError(f"bridge event lacks field(s): {', '.join(missing)}")
         kw = {k: v for k, v in d.items() if k in names}
-        for k in ("odom_m", "latitude", "longitude", "score", "gps_offset_m", "speed_mps"):
+        for k in ("odom_m", "latitude", "longitude", "score", "gps_offset_m", "speed_mps", "uncertainty_m"):
             if k in kw:
                 kw[k] = float("nan") if kw[k] is None else float(kw[k])
         kw["stamp_ns"] = int(kw["stamp_ns"])

@@ -304,7 +304,8 @@ def wheel_input_lag_m(window: DistanceWindow, wheelbase_m: float, vehicle: Vehic
     x = x0 + window.step_m * np.arange(len(u1))
     m = (x > x[0] + p.fp_edge_m) & (x < x[-1] - p.fp_edge_m)
     if exclude is not None:
-        m = m & ((x < exclude[0]) | (x > exclude[1]))   # never on the bridge (its du biases r)
+        m2 = m & ((x < exclude[0]) | (x > exclude[1]))
+        m = m2 if np.count_nonzero(m2) * window.step_m >= 15.0 else m
     if np.count_nonzero(m) * window.step_m < 15.0:
         return float("nan"), 0.0
     sp = np.asarray(window.speed_mps, float)

@@ -335,10 +335,14 @@ def _recording_align(log: list):
     from vbi_ros.detector.core import _align_function
     align = _align_function()
 
+    from vbi_ros.detector.confidence import assess
+
     def wrapped(reference, window, config):
         al = align(reference, window, config)
+        parts = assess(al, reference, window).parts if al.ok else {}
         log.append({"bridge_id": reference.bridge_id, "ok": bool(al.ok), "entry_m": float(al.entry_m),
                     "exit_m": float(al.exit_m), "score": float(al.score), "method": al.method,
+                    "parts": {k: float(v) for k, v in (parts or {}).items()},
                     "details": {k: v for k, v in (al.details or {}).items()
                                 if isinstance(v, (bool, int, float, str))}})
         return al

@@ -1,0 +1,144 @@
+"""Calibrated confidence of an aligned pass: each end's 1-sigma, its score, or abstention.
+
+Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live window.
+
+* ``uncertainty_m`` (1-sigma of that end's position, metres) adds in quadrature
+  - the end's own fit: the kink fit's curvature sigma (``tr_<end>_sigma_m``) when the kink was
+    resolved; the other end's plus the span's when that end came from the reference span;
+    the fingerprint's (``fp_sigma_m`` of the peak: ``fp_sigma_base_m`` / peak clarity) when the
+    fingerprint alone decided;
+  - the sampling resolution: the distance between two IMU samples, v / fs, over sqrt(12);
+  - the span disagreement: the fitted span minus the reference's (split over both ends);
+  - the disagreement of independent evidence: the deciding shift minus the fingerprint's and
+    the bridge envelope's, when those were accepted (an envelope shift is a coarse, ~0.3 m
+    estimate, so only what exceeds ``env_tolerance_m`` counts);
+  - a floor ``floor_m``;
+  multiplied by ``sigma_scale`` (fitted on the envelope suite: |error| / sigma ~ N(0, 1)).
+* ``score`` = P(|error| <= 0.3 m) = erf(0.3 / (sqrt(2) sigma)) x (1 - ``p_gross``), ``p_gross``
+  the probability of a gross mismatch (a wrong lock) given how the evidence agrees: the
+  calibration on the envelope suite (README: reliability table) holds the constants.
+* **Abstention**: a pass whose larger end uncertainty exceeds ``max_uncertainty_m`` or whose
+  score falls below ``min_event_score`` yields no event, with a reason (the detector counts it
+  as ``passes_abstained``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+WITHIN_M = 0.3
+
+
+@dataclass(frozen=True)
+class ConfidenceConfig:
+    floor_m: float = 0.01
+    sigma_scale: float = 1.0
+    fp_sigma_base_m: float = 0.02
+    env_tolerance_m: float = 0.6
+    span_weight: float = 1.0
+    p_gross_base: float = 0.01
+    p_gross_single_end: float = 0.05
+    p_gross_conflict: float = 0.3
+    max_uncertainty_m: float = 0.15
+    min_event_score: float = 0.5
+
+
+@dataclass(frozen=True)
+class Confidence:
+    entry_sigma_m: float
+    exit_sigma_m: float
+    entry_score: float
+    exit_score: float
+    p_gross: float
+    abstain_reason: str = ""           # non-empty: no event
+    parts: dict | None = None          # the contributions (for logs and calibration)
+
+
+def _num(d: dict, key: str, default: float = float("nan")) -> float:
+    v = d.get(key, default)
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return default
+    return v
+
+
+def _resolution_m(window, entry_m: float, exit_m: float) -> float:
+    """Distance travelled between two IMU samples on the bridge, over sqrt(12)."""
+    try:
+        x = window.x_m
+        sel = (x >= entry_m) & (x <= exit_m)
+        st = np.asarray(window.stamp_ns[sel], np.int64)
+        st = np.unique(st)
+        if st.size < 3:
+            return 0.0
+        dt = float(np.median(np.diff(st))) * 1e-9
+        v = float(np.nanmedian(np.asarray(window.speed_mps)[sel]))
+        return max(v, 0.0) * dt / math.sqrt(12.0) if math.isfinite(v) else 0.0
+    except Exception:  # the window is only a helper here
+        return 0.0
+
+
+def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceConfig()) -> Confidence:
+    """Per-end sigma, score and the abstention verdict of an accepted alignment."""
+    c = config
+    d = alignment.details if isinstance(alignment.details, dict) else {}
+    method = str(alignment.method)
+    span_ref = float(reference.exit_m - reference.entry_m)
+    shift = float(alignment.shift_m)
+    parts: dict = {}
+    single = False
+    if "transient" in method:
+        se, sx = _num(d, "tr_entry_sigma_m"), _num(d, "tr_exit_sigma_m")
+        span_fit = float(alignment.exit_m - alignment.entry_m)
+        dspan = abs(span_fit - span_ref)
+        ok_e, ok_x = math.isfinite(se) and se < 1.0, math.isfinite(sx) and sx < 1.0
+        if not (ok_e or ok_x):
+            se = sx = 0.5
+        elif not ok_e:
+            se, single = sx, True
+        elif not ok_x:
+            sx, single = se, True
+        span_term = c.span_weight * dspan / 2.0
+        parts.update(fit_entry_m=se, fit_exit_m=sx, span_dev_m=dspan)
+    else:                                   # the fingerprint alone
+        peak, rival = _num(d, "fp_peak", 0.5), _num(d, "fp_rival", 0.0)
+        clarity = peak / rival if rival > 0 else 3.0
+        se = sx = c.fp_sigma_base_m / max(min(clarity, 3.0) - 1.0, 0.1) / max(peak, 0.1)
+        span_term = 0.0
+        parts.update(fit_entry_m=se, fit_exit_m=sx)
+    dis = 0.0
+    conflict = False
+    fp_agrees = False
+    if d.get("fp_ok") and "transient" in method and math.isfinite(_num(d, "fp_shift_m")):
+        df = abs(shift - _num(d, "fp_shift_m"))
+        parts["fp_dev_m"] = df
+        dis = max(dis, df)
+        fp_agrees = df <= WITHIN_M         # two independent fine estimates agree: the envelope is moot
+    if d.get("env_ok") and math.isfinite(_num(d, "env_shift_m")):
+        de = abs(shift - _num(d, "env_shift_m"))
+        parts["env_dev_m"] = de
+        if not fp_agrees:
+            dis = max(dis, max(de - c.env_tolerance_m, 0.0))
+            conflict |= de > 2.0 * c.env_tolerance_m + 0.5
+    res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m))
+    parts["resolution_m"] = res
+    common = span_term ** 2 + dis ** 2 + res ** 2 + c.floor_m ** 2
+    sig_e = c.sigma_scale * math.sqrt(se ** 2 + common)
+    sig_x = c.sigma_scale * math.sqrt(sx ** 2 + common)
+    p_gross = c.p_gross_base + (c.p_gross_single_end if single else 0.0) + (c.p_gross_conflict if conflict else 0.0)
+    p_gross = min(p_gross, 1.0)
+
+    def score(sig: float) -> float:
+        return float(math.erf(WITHIN_M / (math.sqrt(2.0) * max(sig, 1e-6))) * (1.0 - p_gross))
+
+    s_e, s_x = score(sig_e), score(sig_x)
+    why = ""
+    worst = max(sig_e, sig_x)
+    if not math.isfinite(worst) or worst > c.max_uncertainty_m:
+        why = f"end uncertainty {worst:.2f} m > {c.max_uncertainty_m:g} m ({method})"
+    elif min(s_e, s_x) < c.min_event_score:
+        why = f"confidence {min(s_e, s_x):.2f} < {c.min_event_score:g} ({method}, gross-mismatch risk {p_gross:.2f})"
+    return Confidence(sig_e, sig_x, s_e, s_x, p_gross, why, parts)
