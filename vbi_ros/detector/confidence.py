@@ -5,6 +5,7 @@ Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live 
 * ``uncertainty_m`` (1-sigma of that end's position, metres) adds in quadrature
   - the end's own fit: the kink fit's curvature sigma (``tr_<end>_sigma_m``) when the kink was
     resolved; the other end's plus the span's when that end came from the reference span;
+    the signature correlation's (``sig_sigma_m``) when it decided;
     the fingerprint's (``fp_sigma_m`` of the peak: ``fp_sigma_base_m`` / peak clarity) when the
     fingerprint alone decided;
   - the sampling resolution: the distance between two IMU samples, v / fs, over sqrt(12);
@@ -103,6 +104,10 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
             sx, single = se, True
         span_term = c.span_weight * dspan / 2.0
         parts.update(fit_entry_m=se, fit_exit_m=sx, span_dev_m=dspan)
+    elif method == "signature":             # vbi_ros.detector.signature: the paper's xcorr of D
+        se = sx = _num(d, "sig_sigma_m", 0.5)
+        span_term = 0.0
+        parts.update(fit_entry_m=se, fit_exit_m=sx)
     else:                                   # the fingerprint alone
         peak, rival = _num(d, "fp_peak", 0.5), _num(d, "fp_rival", 0.0)
         clarity = peak / rival if rival > 0 else 3.0

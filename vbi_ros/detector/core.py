@@ -42,6 +42,7 @@ import numpy as np
 
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.confidence import assess as assess_confidence
+from vbi_ros.detector.signature import signature_align
 from vbi_ros.detector.events import BridgeEvent
 from vbi_ros.detector.reference import ReferenceSignature, fill_short_gaps
 from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators, vehicle_exclusion_bands
@@ -862,6 +863,8 @@ class Detector:
                                                      "wheelbase_residual_applied_m": applied})
         try:
             al = self._align(ref, awin, acfg)
+            if not al.ok and c.align_method == "auto":    # issue 14: short recordings
+                al = signature_align(ref, awin, acfg, al)
             if awin is not win and al.ok:
                 e, x = float(to_live(al.entry_m)), float(to_live(al.exit_m))
                 al = dataclasses.replace(al, entry_m=e, exit_m=x, shift_m=e - ref.entry_m)

@@ -192,7 +192,7 @@ def make_reference(grid: DistanceWindow, gps_odom_m, gps_lat, gps_lon, *, bridge
     wheelbase = float((meta or {}).get("wheelbase_m", 3.75))
     pre = grid.slice_m(entry_m - search_m - context_m - 100.0, entry_m - 2.0)
     scale_est = None
-    if len(pre) >= 1000:
+    if len(pre) * grid.step_m >= 16.0:    # >= 16 m of road (a snippet's first metres would bias it)
         r, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, grid.step_m)
         if np.isfinite(r) and peak >= 0.8:
             scale_est = float(-r / wheelbase)

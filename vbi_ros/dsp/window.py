@@ -108,7 +108,7 @@ class DistanceWindow:
     def slice_m(self, start_m: float, stop_m: float) -> "DistanceWindow":
         """Sub-window covering [start_m, stop_m] (clipped to the window)."""
         i0 = max(0, int(np.ceil(self.index_of(start_m) - 1e-9)))
-        i1 = min(len(self), int(np.floor(self.index_of(stop_m) + 1e-9)) + 1)
+        i1 = max(i0, min(len(self), int(np.floor(self.index_of(stop_m) + 1e-9)) + 1))   # empty, never wrapped
         return DistanceWindow(self.x0_m + i0 * self.step_m, self.step_m, self.front_mps2[i0:i1],
                               self.rear_mps2[i0:i1], self.speed_mps[i0:i1], self.stamp_ns[i0:i1])
 
