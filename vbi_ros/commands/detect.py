@@ -39,13 +39,13 @@ def run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
                         format="%(levelname)s %(name)s: %(message)s")
-    refs = load_library(args.references)
     try:
         cfg = DetectorConfig(vehicle_id=args.vehicle_id, search_m=args.search_m, min_score=args.min_score,
                              **vehicle_settings(args))
         cfg.validate()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
+    refs = load_library(args.references)
     for b in args.bags:
         if not Path(b).exists():
             raise UserError(f"{b}: no such bag")

@@ -136,7 +136,8 @@ def _check_compatible(ref: ReferenceSignature, config: DetectorConfig) -> None:
     wb = ref.meta.get("wheelbase_m")
     if isinstance(wb, (int, float)) and abs(float(wb) - config.wheelbase_m) > 1e-6:
         raise ReferenceFileError(f"{where} was recorded with wheelbase {wb} m but this vehicle's "
-                                 f"wheelbase_m is {config.wheelbase_m} m: record a reference with it")
+                                 f"wheelbase_m is {config.wheelbase_m} m: record a reference with it, or set the "
+                                 f"detector up for that vehicle (--vehicle FILE.yaml)")
     veh = ref.meta.get("vehicle")
     if isinstance(veh, dict):
         mine = dataclasses.asdict(config.vehicle)
@@ -144,7 +145,8 @@ def _check_compatible(ref: ReferenceSignature, config: DetectorConfig) -> None:
                   and not math.isclose(float(veh[k]), float(v), rel_tol=1e-9, abs_tol=1e-12)]
         if differ:
             raise ReferenceFileError(f"{where} was recorded with another vehicle ({', '.join(differ[:4])} "
-                                     f"differ): record a reference with this vehicle")
+                                     f"differ): record a reference with this vehicle, or set the detector up for "
+                                     f"the reference's (--vehicle FILE.yaml)")
 
 
 _STREAMS = ("front", "rear", "odom", "gps")
