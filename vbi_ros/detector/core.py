@@ -43,6 +43,7 @@ import numpy as np
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.confidence import assess as assess_confidence
 from vbi_ros.detector.signature import signature_align
+from vbi_ros.detector.vehicle_check import VehicleCheck
 from vbi_ros.detector.events import BridgeEvent
 from vbi_ros.detector.reference import ReferenceSignature, fill_short_gaps
 from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators, vehicle_exclusion_bands
@@ -241,6 +242,7 @@ class Detector:
         indicator.validate()
         self.indicator_config = indicator
         self.counts = collections.Counter()
+        self.vehicle_check = VehicleCheck(config, self.log)     # issue 14: configured vehicle vs data
         self.last_score = float("nan")
         self.last_reason = ""
         self.last_method = ""
@@ -788,6 +790,7 @@ class Detector:
         if (win is None or win.x0_m > pred + c.search_m - margin
                 or win.x_end_m < pred - c.search_m + ref.span_m + margin):
             return self._reject(p, "distance window around the bridge is incomplete")
+        self.vehicle_check.observe(win)
         odom = np.asarray(p.odom)
         if odom.size >= 3 and np.ptp(odom) > 10.0:
             slope = np.polyfit(odom, np.asarray(p.along), 1)[0]
@@ -1016,7 +1019,7 @@ class Detector:
                  streams_restarted=self.counts["streams_restarted"],
                  wheelbase_lag_corrected=self.counts["wheelbase_lag_corrected"],
                  passes_rejected=self.counts["passes_rejected"], events=self.counts["events"],
-                 passes_abstained=self.counts["passes_abstained"],
+                 passes_abstained=self.counts["passes_abstained"], **self.vehicle_check.diagnostics(),
                  alignment_errors=self.counts["alignment_errors"], last_score=self.last_score,
                  last_method=self.last_method, last_reason=self.last_reason,
                  last_wheelbase_residual_m=self.last_wheelbase_residual_m,

@@ -330,8 +330,9 @@ def detector_config(case: EnvCase) -> DetectorConfig:
     return DetectorConfig(**kw)
 
 
-def _recording_align(log: list):
-    """The default alignment, recording each result's details (for the calibration fit)."""
+def _recording_align(log: list, drive: Drive | None = None):
+    """The default alignment, recording each result's details, its confidence parts and (given
+    the test drive) the errors its ends would have (for the calibration fit)."""
     from vbi_ros.detector.core import _align_function
     align = _align_function()
 
@@ -339,7 +340,17 @@ def _recording_align(log: list):
 
     def wrapped(reference, window, config):
         al = align(reference, window, config)
-        parts = assess(al, reference, window).parts if al.ok else {}
+        conf = assess(al, reference, window) if al.ok else None
+        parts = dict(conf.parts or {}, sigma_entry_m=conf.entry_sigma_m, sigma_exit_m=conf.exit_sigma_m,
+                     p_gross=conf.p_gross) if conf is not None else {}
+        if conf is not None and drive is not None:
+            site = next((b for b in drive.bridges if b.bridge_id == reference.bridge_id), None)
+            if site is not None:
+                for end, x, true in (("entry", al.entry_m, site.entry_chainage_m), ("exit", al.exit_m, site.exit_chainage_m)):
+                    try:
+                        parts[f"err_{end}_m"] = float(rw.true_chainage_at(drive, window.stamp_at(float(x)))) - true
+                    except ValueError:        # an end outside the window
+                        parts[f"err_{end}_m"] = float("nan")
         log.append({"bridge_id": reference.bridge_id, "ok": bool(al.ok), "entry_m": float(al.entry_m),
                     "exit_m": float(al.exit_m), "score": float(al.score), "method": al.method,
                     "parts": {k: float(v) for k, v in (parts or {}).items()},
@@ -364,13 +375,15 @@ def run_case(cond: Condition | str, seed: int, *, record_alignments: bool = Fals
     else:
         for rd in (case.reference if isinstance(case.reference, list) else [case.reference]):
             refs += rw.build_references(simulate(scenario_from_dict(rd)), cfg)
+    for r in refs:       # built by the same (possibly untold) set-up as the detector
+        r.meta["wheelbase_m"] = cfg.wheelbase_m
     log = logging.getLogger(f"vbi_ros.envelope.{cond.name}.{seed}")
     log.propagate = False
     log.setLevel(logging.INFO)
     handler = rw._ListHandler()
     log.handlers[:] = [handler]
     aligns: list = []
-    det = Detector(refs, cfg, logger=log, align=_recording_align(aligns) if record_alignments else None)
+    det = Detector(refs, cfg, logger=log, align=_recording_align(aligns, test_drive) if record_alignments else None)
     events = detect_batches(rw.drive_batches(test_drive), refs, detector=det)
     sites = {b.bridge_id: b for b in test_drive.bridges}
     recs: list[EventRecord] = []

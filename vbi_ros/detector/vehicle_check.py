@@ -1,0 +1,100 @@
+"""Does the configured vehicle match what the axles show? (issue 14: a detector not told the vehicle)
+
+On every window the detector hands to the alignment, the front/rear lag of the road response
+and the axle-hop frequencies are measured as ``vbi-ros vehicle identify`` does
+(:mod:`vbi_ros.identify`) and compared with the configured ``wheelbase_m`` and the half-car's
+axle-hop eigenfrequencies. The rear grid is already shifted by the configured wheelbase W0, so
+the lag found is W - W0. Windows whose road is too smooth (correlation peak < ``min_peak``) give
+no verdict. A mismatch beyond the tolerances (the median over the windows so far) is logged once
+as a warning and kept in the diagnostics: ``vehicle_mismatch`` (the reason, "" when none) and
+``vehicle_measured`` (median measured wheelbase / axle hops over the windows so far).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vbi_ros.identify import IdentifyConfig, IdentifyError, _wheelbase, fit_axle_hop, true_axle_hops_hz
+
+WHEELBASE_TOL = 0.02      # relative
+HOP_TOL = 0.06            # relative (the axle-hop fit on ~10 s of data: a few %)
+MIN_WINDOWS = 1
+
+
+class VehicleCheck:
+    def __init__(self, config, logger) -> None:
+        self.config = config
+        self.log = logger
+        self.wheelbases: list[float] = []
+        self.hops: list[tuple[float, float]] = []
+        self.mismatch = ""
+        self._warned = False
+        try:
+            self.expected_hops = true_axle_hops_hz(config.vehicle)
+        except Exception:  # a degenerate vehicle is the config's problem, not this check's
+            self.expected_hops = (float("nan"), float("nan"))
+
+    def observe(self, win) -> None:
+        """Measure one window (never raises: a check must not cost an event)."""
+        try:
+            self._observe(win)
+        except (IdentifyError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+            return
+
+    def _observe(self, win) -> None:
+        cfg = IdentifyConfig()
+        f, r = np.asarray(win.front_mps2, float), np.asarray(win.rear_mps2, float)
+        ok = np.isfinite(f) & np.isfinite(r)
+        if np.count_nonzero(ok) * win.step_m < 80.0:
+            return
+        sp = np.asarray(win.speed_mps, float)
+        v = float(np.nanmedian(sp))
+        if not v >= cfg.min_speed_mps:
+            return
+        t = np.asarray(win.stamp_ns, np.int64)
+        dt = np.diff(t) * 1e-9
+        fs_grid = 1.0 / float(np.median(dt[dt > 0])) if np.any(dt > 0) else 0.0
+        w0 = float(self.config.wheelbase_m)
+        f0, r0 = np.where(ok, f - np.nanmean(f), 0.0), np.where(ok, r - np.nanmean(r), 0.0)
+        fs_eff = min(fs_grid, 1000.0)
+        cfg_lag = IdentifyConfig(wheelbase_range_m=(cfg.wheelbase_range_m[0] - w0, cfg.wheelbase_range_m[1] - w0))
+        lag, peak = _wheelbase(f0, r0, win.step_m, v, fs_eff, cfg_lag)
+        if math.isfinite(lag) and peak >= cfg.min_peak:
+            self.wheelbases.append(w0 + lag)
+        # axle hops on a uniform time grid (the grid's stamps), 200 Hz is plenty below 40 Hz
+        ts = (t[ok] - t[ok][0]) * 1e-9
+        keep = np.concatenate([[True], np.diff(ts) > 0])
+        if ts[keep][-1] > 8.0 and peak >= cfg.min_peak:
+            tu = np.arange(0.0, ts[keep][-1], 1.0 / 200.0)
+            hf = fit_axle_hop(np.interp(tu, ts[keep], f[ok][keep]), 200.0, cfg)[0]
+            hr = fit_axle_hop(np.interp(tu, ts[keep], r[ok][keep]), 200.0, cfg)[0]
+            self.hops.append((hf, hr))
+        self._verdict()
+
+    def _verdict(self) -> None:
+        why = []
+        w0 = float(self.config.wheelbase_m)
+        if len(self.wheelbases) >= MIN_WINDOWS:
+            wm = float(np.median(self.wheelbases))
+            if abs(wm - w0) > WHEELBASE_TOL * w0:
+                why.append(f"the axles show a wheelbase of {wm:.2f} m, configured {w0:.2f} m")
+        if len(self.hops) >= MIN_WINDOWS:
+            hm = np.median(np.asarray(self.hops), axis=0)
+            for name, got, exp in (("front", hm[0], self.expected_hops[0]), ("rear", hm[1], self.expected_hops[1])):
+                if math.isfinite(exp) and abs(got - exp) > HOP_TOL * exp:
+                    why.append(f"{name} axle hop {got:.1f} Hz, the configured half-car's {exp:.1f} Hz")
+        self.mismatch = "; ".join(why)
+        if self.mismatch and not self._warned:
+            self._warned = True
+            self.log.warning("vehicle mismatch: %s (set the detector up with --vehicle / vehicle_file, or "
+                             "run vbi-ros vehicle identify)", self.mismatch)
+
+    def diagnostics(self) -> dict:
+        meas = {}
+        if self.wheelbases:
+            meas["wheelbase_m"] = float(np.median(self.wheelbases))
+        if self.hops:
+            hm = np.median(np.asarray(self.hops), axis=0)
+            meas.update(hop_front_hz=float(hm[0]), hop_rear_hz=float(hm[1]))
+        return {"vehicle_mismatch": self.mismatch, "vehicle_measured": meas}
