@@ -1,0 +1,54 @@
+"""Issue 14: a handful of envelope cases (bench/bench_envelope.py runs the whole suite).
+
+Asserts the envelope targets on each case: no emitted event more than 0.5 m off; every event
+more than 0.3 m off carries uncertainty_m >= 0.15 m; each event's uncertainty and score are
+present; a snippet [entry - 10..15 m, exit + 10..20 m] that is its own reference finds itself
+within 0.05 m.
+"""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from vbi_ros.detector.events import BridgeEvent
+from vbi_ros.suites import envelope as ev
+
+
+def _check_targets(o):
+    for e in o.events:
+        assert math.isfinite(e.error_m), (o.label, e)            # no event without a bridge
+        assert abs(e.error_m) <= ev.WRONG_M, (o.label, e)
+        assert math.isfinite(e.uncertainty_m) and 0.0 <= e.score <= 1.0, e
+        if abs(e.error_m) > ev.WITHIN_M:
+            assert e.uncertainty_m >= 0.15, (o.label, e)
+
+
+@pytest.mark.parametrize("cond,seed", [
+    ("mixed", 4),          # paper half-car, 55 m span, braking 25 -> 6 m/s, class C: was 2.6 m off, score 0.50
+    ("mixed", 5),
+    ("light_truck", 2),
+    ("light_car", 0),
+    ("short_fast", 3),
+    ("accelerating", 0),
+])
+def test_envelope_cases_meet_the_event_targets(cond, seed):
+    _check_targets(ev.run_case(cond, seed))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 5])
+def test_a_snippet_finds_itself_within_5_cm(seed):
+    o = ev.run_case("snippet_self", seed)
+    assert o.found == 1, (o.label, o.reasons)
+    assert all(abs(e.error_m) <= 0.05 for e in o.events), o.events
+    _check_targets(o)
+
+
+def test_event_json_gains_uncertainty_and_still_reads_old_lines():
+    e = BridgeEvent("B1", "entry", 10, 1.0, 36.0, 140.0, 0.9, "transient", 2.0, uncertainty_m=0.04)
+    line = e.to_json()
+    assert '"pass_id": "", "uncertainty_m": 0.04' in line
+    assert BridgeEvent.from_json(line).uncertainty_m == 0.04
+    old = ('{"schema": "vbi_ros/bridge_event/1", "bridge_id": "B1", "event": "exit", "stamp_ns": 5, "odom_m": 1.0, '
+           '"latitude": 36.0, "longitude": 140.0, "score": 0.8, "method": "fingerprint", "gps_offset_m": 0.0}')
+    assert math.isnan(BridgeEvent.from_json(old).uncertainty_m)
