@@ -27,7 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vbi_ros.suites import envelope as env  # noqa: E402
+from vbi_ros.suites import envelope as env
 
 SLOW = {"bridge_free": 0.5, "long_drive": 0.5}   # fewer seeds for the long recordings
 
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     sums, outs = [], []
     for name in names:
-        n = max(1, int(math.ceil(seeds * SLOW.get(name, 1.0))))
+        n = max(1, math.ceil(seeds * SLOW.get(name, 1.0)))
         (s, os_), = env.run_envelope([name], n, first_seed=a.first_seed, progress=prog,
                                      record_alignments=bool(a.dump))
         sums.append(s)
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
     rel = env.reliability_table(events)
     wall = time.perf_counter() - t0
     t = env.totals(sums)
-    stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     cmd = "python bench/bench_envelope.py" + (f" --seeds {seeds}" if a.seeds else "") + \
         (" --quick" if a.quick else "") + (f" --conditions {a.conditions}" if a.conditions else "") + \
         (f" --first-seed {a.first_seed}" if a.first_seed else "")

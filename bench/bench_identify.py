@@ -21,11 +21,11 @@ from scipy.signal import welch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vbi_ros.identify import identify, series_from_batches, true_axle_hops_hz  # noqa: E402
-from vbi_ros.scenario import scenario_from_dict  # noqa: E402
-from vbi_ros.simulate import simulate  # noqa: E402
-from vbi_ros.suites import real_world as rw  # noqa: E402
-from vbi_ros.suites.envelope import VEHICLES  # noqa: E402
+from vbi_ros.identify import identify, series_from_batches, true_axle_hops_hz
+from vbi_ros.scenario import scenario_from_dict
+from vbi_ros.simulate import simulate
+from vbi_ros.suites import real_world as rw
+from vbi_ros.suites.envelope import VEHICLES
 
 CASES = [("A", 8.0, 1000.0, 1), ("B", 20.0, 200.0, 2), ("A", 14.0, 100.0, 3), ("B", 11.0, 500.0, 4)]
 

@@ -8,7 +8,12 @@ import pytest
 import yaml
 
 from vbi_ros.cli import main
-from vbi_ros.identify import IdentifyError, identify, series_from_batches, true_axle_hops_hz
+from vbi_ros.identify import (
+    IdentifyError,
+    identify,
+    series_from_batches,
+    true_axle_hops_hz,
+)
 from vbi_ros.scenario import scenario_from_dict
 from vbi_ros.simulate import simulate
 from vbi_ros.suites import real_world as rw

@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from vbi_ros.params import BridgeParams
-from vbi_ros.physics.beam import assemble_beam, beam_frequencies_hz, deflection_at, static_deflection
+from vbi_ros.physics.beam import (
+    assemble_beam,
+    beam_frequencies_hz,
+    deflection_at,
+    static_deflection,
+)
 
 
 def test_two_equal_continuous_spans_have_the_frequencies_of_one_span_and_of_a_clamped_one():

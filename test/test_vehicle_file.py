@@ -7,12 +7,17 @@ import subprocess
 
 import pytest
 import yaml
-
 from ros_helpers import ros_session  # noqa: F401
+
 from vbi_ros.cli import main
 from vbi_ros.params import VehicleParams
 from vbi_ros.suites.envelope import VEHICLES
-from vbi_ros.vehicle_file import REQUIRED_KEYS, VehicleFileError, load_vehicle_file, save_vehicle_file
+from vbi_ros.vehicle_file import (
+    REQUIRED_KEYS,
+    VehicleFileError,
+    load_vehicle_file,
+    save_vehicle_file,
+)
 
 TRUCK = VEHICLES["light_truck"]
 
@@ -108,7 +113,7 @@ def test_truck_told_by_vehicle_file_on_reference_build_and_detect(truck, capsys)
 
 
 def test_vehicle_option_on_discover_plot_and_fleet(truck, tmp_path):
-    tmp, vf, ref, test, _ = truck
+    tmp, vf, _, test, _ = truck
     assert main(["discover", str(test), "--vehicle", str(vf), "--json"]) == 0
     assert main(["plot", str(test), "--vehicle", str(vf), "-o", str(tmp_path / "p.png")]) == 0
     assert (tmp_path / "p.png").stat().st_size > 0
@@ -131,20 +136,21 @@ def test_vehicle_option_on_discover_plot_and_fleet(truck, tmp_path):
 
 
 @pytest.mark.ros
-def test_detector_node_vehicle_file_parameter(ros_session, tmp_path):
+def test_detector_node_vehicle_file_parameter(ros_session, tmp_path):  # noqa: F811
     """vehicle_file: a bad file or a contradicting wheelbase_m is a refused parameter (exit 2 naming
     the field); a good one starts the node."""
     from ros_helpers import wait_until
+
     from vbi_ros.ros import procs
     env = ros_session.env
     good = save_vehicle_file(TRUCK, tmp_path / "truck.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({**{k: 1.0 for k in REQUIRED_KEYS}, "axle_mass_front_kg": 0.0}))
     r = subprocess.run(procs.node_command("detector_node", params={"vehicle_file": str(bad)}), env=env,
-                       capture_output=True, text=True, timeout=60)
+                       capture_output=True, text=True, timeout=60, check=False)
     assert r.returncode == 2 and "axle_mass_front_kg" in r.stderr and "Traceback" not in r.stderr, r.stderr[-1500:]
     r = subprocess.run(procs.node_command("detector_node", params={"vehicle_file": str(good), "wheelbase_m": 3.0}),
-                       env=env, capture_output=True, text=True, timeout=60)
+                       env=env, capture_output=True, text=True, timeout=60, check=False)
     assert r.returncode == 2 and "wheelbase_m" in r.stderr, r.stderr[-1500:]
     log = tmp_path / "det.log"
     p = procs.start(procs.node_command("detector_node", params={"vehicle_file": str(good)}), env, log)

@@ -114,7 +114,7 @@ def series_from_batches(batches) -> DriveSeries:
     to, do = cat(TOPIC_ODOM, "distance_m")
     _, vo = cat(TOPIC_ODOM, "speed_mps")
     t0 = min(tf[0], tr[0], to[0])
-    s = lambda t: (t - t0) * 1e-9  # noqa: E731
+    s = lambda t: (t - t0) * 1e-9
     n = min(len(to), len(vo))
     return DriveSeries(s(tf), af, s(tr), ar, s(to[:n]), do[:n], vo[:n])
 
@@ -266,14 +266,14 @@ def _spread(vals, floor: float = 0.0) -> float:
     return max(float(np.std(v, ddof=1) / math.sqrt(v.size)), floor)
 
 
-def vehicle_from_identification(ident: Identification, template: VehicleParams = VehicleParams()
+def vehicle_from_identification(ident: Identification, template: VehicleParams | None = None
                                 ) -> tuple[VehicleParams, dict[str, str]]:
     """A vehicle file's half-car: d1 = d2 = W / 2 (the CG position does not show in the axle
     signals), each unsprung mass m_u = (k_u + k_s) / (2 pi f_hop)^2 and suspension damping
     c_s = 2 zeta sqrt((k_u + k_s) m_u) with the template's tyre and suspension stiffnesses (the
     wheel-input inversion depends on these through f_hop and zeta); the body from the template.
     Returns (vehicle, comments per key)."""
-    t = template
+    t = template if template is not None else VehicleParams()
     w = ident.wheelbase_m.value
     kf = t.tyre_stiffness_front_npm + t.suspension_stiffness_front_npm
     kr = t.tyre_stiffness_rear_npm + t.suspension_stiffness_rear_npm
@@ -296,6 +296,7 @@ def true_axle_hops_hz(v: VehicleParams) -> tuple[float, float]:
     """The half-car's two axle-hop eigenfrequencies (Hz), (front, rear): the modes dominated by
     z_u1 and z_u2 (for comparing an identification with a simulated vehicle)."""
     import scipy.linalg
+
     from vbi_ros.physics.vehicle import vehicle_matrices
     M, _, K = vehicle_matrices(v)
     w2, phi = scipy.linalg.eigh(K, M)

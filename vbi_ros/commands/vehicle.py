@@ -52,7 +52,13 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from vbi_ros.detector.offline import check_topics, iter_bag
-    from vbi_ros.identify import IdentifyError, Identification, identify, series_from_batches, vehicle_from_identification
+    from vbi_ros.identify import (
+        Identification,
+        IdentifyError,
+        identify,
+        series_from_batches,
+        vehicle_from_identification,
+    )
     from vbi_ros.params import VehicleParams
 
     template = load_vehicle_file(args.template) if args.template else VehicleParams()

@@ -6,13 +6,14 @@ Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live 
   - the end's own fit: the kink fit's curvature sigma (``tr_<end>_sigma_m``) when the kink was
     resolved; the other end's plus the span's when that end came from the reference span;
     the signature correlation's (``sig_sigma_m``) when it decided;
-    the fingerprint's (``fp_sigma_m`` of the peak: ``fp_sigma_base_m`` / peak clarity) when the
-    fingerprint alone decided;
+    the fingerprint's (``fp_sigma_base_m`` + ``fp_sigma_slope_m`` (1 - peak correlation)) when
+    the fingerprint alone decided;
   - the sampling resolution: the distance between two IMU samples, v / fs, over sqrt(12);
   - the span disagreement: the fitted span minus the reference's (split over both ends);
-  - the disagreement of independent evidence: the deciding shift minus the fingerprint's and
-    the bridge envelope's, when those were accepted (an envelope shift is a coarse, ~0.3 m
-    estimate, so only what exceeds ``env_tolerance_m`` counts);
+  - the disagreement of independent evidence: the kinks' shift minus the accepted fingerprint's.
+    (The bridge envelope's coarse shift is recorded in the parts but not used: on the envelope
+    suite it was metres off on correct passes under braking, acceleration and soft bridges,
+    while every wrong pass it flagged also had unresolved kinks, which the fit term catches);
   - a floor ``floor_m``;
   multiplied by ``sigma_scale`` (fitted on the envelope suite: |error| / sigma ~ N(0, 1)).
 * ``score`` = P(|error| <= 0.3 m) = erf(0.3 / (sqrt(2) sigma)) x (1 - ``p_gross``), ``p_gross``
@@ -34,15 +35,14 @@ WITHIN_M = 0.3
 
 @dataclass(frozen=True)
 class ConfidenceConfig:
-    floor_m: float = 0.01
+    floor_m: float = 0.015
     sigma_scale: float = 1.0
-    fp_sigma_base_m: float = 0.02
-    env_tolerance_m: float = 0.6
+    fp_sigma_base_m: float = 0.02        # fingerprint alone: base + slope x (1 - peak correlation)
+    fp_sigma_slope_m: float = 0.25
     span_weight: float = 1.0
     p_gross_base: float = 0.01
-    p_gross_single_end: float = 0.05
-    p_gross_conflict: float = 0.3
-    max_uncertainty_m: float = 0.15
+    p_gross_single_end: float = 0.05     # one kink vanished: the other end from the span
+    max_uncertainty_m: float = 0.25
     min_event_score: float = 0.5
 
 
@@ -78,7 +78,7 @@ def _resolution_m(window, entry_m: float, exit_m: float) -> float:
         dt = float(np.median(np.diff(st))) * 1e-9
         v = float(np.nanmedian(np.asarray(window.speed_mps)[sel]))
         return max(v, 0.0) * dt / math.sqrt(12.0) if math.isfinite(v) else 0.0
-    except Exception:  # the window is only a helper here
+    except (ValueError, IndexError, TypeError, AttributeError):  # the window is only a helper here
         return 0.0
 
 
@@ -109,31 +109,22 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         span_term = 0.0
         parts.update(fit_entry_m=se, fit_exit_m=sx)
     else:                                   # the fingerprint alone
-        peak, rival = _num(d, "fp_peak", 0.5), _num(d, "fp_rival", 0.0)
-        clarity = peak / rival if rival > 0 else 3.0
-        se = sx = c.fp_sigma_base_m / max(min(clarity, 3.0) - 1.0, 0.1) / max(peak, 0.1)
+        peak = float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0))
+        se = sx = c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - peak)
         span_term = 0.0
         parts.update(fit_entry_m=se, fit_exit_m=sx)
     dis = 0.0
-    conflict = False
-    fp_agrees = False
     if d.get("fp_ok") and "transient" in method and math.isfinite(_num(d, "fp_shift_m")):
-        df = abs(shift - _num(d, "fp_shift_m"))
-        parts["fp_dev_m"] = df
-        dis = max(dis, df)
-        fp_agrees = df <= WITHIN_M         # two independent fine estimates agree: the envelope is moot
-    if d.get("env_ok") and math.isfinite(_num(d, "env_shift_m")):
-        de = abs(shift - _num(d, "env_shift_m"))
-        parts["env_dev_m"] = de
-        if not fp_agrees:
-            dis = max(dis, max(de - c.env_tolerance_m, 0.0))
-            conflict |= de > 2.0 * c.env_tolerance_m + 0.5
+        dis = abs(shift - _num(d, "fp_shift_m"))      # two independent fine estimates
+        parts["fp_dev_m"] = dis
+    if math.isfinite(_num(d, "env_shift_m")):
+        parts["env_dev_m"] = abs(shift - _num(d, "env_shift_m"))   # recorded, not used (see above)
     res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m))
     parts["resolution_m"] = res
     common = span_term ** 2 + dis ** 2 + res ** 2 + c.floor_m ** 2
     sig_e = c.sigma_scale * math.sqrt(se ** 2 + common)
     sig_x = c.sigma_scale * math.sqrt(sx ** 2 + common)
-    p_gross = c.p_gross_base + (c.p_gross_single_end if single else 0.0) + (c.p_gross_conflict if conflict else 0.0)
+    p_gross = c.p_gross_base + (c.p_gross_single_end if single else 0.0)
     p_gross = min(p_gross, 1.0)
 
     def score(sig: float) -> float:

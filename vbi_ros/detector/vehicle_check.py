@@ -15,7 +15,13 @@ import math
 
 import numpy as np
 
-from vbi_ros.identify import IdentifyConfig, IdentifyError, _wheelbase, fit_axle_hop, true_axle_hops_hz
+from vbi_ros.identify import (
+    IdentifyConfig,
+    IdentifyError,
+    _wheelbase,
+    fit_axle_hop,
+    true_axle_hops_hz,
+)
 
 WHEELBASE_TOL = 0.02      # relative
 HOP_TOL = 0.06            # relative (the axle-hop fit on ~10 s of data: a few %)
@@ -32,7 +38,7 @@ class VehicleCheck:
         self._warned = False
         try:
             self.expected_hops = true_axle_hops_hz(config.vehicle)
-        except Exception:  # a degenerate vehicle is the config's problem, not this check's
+        except (ValueError, np.linalg.LinAlgError):  # a degenerate vehicle: the config's problem
             self.expected_hops = (float("nan"), float("nan"))
 
     def observe(self, win) -> None:

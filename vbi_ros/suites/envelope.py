@@ -22,12 +22,13 @@ Public API: :data:`VEHICLES`, :data:`CONDITIONS`, :func:`run_case`, :func:`run_e
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import math
 import time
 import zlib
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
 
 import numpy as np
 
@@ -169,7 +170,7 @@ def build_case(d: Draw, rng: np.random.Generator, seed: int) -> EnvCase:
     sigma = _u(rng, d.sigma_mps2)
     road_cls = str(rng.choice(d.road))
     road_seed = 1000 + seed
-    sensors = lambda off: {"imu": {"fs_hz": fs, "noise_pct": None, "sigma_mps2": sigma},  # noqa: E731
+    sensors = lambda off: {"imu": {"fs_hz": fs, "noise_pct": None, "sigma_mps2": sigma},
                            "gps": {"sigma_m": 0.5, "offset_m": off}, "odom": {"rate_hz": 100.0}}
     det = {"search_m": 45.0}
     told = veh if d.told else None
@@ -226,10 +227,10 @@ def _c(name, desc, quick=False, targeted=True, **kw) -> tuple[str, Condition]:
     return name, Condition(name, desc, Draw(**kw), quick, targeted)
 
 
-_ANY = dict(vehicle=None, span_m=(10.0, 60.0), damping=(0.0, 0.05), ei_factor=(0.5, 1.5),
-            mass_factor=(0.7, 1.3), speed_mps=(5.0, 25.0), speed_kind="any",
-            road=("smooth", "A", "B", "C"), wander_m=(0.0, 0.4), fs_hz=(100.0, 200.0, 500.0, 1000.0),
-            sigma_mps2=(0.005, 0.03), gps_offset_m=(-40.0, 40.0))
+_ANY = {"vehicle": None, "span_m": (10.0, 60.0), "damping": (0.0, 0.05), "ei_factor": (0.5, 1.5),
+        "mass_factor": (0.7, 1.3), "speed_mps": (5.0, 25.0), "speed_kind": "any",
+        "road": ("smooth", "A", "B", "C"), "wander_m": (0.0, 0.4), "fs_hz": (100.0, 200.0, 500.0, 1000.0),
+        "sigma_mps2": (0.005, 0.03), "gps_offset_m": (-40.0, 40.0)}
 
 CONDITIONS: dict[str, Condition] = dict([
     _c("mixed", "everything drawn from the whole envelope", quick=True, **_ANY),
@@ -518,7 +519,7 @@ def reliability_table(events: list[EventRecord], edges=(0.0, 0.5, 0.7, 0.8, 0.9,
     """Score bins against the observed fraction of events within WITHIN_M of the true end."""
     ev = [e for e in events if math.isfinite(e.error_m)]
     rows = []
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in itertools.pairwise(edges):
         sel = [e for e in ev if lo <= e.score < hi]
         if not sel:
             rows.append(f"| {lo:.2f}-{min(hi, 1.0):.2f} | 0 | – | – | – |")
