@@ -790,7 +790,7 @@ class Detector:
         if (win is None or win.x0_m > pred + c.search_m - margin
                 or win.x_end_m < pred - c.search_m + ref.span_m + margin):
             return self._reject(p, "distance window around the bridge is incomplete")
-        self.vehicle_check.observe(win)
+        self.vehicle_check.observe(win, (pred - c.search_m, pred + ref.span_m + c.search_m))
         odom = np.asarray(p.odom)
         if odom.size >= 3 and np.ptp(odom) > 10.0:
             slope = np.polyfit(odom, np.asarray(p.along), 1)[0]

@@ -1,7 +1,8 @@
 """Does the configured vehicle match what the axles show? (issue 14: a detector not told the vehicle)
 
-On every window the detector hands to the alignment, the front/rear lag of the road response
-and the axle-hop frequencies are measured as ``vbi-ros vehicle identify`` does
+On every window the detector hands to the alignment, off the stretch where the bridge may be,
+the front/rear lag of the road response (and, when that road lasted >= 8 s, the axle-hop
+frequencies) are measured as ``vbi-ros vehicle identify`` does
 (:mod:`vbi_ros.identify`) and compared with the configured ``wheelbase_m`` and the half-car's
 axle-hop eigenfrequencies. The rear grid is already shifted by the configured wheelbase W0, so
 the lag found is W - W0. Windows whose road is too smooth (correlation peak < ``min_peak``) give
@@ -41,40 +42,52 @@ class VehicleCheck:
         except (ValueError, np.linalg.LinAlgError):  # a degenerate vehicle: the config's problem
             self.expected_hops = (float("nan"), float("nan"))
 
-    def observe(self, win) -> None:
-        """Measure one window (never raises: a check must not cost an event)."""
+    def observe(self, win, bridge_m: tuple[float, float] | None = None) -> None:
+        """Measure one window off ``bridge_m`` (where the bridge may be: its vibration, felt by
+        both axles, would fake a lag); never raises (a check must not cost an event)."""
         try:
-            self._observe(win)
+            self._observe(win, bridge_m)
         except (IdentifyError, ValueError, FloatingPointError, np.linalg.LinAlgError):
             return
 
-    def _observe(self, win) -> None:
+    def _observe(self, win, bridge_m) -> None:
         cfg = IdentifyConfig()
+        x = win.x_m
         f, r = np.asarray(win.front_mps2, float), np.asarray(win.rear_mps2, float)
-        ok = np.isfinite(f) & np.isfinite(r)
-        if np.count_nonzero(ok) * win.step_m < 80.0:
+        road = np.isfinite(f) & np.isfinite(r)
+        if bridge_m is not None:
+            road &= (x < bridge_m[0]) | (x > bridge_m[1])
+        if np.count_nonzero(road) * win.step_m < 30.0:
             return
-        sp = np.asarray(win.speed_mps, float)
-        v = float(np.nanmedian(sp))
+        v = float(np.nanmedian(np.asarray(win.speed_mps, float)[road]))
         if not v >= cfg.min_speed_mps:
             return
         t = np.asarray(win.stamp_ns, np.int64)
         dt = np.diff(t) * 1e-9
-        fs_grid = 1.0 / float(np.median(dt[dt > 0])) if np.any(dt > 0) else 0.0
+        fs_grid = min(1.0 / float(np.median(dt[dt > 0])), 1000.0) if np.any(dt > 0) else 0.0
         w0 = float(self.config.wheelbase_m)
-        f0, r0 = np.where(ok, f - np.nanmean(f), 0.0), np.where(ok, r - np.nanmean(r), 0.0)
-        fs_eff = min(fs_grid, 1000.0)
+        # road pieces, each detrended, separated by zeros longer than any lag (no cross terms)
+        gap = np.zeros(round((cfg.wheelbase_range_m[1] + 3.0) / win.step_m))
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], road.astype(int), [0]])))
+        fp, rp = [], []
+        for a, b in zip(edges[::2], edges[1::2]):
+            if (b - a) * win.step_m >= 10.0:
+                fp += [f[a:b] - f[a:b].mean(), gap]
+                rp += [r[a:b] - r[a:b].mean(), gap]
+        if not fp:
+            return
         cfg_lag = IdentifyConfig(wheelbase_range_m=(cfg.wheelbase_range_m[0] - w0, cfg.wheelbase_range_m[1] - w0))
-        lag, peak = _wheelbase(f0, r0, win.step_m, v, fs_eff, cfg_lag)
-        if math.isfinite(lag) and peak >= cfg.min_peak:
-            self.wheelbases.append(w0 + lag)
-        # axle hops on a uniform time grid (the grid's stamps), 200 Hz is plenty below 40 Hz
-        ts = (t[ok] - t[ok][0]) * 1e-9
+        lag, peak = _wheelbase(np.concatenate(fp), np.concatenate(rp), win.step_m, v, fs_grid, cfg_lag)
+        if not (math.isfinite(lag) and peak >= cfg.min_peak):
+            return                        # too smooth (or no road) for a verdict
+        self.wheelbases.append(w0 + lag)
+        # axle hops on a uniform time grid (the grid's stamps) when the road lasted >= 8 s
+        ts = (t[road] - t[road][0]) * 1e-9
         keep = np.concatenate([[True], np.diff(ts) > 0])
-        if ts[keep][-1] > 8.0 and peak >= cfg.min_peak:
+        if np.count_nonzero(road) * win.step_m / v > 8.0:
             tu = np.arange(0.0, ts[keep][-1], 1.0 / 200.0)
-            hf = fit_axle_hop(np.interp(tu, ts[keep], f[ok][keep]), 200.0, cfg)[0]
-            hr = fit_axle_hop(np.interp(tu, ts[keep], r[ok][keep]), 200.0, cfg)[0]
+            hf = fit_axle_hop(np.interp(tu, ts[keep], f[road][keep]), 200.0, cfg)[0]
+            hr = fit_axle_hop(np.interp(tu, ts[keep], r[road][keep]), 200.0, cfg)[0]
             self.hops.append((hf, hr))
         self._verdict()
 
