@@ -124,6 +124,16 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
     common = span_term ** 2 + dis ** 2 + res ** 2 + c.floor_m ** 2
     sig_e = c.sigma_scale * math.sqrt(se ** 2 + common)
     sig_x = c.sigma_scale * math.sqrt(sx ** 2 + common)
+    if "fingerprint+" in method and "fp_dev_m" in parts:
+        # the ends are the kinks'; an accepted fingerprint bounds them too: its own sigma plus
+        # how far the kinks moved from it (the better of the two bounds)
+        fp_peak = float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0))
+        s_fp = c.sigma_scale * math.hypot(c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - fp_peak),
+                                          parts["fp_dev_m"], res, c.floor_m)
+        parts["fp_bound_m"] = s_fp
+        sig_e, sig_x = min(sig_e, s_fp), min(sig_x, s_fp)
+        if s_fp <= max(sig_e, sig_x):
+            single = False               # the fingerprint places both ends: no span assumption
     p_gross = c.p_gross_base + (c.p_gross_single_end if single else 0.0)
     p_gross = min(p_gross, 1.0)
 

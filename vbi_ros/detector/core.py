@@ -818,9 +818,8 @@ class Detector:
             if any("data gap" in r for r in reasons):
                 self.counts["passes_rejected_gap"] += 1
             return self._reject(p, "; ".join(reasons))
-        al, win = got
-        conf = assess_confidence(al, ref, win)          # issue 14: per-end sigma, score, abstention
-        if conf.abstain_reason:
+        al, win, conf = got
+        if conf.abstain_reason:                         # issue 14: per-end sigma, score, abstention
             self.counts["passes_abstained"] += 1
             return self._reject(p, f"abstained: {conf.abstain_reason}")
         if len(searches) > 1 and search_m != searches[0]:
@@ -870,6 +869,7 @@ class Detector:
             al = self._align(ref, awin, acfg)
             if not al.ok and c.align_method == "auto":    # issue 14: short recordings
                 al = signature_align(ref, awin, acfg, al)
+            conf = assess_confidence(al, ref, awin) if al.ok else None   # in the reference's metres
             if awin is not win and al.ok:
                 e, x = float(to_live(al.entry_m)), float(to_live(al.exit_m))
                 al = dataclasses.replace(al, entry_m=e, exit_m=x, shift_m=e - ref.entry_m)
@@ -889,7 +889,7 @@ class Detector:
         if not (math.isfinite(al.entry_m) and math.isfinite(al.exit_m)
                 and win.x0_m <= al.entry_m < al.exit_m <= win.x_end_m):
             return f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window"
-        return al, win
+        return al, win, conf
 
     def _note_cancellation(self, al: Alignment) -> None:
         """Keep the alignment's road-cancellation figures (dB) for the diagnostics."""
