@@ -10,7 +10,9 @@ Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live 
     the fingerprint alone decided;
   - the sampling resolution: the distance between two IMU samples, v / fs, over sqrt(12);
   - the span disagreement: the fitted span minus the reference's (split over both ends);
-  - the disagreement of independent evidence: the kinks' shift minus the accepted fingerprint's.
+  - the disagreement of independent evidence: the kinks' shift minus the accepted fingerprint's
+    (or minus a clear fingerprint the kinks overruled: the alignment then trusts the kinks, but
+    the two still disagree by that much).
     (The bridge envelope's coarse shift is recorded in the parts but not used: on the envelope
     suite it was metres off on correct passes under braking, acceleration and soft bridges,
     while every wrong pass it flagged also had unresolved kinks, which the fit term catches);
@@ -66,6 +68,12 @@ def _num(d: dict, key: str, default: float = float("nan")) -> float:
     return v
 
 
+def _fp_clear(d: dict) -> bool:
+    """A fingerprint peak that would be accepted on its own (vbi_ros.dsp.align's thresholds)."""
+    peak, rival = _num(d, "fp_peak", 0.0), _num(d, "fp_rival", 1.0)
+    return peak >= 0.5 and (rival <= 0 or peak / rival >= 1.4)
+
+
 def _resolution_m(window, entry_m: float, exit_m: float) -> float:
     """Distance travelled between two IMU samples on the bridge, over sqrt(12)."""
     try:
@@ -117,6 +125,10 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
     if d.get("fp_ok") and "transient" in method and math.isfinite(_num(d, "fp_shift_m")):
         dis = abs(shift - _num(d, "fp_shift_m"))      # two independent fine estimates
         parts["fp_dev_m"] = dis
+    elif "transient" in method and math.isfinite(_num(d, "tr_fp_dev_m")) and _fp_clear(d):
+        # the kinks overruled a clear fingerprint: the two still disagree by that much
+        dis = _num(d, "tr_fp_dev_m")
+        parts["fp_overruled_dev_m"] = dis
     if math.isfinite(_num(d, "env_shift_m")):
         parts["env_dev_m"] = abs(shift - _num(d, "env_shift_m"))   # recorded, not used (see above)
     res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m))
