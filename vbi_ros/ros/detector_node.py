@@ -198,8 +198,9 @@ class DetectorNode(Node):
             self.config = cfg_cls.from_dict({n: self.get_parameter(n).value for n in names})
         except ValueError as exc:
             raise UserError(f"detector_node parameters: {exc}") from None
-        self.declare_parameter("vehicle_file", "", _desc("vehicle file (YAML, vbi_ros.vehicle_file): the "
-                                                         "half-car; wheelbase_m = its d1_m + d2_m", ParameterType.PARAMETER_STRING))
+        self.declare_parameter("vehicle_file", "", ParameterDescriptor(
+            description="vehicle file (YAML, vbi_ros.vehicle_file): the half-car; wheelbase_m = its d1_m + d2_m",
+            type=ParameterType.PARAMETER_STRING))
         self.config = with_vehicle_file(self.config, self.get_parameter("vehicle_file").value or "",
                                         "detector_node parameter vehicle_file")
         try:
