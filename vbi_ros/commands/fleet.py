@@ -43,6 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--detector-config", default=None, metavar="YAML",
                    help="flat mapping of DetectorConfig overrides (YAML/JSON); a topics: key maps the topics")
     add_topic_arguments(p, config_option=False)
+    p.add_argument("--vehicle", default=None, metavar="FILE.yaml",
+                   help="the vehicles' half-car (vehicle file; wheelbase = d1_m + d2_m)")
     p.add_argument("--no-truth", action="store_true",
                    help="ignore /ground_truth/odom even when present (it is only used for evaluation columns)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -70,6 +72,14 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--detector-config {args.detector_config}: {exc}") from exc
     if not args.references and not args.inventory:
         raise UserError("give --references, --inventory, or both")
+    if args.vehicle:
+        import dataclasses
+        from vbi_ros.vehicle_file import load_vehicle_file
+        veh = load_vehicle_file(args.vehicle)
+        if "wheelbase_m" in detector and abs(float(detector["wheelbase_m"]) - veh.wheelbase_m) > 1e-6:
+            raise UserError(f"--detector-config wheelbase_m {detector['wheelbase_m']} contradicts --vehicle "
+                            f"{args.vehicle} (d1_m + d2_m = {veh.wheelbase_m:g} m)")
+        detector = {**detector, "wheelbase_m": veh.wheelbase_m}
     # fail early and clearly on a bad reference library (rather than once per bag)
     from vbi_ros.detector.reference import load_library
     refs = load_library(args.references) if args.references else []
@@ -77,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
     if args.inventory:
         return _with_inventory(args, bags, detector)
     options = {"references": [str(p) for p in args.references or []], "detector": detector,
+               "vehicle": dataclasses.asdict(veh) if args.vehicle else None,
                "with_truth": not args.no_truth, "topics": dict(topic_map.topics)}
     summary = run_fleet(bags, args.output, options, scheduler=args.scheduler, workers=args.workers,
                         processes=args.processes, vehicle_id_from=args.vehicle_id_from, dashboard=args.dashboard,

@@ -41,6 +41,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vbi_ros.detector.config import DetectorConfig
+from vbi_ros.detector.confidence import assess as assess_confidence
+from vbi_ros.detector.signature import signature_align
+from vbi_ros.detector.vehicle_check import VehicleCheck
 from vbi_ros.detector.events import BridgeEvent
 from vbi_ros.detector.reference import ReferenceSignature, fill_short_gaps
 from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators, vehicle_exclusion_bands
@@ -134,7 +137,8 @@ def _check_compatible(ref: ReferenceSignature, config: DetectorConfig) -> None:
     wb = ref.meta.get("wheelbase_m")
     if isinstance(wb, (int, float)) and abs(float(wb) - config.wheelbase_m) > 1e-6:
         raise ReferenceFileError(f"{where} was recorded with wheelbase {wb} m but this vehicle's "
-                                 f"wheelbase_m is {config.wheelbase_m} m: record a reference with it")
+                                 f"wheelbase_m is {config.wheelbase_m} m: record a reference with it, or set the "
+                                 f"detector up for that vehicle (--vehicle FILE.yaml)")
     veh = ref.meta.get("vehicle")
     if isinstance(veh, dict):
         mine = dataclasses.asdict(config.vehicle)
@@ -142,7 +146,8 @@ def _check_compatible(ref: ReferenceSignature, config: DetectorConfig) -> None:
                   and not math.isclose(float(veh[k]), float(v), rel_tol=1e-9, abs_tol=1e-12)]
         if differ:
             raise ReferenceFileError(f"{where} was recorded with another vehicle ({', '.join(differ[:4])} "
-                                     f"differ): record a reference with this vehicle")
+                                     f"differ): record a reference with this vehicle, or set the detector up for "
+                                     f"the reference's (--vehicle FILE.yaml)")
 
 
 _STREAMS = ("front", "rear", "odom", "gps")
@@ -237,6 +242,7 @@ class Detector:
         indicator.validate()
         self.indicator_config = indicator
         self.counts = collections.Counter()
+        self.vehicle_check = VehicleCheck(config, self.log)     # issue 14: configured vehicle vs data
         self.last_score = float("nan")
         self.last_reason = ""
         self.last_method = ""
@@ -805,6 +811,7 @@ class Detector:
         if (win is None or win.x0_m > pred + c.search_m - margin
                 or win.x_end_m < pred - c.search_m + ref.span_m + margin):
             return self._reject(p, "distance window around the bridge is incomplete")
+        self.vehicle_check.observe(win, (pred - c.search_m, pred + ref.span_m + c.search_m))
         odom = np.asarray(p.odom)
         if odom.size >= 3 and np.ptp(odom) > 10.0:
             slope = np.polyfit(odom, np.asarray(p.along), 1)[0]
@@ -832,18 +839,22 @@ class Detector:
             if any("data gap" in r for r in reasons):
                 self.counts["passes_rejected_gap"] += 1
             return self._reject(p, "; ".join(reasons))
-        al, win = got
+        al, win, conf = got
+        if conf.abstain_reason:                         # issue 14: per-end sigma, score, abstention
+            self.counts["passes_abstained"] += 1
+            return self._reject(p, f"abstained: {conf.abstain_reason}")
         if len(searches) > 1 and search_m != searches[0]:
             self.counts["passes_wide_search"] += 1
         pass_id = str(uuid.uuid5(_PASS_NS, f"{c.vehicle_id}/{ref.bridge_id}/{p.first_stamp_ns}"))
         offset = float(al.entry_m - pred)
         indicator = self._indicator(win, al, ref.bridge_id)
         out = []
-        for kind, x, lat, lon in (("entry", al.entry_m, ref.entry_lat, ref.entry_lon),
-                                  ("exit", al.exit_m, ref.exit_lat, ref.exit_lon)):
+        for kind, x, lat, lon, sc, unc in (
+                ("entry", al.entry_m, ref.entry_lat, ref.entry_lon, conf.entry_score, conf.entry_sigma_m),
+                ("exit", al.exit_m, ref.exit_lat, ref.exit_lon, conf.exit_score, conf.exit_sigma_m)):
             out.append(BridgeEvent(
                 bridge_id=ref.bridge_id, event=kind, stamp_ns=win.stamp_at(float(x)), odom_m=float(x),
-                latitude=lat, longitude=lon, score=float(al.score), method=al.method,
+                latitude=lat, longitude=lon, score=float(sc), method=al.method, uncertainty_m=float(unc),
                 gps_offset_m=offset, vehicle_id=c.vehicle_id, speed_mps=win.speed_at(float(x)),
                 ends_source=ref.ends_source, pass_id=pass_id,
                 indicator=indicator if kind == "exit" else None))
@@ -877,6 +888,9 @@ class Detector:
                                                      "wheelbase_residual_applied_m": applied})
         try:
             al = self._align(ref, awin, acfg)
+            if not al.ok and c.align_method == "auto":    # issue 14: short recordings
+                al = signature_align(ref, awin, acfg, al)
+            conf = assess_confidence(al, ref, awin) if al.ok else None   # in the reference's metres
             if awin is not win and al.ok:
                 e, x = float(to_live(al.entry_m)), float(to_live(al.exit_m))
                 al = dataclasses.replace(al, entry_m=e, exit_m=x, shift_m=e - ref.entry_m)
@@ -896,7 +910,7 @@ class Detector:
         if not (math.isfinite(al.entry_m) and math.isfinite(al.exit_m)
                 and win.x0_m <= al.entry_m < al.exit_m <= win.x_end_m):
             return f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window"
-        return al, win
+        return al, win, conf
 
     def _note_cancellation(self, al: Alignment) -> None:
         """Keep the alignment's road-cancellation figures (dB) for the diagnostics."""
@@ -1026,6 +1040,7 @@ class Detector:
                  streams_restarted=self.counts["streams_restarted"],
                  wheelbase_lag_corrected=self.counts["wheelbase_lag_corrected"],
                  passes_rejected=self.counts["passes_rejected"], events=self.counts["events"],
+                 passes_abstained=self.counts["passes_abstained"], **self.vehicle_check.diagnostics(),
                  alignment_errors=self.counts["alignment_errors"], last_score=self.last_score,
                  last_method=self.last_method, last_reason=self.last_reason,
                  last_wheelbase_residual_m=self.last_wheelbase_residual_m,

@@ -44,6 +44,7 @@ from std_msgs.msg import String  # noqa: E402
 
 from vbi_ros.contract import TopicMap  # noqa: E402
 from vbi_ros.errors import UserError  # noqa: E402
+from vbi_ros.vehicle_file import with_vehicle_file  # noqa: E402
 from vbi_ros.ros import node_params, qos, tf_frames, typed_events  # noqa: E402
 from vbi_ros.ros.health import Health  # noqa: E402
 from vbi_ros.ros.msg_codec import decode_batch  # noqa: E402
@@ -203,6 +204,11 @@ class DetectorNode(Node):
             self.config = cfg_cls.from_dict({n: self.get_parameter(n).value for n in names})
         except ValueError as exc:
             raise UserError(f"detector_node parameters: {exc}") from None
+        self.declare_parameter("vehicle_file", "", ParameterDescriptor(
+            description="vehicle file (YAML, vbi_ros.vehicle_file): the half-car; wheelbase_m = its d1_m + d2_m",
+            type=ParameterType.PARAMETER_STRING))
+        self.config = with_vehicle_file(self.config, self.get_parameter("vehicle_file").value or "",
+                                        "detector_node parameter vehicle_file")
         try:
             paths = list(self.get_parameter("references").value or [])
         except ParameterUninitializedException:

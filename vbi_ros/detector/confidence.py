@@ -1,0 +1,162 @@
+"""Calibrated confidence of an aligned pass: each end's 1-sigma, its score, or abstention.
+
+Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live window.
+
+* ``uncertainty_m`` (1-sigma of that end's position, metres) adds in quadrature
+  - the end's own fit: the kink fit's curvature sigma (``tr_<end>_sigma_m``) when the kink was
+    resolved; the other end's plus the span's when that end came from the reference span;
+    the signature correlation's (``sig_sigma_m``) when it decided;
+    the fingerprint's (``fp_sigma_base_m`` + ``fp_sigma_slope_m`` (1 - peak correlation)) when
+    the fingerprint alone decided;
+  - the sampling resolution: the distance between two IMU samples, v / fs, over sqrt(12);
+  - the span disagreement: the fitted span minus the reference's (split over both ends);
+  - the disagreement of independent evidence: the kinks' shift minus the accepted fingerprint's
+    (or minus a clear fingerprint the kinks overruled: the alignment then trusts the kinks, but
+    the two still disagree by that much).
+    (The bridge envelope's coarse shift is recorded in the parts but not used: on the envelope
+    suite it was metres off on correct passes under braking, acceleration and soft bridges,
+    while every wrong pass it flagged also had unresolved kinks, which the fit term catches);
+  - a floor ``floor_m``;
+  multiplied by ``sigma_scale`` (fitted on the envelope suite: |error| / sigma ~ N(0, 1)).
+* ``score`` = P(|error| <= 0.3 m) = erf(0.3 / (sqrt(2) sigma)) x (1 - ``p_gross``), ``p_gross``
+  the probability of a gross mismatch (a wrong lock) given how the evidence agrees: the
+  calibration on the envelope suite (README: reliability table) holds the constants.
+* **Abstention**: a pass whose larger end uncertainty exceeds ``max_uncertainty_m`` or whose
+  score falls below ``min_event_score`` yields no event, with a reason (the detector counts it
+  as ``passes_abstained``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+WITHIN_M = 0.3
+
+
+@dataclass(frozen=True)
+class ConfidenceConfig:
+    floor_m: float = 0.015
+    sigma_scale: float = 1.0
+    fp_sigma_base_m: float = 0.02        # fingerprint alone: base + slope x (1 - peak correlation)
+    fp_sigma_slope_m: float = 0.25
+    span_weight: float = 1.0
+    p_gross_base: float = 0.01
+    p_gross_single_end: float = 0.05     # one kink vanished: the other end from the span
+    max_uncertainty_m: float = 0.25
+    min_event_score: float = 0.5
+
+
+@dataclass(frozen=True)
+class Confidence:
+    entry_sigma_m: float
+    exit_sigma_m: float
+    entry_score: float
+    exit_score: float
+    p_gross: float
+    abstain_reason: str = ""           # non-empty: no event
+    parts: dict | None = None          # the contributions (for logs and calibration)
+
+
+def _num(d: dict, key: str, default: float = float("nan")) -> float:
+    v = d.get(key, default)
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return default
+    return v
+
+
+def _fp_clear(d: dict) -> bool:
+    """A fingerprint peak that would be accepted on its own (vbi_ros.dsp.align's thresholds)."""
+    peak, rival = _num(d, "fp_peak", 0.0), _num(d, "fp_rival", 1.0)
+    return peak >= 0.5 and (rival <= 0 or peak / rival >= 1.4)
+
+
+def _resolution_m(window, entry_m: float, exit_m: float) -> float:
+    """Distance travelled between two IMU samples on the bridge, over sqrt(12)."""
+    try:
+        x = window.x_m
+        sel = (x >= entry_m) & (x <= exit_m)
+        st = np.asarray(window.stamp_ns[sel], np.int64)
+        st = np.unique(st)
+        if st.size < 3:
+            return 0.0
+        dt = float(np.median(np.diff(st))) * 1e-9
+        v = float(np.nanmedian(np.asarray(window.speed_mps)[sel]))
+        return max(v, 0.0) * dt / math.sqrt(12.0) if math.isfinite(v) else 0.0
+    except (ValueError, IndexError, TypeError, AttributeError):  # the window is only a helper here
+        return 0.0
+
+
+def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceConfig()) -> Confidence:
+    """Per-end sigma, score and the abstention verdict of an accepted alignment."""
+    c = config
+    d = alignment.details if isinstance(alignment.details, dict) else {}
+    method = str(alignment.method)
+    span_ref = float(reference.exit_m - reference.entry_m)
+    shift = float(alignment.shift_m)
+    parts: dict = {}
+    single = False
+    if "transient" in method:
+        se, sx = _num(d, "tr_entry_sigma_m"), _num(d, "tr_exit_sigma_m")
+        span_fit = float(alignment.exit_m - alignment.entry_m)
+        dspan = abs(span_fit - span_ref)
+        ok_e, ok_x = math.isfinite(se) and se < 1.0, math.isfinite(sx) and sx < 1.0
+        if not (ok_e or ok_x):
+            se = sx = 0.5
+        elif not ok_e:
+            se, single = sx, True
+        elif not ok_x:
+            sx, single = se, True
+        span_term = c.span_weight * dspan / 2.0
+        parts.update(fit_entry_m=se, fit_exit_m=sx, span_dev_m=dspan)
+    elif method == "signature":             # vbi_ros.detector.signature: the paper's xcorr of D
+        se = sx = _num(d, "sig_sigma_m", 0.5)
+        span_term = 0.0
+        parts.update(fit_entry_m=se, fit_exit_m=sx)
+    else:                                   # the fingerprint alone
+        peak = float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0))
+        se = sx = c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - peak)
+        span_term = 0.0
+        parts.update(fit_entry_m=se, fit_exit_m=sx)
+    dis = 0.0
+    if d.get("fp_ok") and "transient" in method and math.isfinite(_num(d, "fp_shift_m")):
+        dis = abs(shift - _num(d, "fp_shift_m"))      # two independent fine estimates
+        parts["fp_dev_m"] = dis
+    elif "transient" in method and math.isfinite(_num(d, "tr_fp_dev_m")) and _fp_clear(d):
+        # the kinks overruled a clear fingerprint: the two still disagree by that much
+        dis = _num(d, "tr_fp_dev_m")
+        parts["fp_overruled_dev_m"] = dis
+    if math.isfinite(_num(d, "env_shift_m")):
+        parts["env_dev_m"] = abs(shift - _num(d, "env_shift_m"))   # recorded, not used (see above)
+    res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m))
+    parts["resolution_m"] = res
+    common = span_term ** 2 + dis ** 2 + res ** 2 + c.floor_m ** 2
+    sig_e = c.sigma_scale * math.sqrt(se ** 2 + common)
+    sig_x = c.sigma_scale * math.sqrt(sx ** 2 + common)
+    if "fingerprint+" in method and "fp_dev_m" in parts:
+        # the ends are the kinks'; an accepted fingerprint bounds them too: its own sigma plus
+        # how far the kinks moved from it (the better of the two bounds)
+        fp_peak = float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0))
+        s_fp = c.sigma_scale * math.hypot(c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - fp_peak),
+                                          parts["fp_dev_m"], res, c.floor_m)
+        parts["fp_bound_m"] = s_fp
+        sig_e, sig_x = min(sig_e, s_fp), min(sig_x, s_fp)
+        if s_fp <= max(sig_e, sig_x):
+            single = False               # the fingerprint places both ends: no span assumption
+    p_gross = c.p_gross_base + (c.p_gross_single_end if single else 0.0)
+    p_gross = min(p_gross, 1.0)
+
+    def score(sig: float) -> float:
+        return float(math.erf(WITHIN_M / (math.sqrt(2.0) * max(sig, 1e-6))) * (1.0 - p_gross))
+
+    s_e, s_x = score(sig_e), score(sig_x)
+    why = ""
+    worst = max(sig_e, sig_x)
+    if not math.isfinite(worst) or worst > c.max_uncertainty_m:
+        why = f"end uncertainty {worst:.2f} m > {c.max_uncertainty_m:g} m ({method})"
+    elif min(s_e, s_x) < c.min_event_score:
+        why = f"confidence {min(s_e, s_x):.2f} < {c.min_event_score:g} ({method}, gross-mismatch risk {p_gross:.2f})"
+    return Confidence(sig_e, sig_x, s_e, s_x, p_gross, why, parts)
