@@ -8,12 +8,13 @@ references (a library). Diagnostics go to stderr with ``--diagnostics``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import sys
 from pathlib import Path
 
-from vbi_ros.detector.config import DetectorConfig
+from vbi_ros.detector.config import DetectorConfig, load_detector_config
 from vbi_ros.errors import UserError
 
 
@@ -22,11 +23,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--references", "-r", nargs="+", required=True, metavar="REF",
                    help="reference file(s) or directory (library)")
     p.add_argument("-o", "--output", default=None, help="events JSON-lines file (default stdout)")
-    p.add_argument("--vehicle-id", default="vehicle", help="vehicle id stamped on events")
-    p.add_argument("--wheelbase-m", type=float, default=3.75, help="front-to-rear axle distance (m)")
-    p.add_argument("--search-m", type=float, default=DetectorConfig.search_m,
+    p.add_argument("--config", default=None, metavar="YAML",
+                   help="detector parameters (vbi_ros/config/detector.yaml or a plain mapping, with an "
+                        "'align:' section for the alignment's thresholds); the options below override it")
+    p.add_argument("--vehicle-id", default=None, help="vehicle id stamped on events (default vehicle)")
+    p.add_argument("--wheelbase-m", type=float, default=None, help="front-to-rear axle distance (m, default 3.75)")
+    p.add_argument("--search-m", type=float, default=None,
                    help=f"GPS search window (m, default {DetectorConfig.search_m:g})")
-    p.add_argument("--min-score", type=float, default=0.5, help="reject alignments scoring below")
+    p.add_argument("--min-score", type=float, default=None, help="reject alignments scoring below (default 0.5)")
     p.add_argument("--diagnostics", action="store_true", help="print detector counters per bag to stderr")
     p.add_argument("-v", "--verbose", action="store_true", help="log passes and reasons to stderr")
 
@@ -40,8 +44,10 @@ def run(args: argparse.Namespace) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     refs = load_library(args.references)
     try:
-        cfg = DetectorConfig(vehicle_id=args.vehicle_id, wheelbase_m=args.wheelbase_m,
-                             search_m=args.search_m, min_score=args.min_score)
+        cfg = load_detector_config(args.config) if args.config else DetectorConfig()
+        given = {k: v for k, v in (("vehicle_id", args.vehicle_id), ("wheelbase_m", args.wheelbase_m),
+                                   ("search_m", args.search_m), ("min_score", args.min_score)) if v is not None}
+        cfg = dataclasses.replace(cfg, **given)
         cfg.validate()
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None

@@ -4,16 +4,13 @@
 ``build`` synchronises the whole pass onto the distance grid and stores the signature window
 around the bridge (format in :mod:`vbi_ros.detector.reference`). With ``--entry-odom`` and
 ``--exit-odom`` (surveyed ends, in that bag's odometer metres) they are used as given;
-without, the ends are estimated from the signal by ``vbi_ros.dsp.align.estimate_ends`` when
-available, else by the paper's rule (entry at max D, exit at min D; ``--span-m`` then sets
-exit = entry + span). ``--near-odom`` restricts the estimate to +- (``--search-m``) of a guess.
+without, the ends are estimated from the signal by ``vbi_ros.alignment.estimate_ends`` (the
+kinks of du, paired by ``--span-m`` when given). ``--near-odom`` restricts the estimate to +- (``--search-m``) of a guess.
 """
 from __future__ import annotations
 
 import argparse
 import sys
-
-import numpy as np
 
 from vbi_ros.errors import UserError
 
@@ -36,24 +33,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     i.add_argument("refs", nargs="+", metavar="REF")
 
 
-def _maxmin_ends(grid, lo_m: float, hi_m: float, span_m: float | None):
-    """The paper's baseline (Sec. III-C): entry at max D, exit at min D (or entry + span)."""
-    x = grid.x_m
-    d = grid.subtraction
-    sel = (x >= lo_m) & (x <= hi_m) & np.isfinite(d)
-    if np.count_nonzero(sel) < 10:
-        raise UserError("not enough data to estimate the bridge ends")
-    xs, ds = x[sel], d[sel]
-    entry = float(xs[int(np.argmax(ds))])
-    if span_m is not None:
-        return entry, entry + span_m
-    after = xs > entry
-    if not after.any():
-        raise UserError("max/min rule failed: the maximum of D is at the end of the data")
-    exit_ = float(xs[after][int(np.argmin(ds[after]))])
-    return entry, exit_
-
-
 def run(args: argparse.Namespace) -> int:
     from vbi_ros.detector.reference import load_reference
     if args.action == "info":
@@ -68,7 +47,7 @@ def _build(args) -> int:
     from vbi_ros.detector.config import DetectorConfig
     from vbi_ros.detector.offline import gridded_pass
     from vbi_ros.detector.reference import make_reference, save_reference
-    from vbi_ros.dsp.window import AlignConfig
+    from vbi_ros.alignment import AlignConfig, estimate_ends
 
     if (args.entry_odom is None) != (args.exit_odom is None):
         raise UserError("give both --entry-odom and --exit-odom (surveyed ends), or neither")
@@ -86,22 +65,13 @@ def _build(args) -> int:
         lo, hi = grid.x0_m, grid.x_end_m
         if args.near_odom is not None:
             lo, hi = args.near_odom - args.search_m, args.near_odom + args.search_m + (args.span_m or 100.0)
-        try:
-            from vbi_ros.dsp.align import estimate_ends  # type: ignore
-        except ImportError:
-            estimate_ends = None
-        est = None
-        if estimate_ends is not None:
-            acfg = AlignConfig(search_m=args.search_m, context_m=args.context_m, wheelbase_m=args.wheelbase_m,
-                               vehicle=cfg.vehicle)
-            est = estimate_ends(grid.slice_m(lo, hi), acfg, span_m=args.span_m)
-            if not est.ok:
-                raise UserError(f"could not estimate the bridge ends ({est.method}): {est.reason}; "
-                                f"give --entry-odom/--exit-odom")
-            entry, exit_, source = est.entry_m, est.exit_m, f"estimated:{est.method}"
-        else:
-            entry, exit_ = _maxmin_ends(grid, lo, hi, args.span_m)
-            source = "estimated:maxmin"
+        acfg = AlignConfig(search_m=args.search_m, context_m=args.context_m, wheelbase_m=args.wheelbase_m,
+                           vehicle=cfg.vehicle)
+        est = estimate_ends(grid.slice_m(lo, hi), acfg, span_m=args.span_m)
+        if not est.ok:
+            raise UserError(f"could not estimate the bridge ends ({est.method}): {est.reason}; "
+                            f"give --entry-odom/--exit-odom")
+        entry, exit_, source = est.entry_m, est.exit_m, f"estimated:{est.method}"
     meta = dict(fs_hz=gp.fs_hz, wheelbase_m=cfg.wheelbase_m, source_bag=str(args.bag),
                 vehicle=dataclasses.asdict(cfg.vehicle), software="vbi_ros",
                 step_m=cfg.step_m)

@@ -14,6 +14,15 @@
     approach_m: 250.0          # no fix in the search region (dropout): dead-reckon from fixes this far before/after it, m
     min_score: 0.5             # no event below this alignment score
     align_method: auto
+    # --- the alignment's thresholds (vbi_ros.alignment.AlignParams; ROS parameters align.<name>;
+    #     every field may be set here, the rest keep their defaults) ---
+    align:
+      fp_min_peak: 0.5         # road fingerprint accepted from this normalised correlation peak ...
+      fp_min_clarity: 1.4      # ... and this ratio to the best rival 1.5 m away
+      env_min_peak: 0.4        # bridge envelope correlation needed for a coarse guess
+      tr_min_sharpness: 0.005  # a kink is resolved from this residual rise 5 cm off its optimum
+      act_min_ratio: 1.5       # du rms bridge side / road side at an end
+      lag_min_peak: 0.9        # u1/u2 correlation needed to trust the wheel-input lag
     # --- live plumbing ---
     imu_queue_depth: 1000      # 1 s at 1 kHz (depth 5 loses bursts)
     odom_queue_depth: 200

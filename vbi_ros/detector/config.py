@@ -1,8 +1,10 @@
 """Detector parameters (one frozen dataclass; the ROS node and the CLI build it)."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field, fields
 
+from vbi_ros.alignment.params import AlignParams
 from vbi_ros.params import GRAVITY_MPS2, VehicleParams
 from vbi_ros.validation import require_non_negative, require_positive
 
@@ -65,6 +67,7 @@ class DetectorConfig:
     break_catchup_s: float = 5.0
     break_confirm_samples: int = 16
     vehicle: VehicleParams = field(default_factory=VehicleParams)
+    align: AlignParams = field(default_factory=AlignParams)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first invalid field."""
@@ -83,11 +86,54 @@ class DetectorConfig:
 
     @classmethod
     def from_dict(cls, values: dict) -> "DetectorConfig":
-        """Build from a flat mapping (YAML/ROS parameters); unknown keys are an error."""
-        known = {f.name for f in fields(cls)} - {"vehicle"}
+        """Build from a mapping (YAML/ROS parameters); unknown keys are an error. The alignment's
+        thresholds come as a nested ``align`` mapping or as flat ``align.<name>`` keys."""
+        values = dict(values)
+        align = dict(values.pop("align", None) or {})
+        for k in [k for k in values if k.startswith("align.")]:
+            align[k[len("align."):]] = values.pop(k)
+        known = {f.name for f in fields(cls)} - {"vehicle", "align"}
         unknown = sorted(set(values) - known)
         if unknown:
             raise ValueError(f"unknown detector parameter(s): {', '.join(unknown)}")
-        cfg = cls(**values)
+        align_known = {f.name: f for f in fields(AlignParams)}
+        bad = sorted(set(align) - set(align_known))
+        if bad:
+            raise ValueError(f"unknown align parameter(s): {', '.join(bad)}")
+        defaults = AlignParams()
+        for k, v in align.items():
+            want = type(getattr(defaults, k))
+            if want is float and isinstance(v, int) and not isinstance(v, bool):
+                align[k] = float(v)
+            elif not isinstance(align[k], want) or (want is not bool and isinstance(align[k], bool)):
+                raise ValueError(f"detector.align.{k} must be {want.__name__}, got {v!r}")
+        cfg = cls(**values, align=dataclasses.replace(defaults, **align))
         cfg.validate()
         return cfg
+
+
+def load_detector_config(path) -> DetectorConfig:
+    """A :class:`DetectorConfig` from a YAML file: the node's parameters file
+    (``vbi_ros/config/detector.yaml``: ``<node>: ros__parameters: {...}``, whose keys that are not
+    detector fields are the node's own and ignored) or a plain mapping of detector fields (unknown
+    keys refused). The alignment's thresholds go in an ``align:`` section. ValueError naming the
+    problem."""
+    import yaml
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh)
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML ({exc})") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected a mapping of detector parameters")
+    ros = [v["ros__parameters"] for v in doc.values() if isinstance(v, dict) and "ros__parameters" in v]
+    if ros:
+        known = {f.name for f in fields(DetectorConfig)}
+        doc = {k: v for k, v in (ros[0] or {}).items() if k in known or k.startswith("align.")}
+    try:
+        return DetectorConfig.from_dict(doc)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: {exc}") from None

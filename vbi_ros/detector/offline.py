@@ -3,7 +3,7 @@
 ``detect_batches(batches, references, config)`` feeds time-ordered reader batches (contract in
 DESIGN.md: ``Batch(topic, kind, stamp_ns, values)``) into one :class:`Detector`;
 ``detect_bag(path, references, config)`` reads a rosbag2 directory or a bare ``.mcap`` with
-``vbi_ros.bag.reader.iter_batches`` (or, until that lands, a private rosbags fallback).
+``vbi_ros.bag.reader.iter_batches``.
 ``gridded_pass(path, config)`` returns a whole pass on the distance grid plus its GPS (for
 building references and plots).
 """
@@ -41,74 +41,13 @@ class _Batch:
     values: dict
 
 
-def _fallback_iter_batches(path, topics=None, max_batch: int = 4096) -> Iterator[_Batch]:
-    """Private rosbags-based reader (slow, per-message), used only without vbi_ros.bag.reader."""
-    from rosbags.highlevel import AnyReader
-    kinds = {TOPIC_FRONT: "imu", TOPIC_REAR: "imu", TOPIC_GPS: "gps", TOPIC_ODOM: "odom",
-             "/ground_truth/odom": "truth"}
-    path = Path(path)
-    try:
-        reader = AnyReader([path])
-        reader.open()
-    except Exception as exc:
-        raise BagError(f"{path}: cannot open bag ({type(exc).__name__}: {exc})") from None
-    try:
-        wanted = set(topics) if topics else set(kinds)
-        conns = [c for c in reader.connections if c.topic in wanted]
-        buf: dict[str, list] = {}
-
-        def emit(topic):
-            rows = buf.pop(topic, [])
-            if not rows:
-                return None
-            kind = kinds.get(topic, "imu")
-            st = np.array([r[0] for r in rows], np.int64)
-            if kind == "imu":
-                vals = {"acc_z_mps2": np.array([r[1] for r in rows]), "frame_id": rows[0][2]}
-            elif kind in ("odom", "truth"):
-                vals = {"distance_m": np.array([r[1] for r in rows]), "speed_mps": np.array([r[2] for r in rows])}
-            else:
-                vals = {"latitude_deg": np.array([r[1] for r in rows]), "longitude_deg": np.array([r[2] for r in rows]),
-                        "altitude_m": np.array([r[3] for r in rows]), "status": np.array([r[4] for r in rows])}
-            return _Batch(topic, kind, st, vals)
-
-        try:
-            for con, _t, raw in reader.messages(connections=conns):
-                m = reader.deserialize(raw, con.msgtype)
-                st = int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
-                kind = kinds.get(con.topic, "imu")
-                if kind == "imu":
-                    row = (st, float(m.linear_acceleration.z), m.header.frame_id)
-                elif kind in ("odom", "truth"):
-                    row = (st, float(m.pose.pose.position.x), float(m.twist.twist.linear.x))
-                else:
-                    row = (st, float(m.latitude), float(m.longitude), float(m.altitude), int(m.status.status))
-                buf.setdefault(con.topic, []).append(row)
-                if len(buf[con.topic]) >= max_batch:
-                    b = emit(con.topic)
-                    if b is not None:
-                        yield b
-        except BagError:
-            raise
-        except Exception as exc:
-            raise BagError(f"{path}: bag is corrupt or truncated ({type(exc).__name__}: {exc})") from None
-        for topic in list(buf):
-            b = emit(topic)
-            if b is not None:
-                yield b
-    finally:
-        reader.close()
-
-
 def iter_bag(path, topics=DETECTOR_TOPICS) -> Iterator:
-    """Batches of a bag via the project reader (or the fallback); checks the path first."""
+    """Batches of a bag via :func:`vbi_ros.bag.reader.iter_batches`; checks the path first."""
+    from vbi_ros.bag.reader import iter_batches
+
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
-    try:
-        from vbi_ros.bag.reader import iter_batches  # type: ignore
-    except ImportError:
-        iter_batches = _fallback_iter_batches
     return iter_batches(path, topics=list(topics))
 
 

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vbi_ros.alignment.gaps import fill_short_gaps
 from vbi_ros.dsp.window import DistanceWindow
 from vbi_ros.errors import ReferenceFileError
 from vbi_ros.geo import EARTH_RADIUS_M, latlon_to_local_m
@@ -127,24 +128,6 @@ def fit_geo_at(odom_m: np.ndarray, lat: np.ndarray, lon: np.ndarray, at_m: list[
         lo_ = lon0 + np.rad2deg(ee / (EARTH_RADIUS_M * np.cos(np.deg2rad(lat0))))
         out.append((float(la), float(lo_)))
     return out
-
-
-def fill_short_gaps(values: np.ndarray, max_samples: int) -> tuple[np.ndarray, int]:
-    """Linearly fill NaN runs of at most ``max_samples``; return (filled, longest remaining run)."""
-    v = np.array(values, dtype=float)
-    bad = ~np.isfinite(v)
-    if not bad.any():
-        return v, 0
-    edges = np.diff(np.concatenate(([0], bad.astype(np.int8), [0])))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    longest = 0
-    good = np.flatnonzero(~bad)
-    for a, b in zip(starts, stops):
-        if b - a <= max_samples and a > 0 and b < v.size:
-            v[a:b] = np.interp(np.arange(a, b), good, v[good])
-        else:
-            longest = max(longest, b - a)
-    return v, longest
 
 
 def make_reference(grid: DistanceWindow, gps_odom_m, gps_lat, gps_lon, *, bridge_id: str,

@@ -23,9 +23,9 @@ last wheelbase + ``edge_m`` of each moving stretch carry no statistic. A block t
 refuses (e.g. too long in time) carries none either (``DiscoveryInfo.blocks_failed``).
 
 Real axles differ (20-45 % in mass and tyre stiffness): when du does not cancel the road with
-the nominal vehicle (road residual of :func:`vbi_ros.dsp.align.road_residual`, du/u_1 power in
+the nominal vehicle (road residual of :func:`vbi_ros.alignment.road_residual`, du/u_1 power in
 5-40 Hz, above ``max_residual``), the rear unsprung mass and tyre stiffness are fitted
-(:func:`vbi_ros.dsp.align.identify_rear_axle`) on up to ``n_fit`` stretches of ``fit_m`` spread
+(:func:`vbi_ros.alignment.identify_rear_axle`) on up to ``n_fit`` stretches of ``fit_m`` spread
 along the pass, each with its ``fit_exclude_m`` of highest du energy left out (a bridge is short
 compared with the stretch); the fit with the lowest median residual over all stretches is used
 for the whole pass. An odometer scale error e shifts the rear by e x wheelbase in odometer
@@ -338,8 +338,8 @@ def _loudest(window: DistanceWindow, wheelbase_m: float, vehicle: VehicleParams,
 def fit_vehicle(window: DistanceWindow, wheelbase_m: float, config: DiscoveryConfig,
                 info: DiscoveryInfo | None = None) -> VehicleParams:
     """The half-car to invert with: the nominal one, or with the rear axle's mass and tyre fitted
-    (:func:`vbi_ros.dsp.align.identify_rear_axle`) when the road does not cancel in du."""
-    from vbi_ros.dsp.align import AlignParams, identify_rear_axle, road_residual
+    (:func:`vbi_ros.alignment.identify_rear_axle`) when the road does not cancel in du."""
+    from vbi_ros.alignment import AlignParams, identify_rear_axle, road_residual
     info = info if info is not None else DiscoveryInfo()
     veh0 = config.vehicle
     p = dataclasses.replace(AlignParams(), eq_max_residual=config.max_residual)

@@ -25,39 +25,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from vbi_ros.params import VehicleParams
-
-
-def half_car_matrices(v: VehicleParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(M, C, K, B_k, B_c) of the half-car, DOFs [z_s, theta, z_u1, z_u2] (Eqs. 1-4).
-
-    ``theta`` is positive nose-up; the front suspension attaches at z_s + d1 theta, the rear at
-    z_s - d2 theta. K and C include the tyres; B_k, B_c (4x2) map the wheel inputs (u_1, u_2)
-    to forces (k_ui u_i + c_ti du_i/dt).
-    """
-    d1, d2 = v.d1_m, v.d2_m
-    ks = (v.suspension_stiffness_front_npm, v.suspension_stiffness_rear_npm)
-    cs = (v.suspension_damping_front_nspm, v.suspension_damping_rear_nspm)
-    ku = (v.tyre_stiffness_front_npm, v.tyre_stiffness_rear_npm)
-    cu = (v.tyre_damping_front_nspm, v.tyre_damping_rear_nspm)
-    M = np.diag([v.body_mass_kg, v.pitch_inertia_kgm2, v.axle_mass_front_kg, v.axle_mass_rear_kg])
-    # attachment vectors: spring i stretches by (z_s + a_i theta) - z_ui
-    att = np.array([[1.0, d1, -1.0, 0.0], [1.0, -d2, 0.0, -1.0]])
-    K = ks[0] * np.outer(att[0], att[0]) + ks[1] * np.outer(att[1], att[1])
-    C = cs[0] * np.outer(att[0], att[0]) + cs[1] * np.outer(att[1], att[1])
-    K[2, 2] += ku[0]
-    K[3, 3] += ku[1]
-    C[2, 2] += cu[0]
-    C[3, 3] += cu[1]
-    Bk = np.zeros((4, 2))
-    Bc = np.zeros((4, 2))
-    Bk[2, 0], Bk[3, 1] = ku
-    Bc[2, 0], Bc[3, 1] = cu
-    return M, C, K, Bk, Bc
+from vbi_ros.physics.vehicle import AXLE_DOFS, tyre_input_matrix, tyre_properties, vehicle_matrices
 
 
 def axle_transfer(v: VehicleParams, omega_rps: np.ndarray) -> np.ndarray:
-    """H(w), shape (len(w), 2, 2): wheel inputs (m) -> unsprung absolute accelerations (m/s^2)."""
-    M, C, K, Bk, Bc = half_car_matrices(v)
+    """H(w), shape (len(w), 2, 2): wheel inputs (m) -> unsprung absolute accelerations (m/s^2),
+    from the half-car of :mod:`vbi_ros.physics.vehicle` (Eqs. 1-4; the tyres couple the inputs
+    as k_ui u_i + c_ui du_i/dt)."""
+    M, C, K = vehicle_matrices(v)
+    Bk = tyre_input_matrix(v)
+    Bc = np.zeros_like(Bk)
+    Bc[AXLE_DOFS[0], 0], Bc[AXLE_DOFS[1], 1] = tyre_properties(v)[1]
     w = np.asarray(omega_rps, dtype=float)
     Z = K[None] + 1j * w[:, None, None] * C[None] - (w ** 2)[:, None, None] * M[None]
     B = Bk[None] + 1j * w[:, None, None] * Bc[None]
@@ -92,41 +70,6 @@ def highpass_gain(ncyc: np.ndarray, cutoff_cpm: float, kind: str = "zero") -> np
 def _next_fast_len(n: int) -> int:
     from scipy.fft import next_fast_len
     return next_fast_len(n)
-
-
-def deconvolve_wheel_inputs(front_mps2: np.ndarray, rear_mps2: np.ndarray, step_m: float,
-                            speed_mps: float, vehicle: VehicleParams = VehicleParams(),
-                            highpass_cpm: float = 0.03) -> tuple[np.ndarray, np.ndarray]:
-    """Wheel inputs (u_1, u_2) in metres from the two axle accelerations sampled at the same
-    instants, on the grid of the FRONT axle's position (uniform step ``step_m``).
-
-    ``rear_mps2`` here is the rear acceleration at the same time as the front sample (not
-    shifted by the wheelbase). Inverts H(2 pi v n) per spatial frequency; below ``highpass_cpm``
-    (where H ~ -w^2 and noise is amplified as 1/w^2) a zero-phase 4th-order high-pass
-    ``(n/nc)^4 / (1 + (n/nc)^4)`` keeps the result finite. Ends are tapered (10 %% cosine
-    padded by reflection) so the circular FFT does not wrap.
-    """
-    a = np.vstack([np.asarray(front_mps2, float), np.asarray(rear_mps2, float)])
-    n = a.shape[1]
-    if n < 8:
-        raise ValueError("deconvolve_wheel_inputs: need at least 8 samples")
-    if not (speed_mps > 0.0):
-        raise ValueError(f"deconvolve_wheel_inputs: speed_mps must be > 0, got {speed_mps!r}")
-    pad = n // 2
-    ext = np.concatenate([a[:, pad:0:-1], a, a[:, -2:-pad - 2:-1]], axis=1)
-    ext = ext - ext.mean(axis=1, keepdims=True)
-    m = ext.shape[1]
-    nfft = _next_fast_len(m)
-    spec = np.fft.rfft(ext, nfft, axis=1)
-    ncyc = np.fft.rfftfreq(nfft, d=step_m)
-    H = axle_transfer(vehicle, 2.0 * np.pi * speed_mps * ncyc)
-    U = np.zeros_like(spec)
-    good = ncyc > 0
-    Hinv = np.linalg.inv(H[good])
-    U[:, good] = np.einsum("kij,jk->ik", Hinv, spec[:, good])
-    U *= highpass_gain(ncyc, highpass_cpm)
-    u = np.fft.irfft(U, nfft, axis=1)[:, pad:pad + n]
-    return u[0], u[1]
 
 
 def bandpass(signal: np.ndarray, step_m: float, lo_cpm: float, hi_cpm: float) -> np.ndarray:
@@ -229,44 +172,7 @@ def fingerprint_shift(test_profile: np.ndarray, test_x0_m: float, ref_profile: n
     return FingerprintResult(float(shifts[k] + frac * step_m), float(rr[k]), max(rival, 0.0), overlap)
 
 
-def wheel_inputs_on_grid(front_mps2: np.ndarray, rear_shifted_mps2: np.ndarray, x0_m: float,
-                         step_m: float, wheelbase_m: float, speed_mps: float,
-                         vehicle: VehicleParams = VehicleParams(),
-                         highpass_cpm: float = 0.03) -> tuple[float, np.ndarray, np.ndarray]:
-    """Both wheel inputs on the subtraction's grid: (x0', u_1(x), u_2(x)), each at its own
-    axle's position x (so the road cancels in u_1 - u_2).
-
-    Inputs are the window's S1(x) and S2(x) (rear already shifted by the wheelbase, Eq. 12
-    convention). The MIMO inversion needs both accelerations at the same instants, so the rear
-    is un-shifted (S2(x - L) is the rear at the instant the front is at x), deconvolved, and
-    shifted back; the result loses one wheelbase at each end.
-    """
-    s1 = np.asarray(front_mps2, float)
-    s2 = np.asarray(rear_shifted_mps2, float)
-    nl = wheelbase_m / step_m
-    k = int(round(nl))
-    if abs(nl - k) > 1e-6:
-        # fractional wheelbase in grid steps: linear interpolation of the shifted rear
-        idx = np.arange(len(s2)) - (nl - k)
-        s2 = np.interp(idx, np.arange(len(s2)), s2)
-    if len(s1) <= 2 * k + 8:
-        raise ValueError("wheel_inputs_on_grid: window shorter than two wheelbases")
-    a1 = s1[k:]
-    a2 = s2[:len(s2) - k]
-    u1, u2f = deconvolve_wheel_inputs(a1, a2, step_m, speed_mps, vehicle, highpass_cpm)
-    # u1 on front grid x0+L+i*step; u2 (own position) at x = front - L -> u2_own[i] = u2f[i + k]
-    u1c = u1[:len(u1) - k]
-    u2c = u2f[k:]
-    return x0_m + k * step_m, u1c, u2c
-
-
-def _deconvolve_time(a1: np.ndarray, a2: np.ndarray, dt_s: float, vehicle: VehicleParams,
-                     highpass_hz: float, kind: str = "zero") -> tuple[np.ndarray, np.ndarray]:
-    """MIMO inversion of H(w) on a uniform time grid (reflection-padded, high-passed)."""
-    return _deconvolve_time_multi(a1, a2, dt_s, vehicle, ((highpass_hz, kind),))[0]
-
-
-def _deconvolve_time_multi(a1: np.ndarray, a2: np.ndarray, dt_s: float, vehicle: VehicleParams,
+def deconvolve_time(a1: np.ndarray, a2: np.ndarray, dt_s: float, vehicle: VehicleParams,
                            filters) -> list[tuple[np.ndarray, np.ndarray]]:
     """MIMO inversion of H(w) on a uniform time grid, one output pair per high-pass."""
     a = np.vstack([a1, a2])
@@ -286,16 +192,6 @@ def _deconvolve_time_multi(a1: np.ndarray, a2: np.ndarray, dt_s: float, vehicle:
         u = np.fft.irfft(U * highpass_gain(f_hz, hz, kind), nfft, axis=1)[:, pad:pad + n]
         res.append((u[0], u[1]))
     return res
-
-
-def wheel_inputs_from_window(x0_m: float, step_m: float, front_mps2: np.ndarray,
-                             rear_shifted_mps2: np.ndarray, stamp_s: np.ndarray, wheelbase_m: float,
-                             vehicle: VehicleParams = VehicleParams(), highpass_hz: float = 0.5,
-                             highpass_kind: str = "zero") -> tuple[float, np.ndarray, np.ndarray]:
-    """Single-filter form of :func:`wheel_inputs_multi`."""
-    x0, out = wheel_inputs_multi(x0_m, step_m, front_mps2, rear_shifted_mps2, stamp_s, wheelbase_m,
-                                 vehicle, ((highpass_hz, highpass_kind),))
-    return x0, out[0][0], out[0][1]
 
 
 def wheel_inputs_multi(x0_m: float, step_m: float, front_mps2: np.ndarray,
@@ -318,9 +214,9 @@ def wheel_inputs_multi(x0_m: float, step_m: float, front_mps2: np.ndarray,
     x = x0_m + step_m * np.arange(n)
     k = int(np.ceil(wheelbase_m / step_m - 1e-9))
     if n <= 2 * k + 16:
-        raise ValueError("wheel_inputs_from_window: window shorter than two wheelbases + 16 samples")
+        raise ValueError("wheel_inputs_multi: window shorter than two wheelbases + 16 samples")
     if not np.all(np.diff(ts) > 0):
-        raise ValueError("wheel_inputs_from_window: stamps must increase strictly along the window")
+        raise ValueError("wheel_inputs_multi: stamps must increase strictly along the window")
     # time span where both axles are inside the window: front in [x0 + L, x_end]
     t_lo = float(np.interp(x0_m + wheelbase_m, x, ts))
     t_hi = ts[-1]
@@ -328,7 +224,7 @@ def wheel_inputs_multi(x0_m: float, step_m: float, front_mps2: np.ndarray,
     dt = min(step_m / max(v_max, 1e-6), 0.002)
     nt = int(np.floor((t_hi - t_lo) / dt)) + 1
     if nt > 4_000_000:
-        raise ValueError("wheel_inputs_from_window: window too long in time (vehicle nearly stopped)")
+        raise ValueError("wheel_inputs_multi: window too long in time (vehicle nearly stopped)")
     t = t_lo + dt * np.arange(nt)
     xf = np.interp(t, ts, x)                       # front position at each instant
     from scipy.interpolate import CubicSpline
@@ -336,6 +232,6 @@ def wheel_inputs_multi(x0_m: float, step_m: float, front_mps2: np.ndarray,
     a2 = CubicSpline(x, s2)(xf - wheelbase_m)      # rear was at xf - L at time t
     xo = x[k:n - k]                                 # common own-position grid
     out = []
-    for u1t, u2t in _deconvolve_time_multi(a1, a2, dt, vehicle, filters):
+    for u1t, u2t in deconvolve_time(a1, a2, dt, vehicle, filters):
         out.append((np.interp(xo, xf, u1t), np.interp(xo, xf - wheelbase_m, u2t)))
     return float(xo[0]), out

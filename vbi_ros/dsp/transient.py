@@ -1,6 +1,6 @@
 """Bridge-transient onset fit: locate a bridge end as the kink of the wheel-input difference.
 
-With both wheel inputs recovered (:func:`vbi_ros.dsp.fingerprint.wheel_inputs_on_grid`), the
+With both wheel inputs recovered (:func:`vbi_ros.dsp.fingerprint.wheel_inputs_multi`), the
 road cancels in du(x) = u_1(x) - u_2(x) (Eqs. 8-9 at the same position x), leaving
 
     du(x) = y(x, t_1(x)) - y(x, t_2(x)),
@@ -38,14 +38,13 @@ class OnsetFit:
     """One end located by the kink fit.
 
     ``position_m`` on the du grid; ``slope_jump`` c_1 (the support rotation seen by the wheel,
-    rad); ``t_stat`` = |c_1| / its standard error; ``sharpness`` = relative residual rise 5 cm
+    rad); ``sharpness`` = relative residual rise 5 cm
     from the optimum (a flat profile means the kink is not resolved); ``sigma_m`` a 1-sigma
     position uncertainty from the curvature of the residual profile; ``rms`` the fit residual.
     """
 
     position_m: float
     slope_jump: float
-    t_stat: float
     sharpness: float
     sigma_m: float
     rms: float
@@ -180,7 +179,5 @@ def fit_from_profile(prof: KinkProfile, j: int) -> OnsetFit:
     if 0 < j < len(r) - 1:
         curv = (r[j - 1] - 2 * r[j] + r[j + 1]) / (prof.step_m ** 2) / max(sig2, 1e-300)
     sigma = float(np.sqrt(2.0 / curv)) if curv > 0 else float("inf")
-    # t-statistic of the slope jump from the chi-square rise when it is forced to zero is not
-    # available from the profile; use the residual rise 5 cm away as the resolution measure
-    return OnsetFit(prof.refine(j), float(prof.slope[j]), float("nan"), prof.sharpness(j),
-                    sigma, float(np.sqrt(sig2)))
+    # the resolution measure is the residual rise 5 cm away (no t-statistic from a profile)
+    return OnsetFit(prof.refine(j), float(prof.slope[j]), prof.sharpness(j), sigma, float(np.sqrt(sig2)))

@@ -1,4 +1,4 @@
-"""The contract between the streaming detector and the alignment (``vbi_ros.dsp.align``).
+"""The contract between the streaming detector and the alignment (:mod:`vbi_ros.alignment`).
 
 The detector (``vbi_ros.detector.core``) resamples both axle accelerometers onto one uniform
 odometer-distance grid (front-axle coordinate; the rear already shifted by the wheelbase) and
@@ -7,8 +7,9 @@ hands a :class:`DistanceWindow` around a bridge to the alignment::
     align_window(reference: ReferenceLike, window: DistanceWindow, config: AlignConfig) -> Alignment
     estimate_ends(window: DistanceWindow, config: AlignConfig, span_m: float | None = None) -> EndEstimate
 
+(:mod:`vbi_ros.alignment`, with ``AlignConfig``, ``Alignment``, ``EndEstimate``, ``ReferenceLike``).
 ``reference`` is a :class:`vbi_ros.detector.reference.ReferenceSignature`; the alignment only
-uses the attributes listed in :class:`ReferenceLike` (``reference.window`` is the reference
+uses the attributes listed in ``ReferenceLike`` (``reference.window`` is the reference
 pass gridded exactly like a live window; ``entry_m``/``exit_m`` are in *that* window's
 odometer coordinate). ``Alignment.entry_m``/``exit_m`` are in the *live* window's odometer
 coordinate; the detector turns them into stamps with ``window.stamp_at(x)``.
@@ -25,7 +26,7 @@ Odometer scale: when the front/rear correlation on the road before the bridge sh
 wheelbase shift off by r (S2(x) = S1(x + r), an odometer reading (1 + e) x the true distance
 gives r = -e * wheelbase), the detector re-shifts the rear by r and resamples the live window
 to the reference pass's metres before calling ``align_window`` (and maps the ends back);
-``config.extra`` then carries ``wheelbase_residual_m`` and ``odometer_scale``.
+``config.odometer`` (an ``OdometerMapping``) then says what was applied.
 
 Window extent: the live window nominally covers [reference entry - search_m - context_m,
 reference exit + search_m + context_m] in GPS-predicted odometer metres, with
@@ -37,8 +38,7 @@ the data end, >= true exit + 2 m when the prior is right]); the alignment must c
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Protocol
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -111,72 +111,3 @@ class DistanceWindow:
         i1 = min(len(self), int(np.floor(self.index_of(stop_m) + 1e-9)) + 1)
         return DistanceWindow(self.x0_m + i0 * self.step_m, self.step_m, self.front_mps2[i0:i1],
                               self.rear_mps2[i0:i1], self.speed_mps[i0:i1], self.stamp_ns[i0:i1])
-
-
-@dataclass(frozen=True)
-class AlignConfig:
-    """Parameters of the alignment (the detector builds one from its DetectorConfig).
-
-    ``prior_shift_m``: the GPS-predicted shift (live odometer position of the reference's entry
-    minus ``reference.entry_m``); the detector sets it per call with ``dataclasses.replace``.
-    ``search_m``: consider shifts with |shift - prior_shift_m| <= search_m (GNSS error). ``min_score``: alignments scoring below are rejected (``ok=False``).
-    ``method``: "auto" (the alignment's hybrid), or a named method of ``align.py``.
-    ``wheelbase_m`` and ``vehicle`` (a :class:`vbi_ros.params.VehicleParams`) for transfer-
-    function based methods. ``extra`` holds method-specific options (str -> float/str).
-    """
-
-    search_m: float = 30.0
-    context_m: float = 20.0
-    prior_shift_m: float = 0.0
-    min_score: float = 0.5
-    method: str = "auto"
-    wheelbase_m: float = 3.75
-    vehicle: object | None = None
-    extra: dict = field(default_factory=dict)
-
-
-class ReferenceLike(Protocol):
-    """What the alignment may use of a reference signature."""
-
-    bridge_id: str
-    window: DistanceWindow       # the reference pass on the same grid as a live window
-    entry_m: float               # odometer metres (reference window coordinate) of the entry
-    exit_m: float                # ... of the exit
-    ends_source: str             # "surveyed" | "estimated:<method>"
-    speed_mps: float             # mean speed of the reference pass over the bridge
-
-    @property
-    def span_m(self) -> float: ...
-
-
-@dataclass(frozen=True)
-class Alignment:
-    """Result of ``align_window``.
-
-    ``entry_m``/``exit_m``: the bridge ends in the live window's odometer coordinate (front
-    axle). ``shift_m``: live position minus reference position of the same road point
-    (``entry_m = reference.entry_m + shift_m`` when the odometer scales agree).
-    ``score`` in [0, 1] (higher = surer); ``method`` names what decided ("fingerprint",
-    "transient", "xcorr", ...); ``reason`` says why ``ok`` is False (or extra info).
-    """
-
-    ok: bool
-    entry_m: float = float("nan")
-    exit_m: float = float("nan")
-    shift_m: float = float("nan")
-    score: float = 0.0
-    method: str = ""
-    reason: str = ""
-    details: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class EndEstimate:
-    """Result of ``estimate_ends``: bridge ends found from the signal alone (no reference)."""
-
-    ok: bool
-    entry_m: float = float("nan")
-    exit_m: float = float("nan")
-    method: str = ""
-    score: float = 0.0
-    reason: str = ""

@@ -75,15 +75,15 @@ def _drain(sub) -> list[bytes]:
             out.append(got[0])
 
 
-def config_fields(config_cls) -> list[dataclasses.Field]:
-    """The scalar fields of DetectorConfig that become ROS parameters (``core.<name>``)."""
-    out = []
+def config_parameters(config_cls) -> dict[str, Any]:
+    """The scalar fields of DetectorConfig that become ROS parameters, with their defaults; the
+    alignment's thresholds (``DetectorConfig.align``) as ``align.<name>``."""
     defaults = config_cls()
-    for f in dataclasses.fields(config_cls):
-        value = getattr(defaults, f.name)
-        if type(value) in _PTYPE:
-            out.append(f)
-    return out
+    out = {f.name: getattr(defaults, f.name) for f in dataclasses.fields(config_cls)}
+    align = out.pop("align", None)
+    if dataclasses.is_dataclass(align):
+        out.update({f"align.{f.name}": getattr(align, f.name) for f in dataclasses.fields(align)})
+    return {k: v for k, v in out.items() if type(v) in _PTYPE}
 
 
 class DetectorNode(Node):
@@ -183,10 +183,9 @@ class DetectorNode(Node):
     def _core_factory(self) -> tuple[Callable[[], Any], int]:
         core, reference = _core()
         cfg_cls = core.DetectorConfig
-        defaults = cfg_cls()
-        names = [f.name for f in config_fields(cfg_cls)]
-        for name in names:
-            default = getattr(defaults, name)
+        params = config_parameters(cfg_cls)
+        names = list(params)
+        for name, default in params.items():
             self.declare_parameter(name, default, _desc(f"DetectorConfig.{name} (detection core)",
                                                         _PTYPE[type(default)]))
         try:

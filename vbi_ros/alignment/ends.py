@@ -1,5 +1,5 @@
 """Bridge ends from one pass without a survey (for ``vbi-ros reference build`` without
-``--entry-odom/--exit-odom``).
+``--entry-odom/--exit-odom``), on the alignment package's public building blocks.
 
 ``paper_maxmin_ends``: the paper's rule (Section III-C): on D = S1 - S2 (Eq. 12), the maximum is
 the entrance and the minimum the exit. Its features trail the true ends by a speed-dependent
@@ -7,21 +7,31 @@ distance (about 0.2-0.3 m at 10 m/s) and on a rough road D is large all over the
 kept only as the baseline.
 
 ``estimate_ends`` (method ``"transient"``): the wheel inputs are recovered through the half-car
-transfer function (:mod:`vbi_ros.dsp.fingerprint`); their difference du = u_1 - u_2 is zero off
-the bridge and active on it. (1) The stretch where the smoothed log-energy of du stands more than
-``threshold_db`` above the road's noise floor locates the bridge to a metre; (2) each end is then
-the kink of du where the wheel meets the support (:mod:`vbi_ros.dsp.transient`; entry kinks
-rise, exit kinks fall), with the bridge side active and the road side quiet; (3) with a known
-span the two kinks are chosen as a pair spaced by it.
+transfer function (:mod:`vbi_ros.alignment.wheel_inputs`); their difference du = u_1 - u_2 is
+zero off the bridge and active on it. (1) The stretch where du's energy switches on and off
+locates the bridge to a metre; (2) each end is then the kink of du where the wheel meets the
+support (:mod:`vbi_ros.alignment.kinks`; entry kinks rise, exit kinks fall), with the bridge side
+active and the road side quiet; (3) with a known span the two kinks are chosen as a pair spaced
+by it.
 """
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from vbi_ros.dsp.window import AlignConfig, DistanceWindow, EndEstimate
+from vbi_ros.alignment.checks import activity_ratio, road_side_uniformity
+from vbi_ros.alignment.envelope import log_envelope
+from vbi_ros.alignment.kinks import kink_fit
+from vbi_ros.alignment.params import AlignParams, EndsParams
+from vbi_ros.alignment.types import AlignConfig, EndEstimate
+from vbi_ros.alignment.wheel_inputs import window_signals
+from vbi_ros.dsp.fingerprint import bandpass
+from vbi_ros.dsp.transient import OnsetFit, fit_from_profile
+from vbi_ros.dsp.window import DistanceWindow
 from vbi_ros.params import VehicleParams
+
+__all__ = ["active_stretches", "estimate_ends", "paper_maxmin_ends"]
+
+_DEFAULT = AlignConfig()
 
 
 def paper_maxmin_ends(window: DistanceWindow, lo_m: float | None = None,
@@ -40,33 +50,9 @@ def paper_maxmin_ends(window: DistanceWindow, lo_m: float | None = None,
     return float(xm[int(np.argmax(dm))]), float(xm[int(np.argmin(dm))])
 
 
-@dataclasses.dataclass(frozen=True)
-class EndsParams:
-    """Tuning of :func:`estimate_ends` (override via ``AlignConfig.extra``, prefix ``ends_``)."""
-
-    threshold_db: float = 10.0     # du energy above the road floor that counts as "bridge"
-    close_gap_m: float = 3.0       # active stretches closer than this are merged
-    min_length_m: float = 5.0      # shortest bridge considered
-    search_m: float = 1.0          # kink search around each end located by the activity profile
-    activity_m: float = 3.0        # du energy compared over this length on either side
-    span_tol_m: float = 0.1        # with a given span: |exit - entry - span| tolerance
-    quiet_factor: float = 3.0      # 'quiet road' = du energy within this factor of the floor
-    rough_min_activity: float = 2.5  # final check of each end on a rough road
-    min_activity: float = 3.0      # energy ratio (bridge side / road side) that says 'bridge end'
-
-
-def _ends_params(config: AlignConfig) -> EndsParams:
-    extra = dict(getattr(config, "extra", {}) or {})
-    kw = {k[5:]: v for k, v in extra.items() if k.startswith("ends_") and
-          k[5:] in {f.name for f in dataclasses.fields(EndsParams)}}
-    return dataclasses.replace(EndsParams(), **kw)
-
-
 def active_stretches(sig, p, q: EndsParams) -> list[tuple[float, float, float]]:
     """(start, stop, excess) of stretches where du's log-energy exceeds the road floor."""
-    from vbi_ros.dsp.align import _log_envelope
-
-    le = _log_envelope(sig.du_env, sig.step_m, sig.speed_mps, p)
+    le = log_envelope(sig.du_env, sig.step_m, sig.speed_mps, p)
     x = sig.x
     edge = int(round(p.fp_edge_m / sig.step_m))
     core = np.zeros(len(x), bool)
@@ -78,7 +64,7 @@ def active_stretches(sig, p, q: EndsParams) -> list[tuple[float, float, float]]:
         return []
     edges = np.diff(np.concatenate(([0], act.astype(np.int8), [0])))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
-    merged: list[list[int]] = []
+    merged: list[list] = []
     gap = int(round(q.close_gap_m / sig.step_m))
     for a, b in zip(starts, stops):
         if merged and a - merged[-1][1] <= gap:
@@ -92,7 +78,7 @@ def active_stretches(sig, p, q: EndsParams) -> list[tuple[float, float, float]]:
     return out
 
 
-def _rolling_ratio(du: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def rolling_ratio(du: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Mean of du^2 over the k samples after / before each sample (nan near the edges)."""
     e = np.concatenate(([0.0], np.cumsum(np.asarray(du, float) ** 2)))
     n = len(du)
@@ -104,7 +90,7 @@ def _rolling_ratio(du: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     return ahead, behind
 
 
-def _activity_ends(sig, p, q: EndsParams, span_m: float | None) -> tuple[float, float, str]:
+def activity_ends(sig, p, q: EndsParams, span_m: float | None) -> tuple[float, float, str]:
     """Coarse ends: where du energy switches on (entry: quiet before, active after; causal du)
     and off (exit: anti-causal du), the exit at least ``min_length_m`` (or ~span) later."""
     k = max(10, int(round(q.activity_m / sig.step_m)))
@@ -112,9 +98,9 @@ def _activity_ends(sig, p, q: EndsParams, span_m: float | None) -> tuple[float, 
     n = len(sig.x)
     if n <= 2 * edge + 10:
         return np.nan, np.nan, "window too short to look for a bridge"
-    ah, bh = _rolling_ratio(sig.du_entry, k)
+    ah, bh = rolling_ratio(sig.du_entry, k)
     re = ah / np.maximum(bh, 1e-300)
-    ah2, bh2 = _rolling_ratio(sig.du_exit, k)
+    ah2, bh2 = rolling_ratio(sig.du_exit, k)
     rx = bh2 / np.maximum(ah2, 1e-300)
     # an entry has quiet ROAD behind it (energy near the window's floor), an exit ahead of it
     fe = np.nanpercentile(bh[edge:n - edge], 25)
@@ -151,60 +137,11 @@ def _activity_ends(sig, p, q: EndsParams, span_m: float | None) -> tuple[float, 
     return float(x[i]), float(x[j]), ""
 
 
-def estimate_ends(window: DistanceWindow, config: AlignConfig = AlignConfig(),
-                  span_m: float | None = None) -> EndEstimate:
-    """Bridge entry/exit (front-axle odometer metres) from one pass (see module docstring)."""
-    from vbi_ros.dsp.align import (_activity_ratio, _kink, _params, _road_side_uniformity, _signals,
-                                   bandpass, fit_from_profile)
-
-    p = _params(config)
-    q = _ends_params(config)
-    vehicle = config.vehicle if isinstance(config.vehicle, VehicleParams) else VehicleParams()
-    if span_m is not None and not (np.isfinite(span_m) and span_m > 0):
-        return EndEstimate(False, method="transient", reason=f"span_m must be > 0, got {span_m!r}")
-    nbad = int(np.count_nonzero(~window.valid))
-    if nbad > 0.02 * len(window):
-        return EndEstimate(False, method="transient", reason=f"{nbad} of {len(window)} samples missing")
-    try:
-        sig = _signals(window, float(config.wheelbase_m), vehicle, p)
-    except ValueError as exc:
-        return EndEstimate(False, method="transient", reason=str(exc))
-    a, b, why0 = _activity_ends(sig, p, q, span_m)
-    if why0:
-        return EndEstimate(False, method="transient", reason=why0)
-    prof = {}
-    for side, guess in (("entry", a), ("exit", b)):
-        pr = _kink(sig, side, guess, q.search_m, p, profile=True)
-        if pr is None:
-            return EndEstimate(False, method="transient",
-                               reason=f"{side}: the active stretch {a:.1f}-{b:.1f} m is too close to the window edge")
-        sign = 1.0 if side == "entry" else -1.0
-        prof[side] = (pr, pr.slope * sign > 0)
-    (pe, ae), (px, ax) = prof["entry"], prof["exit"]
-    if not ae.any() or not ax.any():
-        return EndEstimate(False, method="transient", reason="no kink of a bridge's sign at the stretch ends")
-    ce = np.where(ae, pe.rss / (pe.rss.min() / pe.dof), np.inf)
-    cx = np.where(ax, px.rss / (px.rss.min() / px.dof), np.inf)
-    if span_m is None:
-        i, j = int(np.argmin(ce)), int(np.argmin(cx))
-    else:
-        best = (np.inf, -1, -1)
-        for i in np.flatnonzero(np.isfinite(ce)):
-            lo = np.searchsorted(px.x_m, pe.x_m[i] + span_m - q.span_tol_m)
-            hi = np.searchsorted(px.x_m, pe.x_m[i] + span_m + q.span_tol_m)
-            if hi > lo:
-                j = lo + int(np.argmin(cx[lo:hi]))
-                if ce[i] + cx[j] < best[0]:
-                    best = (ce[i] + cx[j], i, j)
-        if not np.isfinite(best[0]):
-            return EndEstimate(False, method="transient",
-                               reason=f"no entry/exit kink pair {span_m:.2f} m apart near {a:.1f}-{b:.1f} m")
-        _, i, j = best
-    fe, fx = fit_from_profile(pe, i), fit_from_profile(px, j)
-    # refine locally (the wide interval reaches far into the bridge)
+def _refine_locally(sig, fe: OnsetFit, fx: OnsetFit, p: AlignParams) -> tuple[OnsetFit, OnsetFit]:
+    """Each end refit locally (the wide interval reaches far into the bridge)."""
     for side in ("entry", "exit"):
         f0 = fe if side == "entry" else fx
-        pr = _kink(sig, side, f0.position_m, p.tr_refine_m, p, profile=True)
+        pr = kink_fit(sig, side, f0.position_m, p.tr_refine_m, p, profile=True)
         if pr is None:
             continue
         ok = pr.slope * (1.0 if side == "entry" else -1.0) > 0
@@ -215,9 +152,15 @@ def estimate_ends(window: DistanceWindow, config: AlignConfig = AlignConfig(),
                 fe = f1
             else:
                 fx = f1
-    if span_m is not None and abs((fx.position_m - fe.position_m) - span_m) > q.span_tol_m:
-        fe, fx = fit_from_profile(pe, i), fit_from_profile(px, j)
-    acts = (_activity_ratio(sig, fe.position_m, "entry", p), _activity_ratio(sig, fx.position_m, "exit", p))
+    return fe, fx
+
+
+def _check_ends(sig, fe: OnsetFit, fx: OnsetFit, entry: tuple, exit_: tuple, p: AlignParams,
+                q: EndsParams) -> tuple[list[str], tuple[float, float]]:
+    """Why the fitted ends are not trusted (resolution, bridge activity; on a rough road a
+    clearly active bridge side and a quiet road side), and the two activity ratios."""
+    (i, pe), (j, px) = entry, exit_
+    acts = (activity_ratio(sig, fe.position_m, "entry", p), activity_ratio(sig, fx.position_m, "exit", p))
     why = []
     for side, f, k, pr, act in (("entry", fe, i, pe, acts[0]), ("exit", fx, j, px, acts[1])):
         if k in (0, len(pr.rss) - 1):
@@ -237,9 +180,63 @@ def estimate_ends(window: DistanceWindow, config: AlignConfig = AlignConfig(),
             if act < q.rough_min_activity:
                 why.append(f"{side}: bridge side only x{act:.1f} above the road (rough road needs x{q.rough_min_activity})")
         for side, f in (("entry", fe), ("exit", fx)):
-            u = _road_side_uniformity(sig, f.position_m, side, p)
+            u = road_side_uniformity(sig, f.position_m, side, p)
             if u > p.road_side_max_ratio:
                 why.append(f"{side}: the road side is not quiet (ratio {u:.2f})")
+    return why, acts
+
+
+def estimate_ends(window: DistanceWindow, config: AlignConfig = _DEFAULT,
+                  span_m: float | None = None) -> EndEstimate:
+    """Bridge entry/exit (front-axle odometer metres) from one pass (see module docstring)."""
+    p = config.params
+    q = config.ends
+    vehicle = config.vehicle if isinstance(config.vehicle, VehicleParams) else VehicleParams()
+    if span_m is not None and not (np.isfinite(span_m) and span_m > 0):
+        return EndEstimate(False, method="transient", reason=f"span_m must be > 0, got {span_m!r}")
+    nbad = int(np.count_nonzero(~window.valid))
+    if nbad > 0.02 * len(window):
+        return EndEstimate(False, method="transient", reason=f"{nbad} of {len(window)} samples missing")
+    try:
+        sig = window_signals(window, float(config.wheelbase_m), vehicle, p)
+    except ValueError as exc:
+        return EndEstimate(False, method="transient", reason=str(exc))
+    a, b, why0 = activity_ends(sig, p, q, span_m)
+    if why0:
+        return EndEstimate(False, method="transient", reason=why0)
+    prof = {}
+    for side, guess in (("entry", a), ("exit", b)):
+        pr = kink_fit(sig, side, guess, q.search_m, p, profile=True)
+        if pr is None:
+            return EndEstimate(False, method="transient",
+                               reason=f"{side}: the active stretch {a:.1f}-{b:.1f} m is too close to the window edge")
+        sign = 1.0 if side == "entry" else -1.0
+        prof[side] = (pr, pr.slope * sign > 0)
+    (pe, ae), (px, ax) = prof["entry"], prof["exit"]
+    if not ae.any() or not ax.any():
+        return EndEstimate(False, method="transient", reason="no kink of a bridge's sign at the stretch ends")
+    ce = np.where(ae, pe.rss / (pe.rss.min() / pe.dof), np.inf)
+    cx = np.where(ax, px.rss / (px.rss.min() / px.dof), np.inf)
+    if span_m is None:
+        i, j = int(np.argmin(ce)), int(np.argmin(cx))
+    else:
+        best = (np.inf, -1, -1)
+        for i in np.flatnonzero(np.isfinite(ce)).tolist():
+            lo = np.searchsorted(px.x_m, pe.x_m[i] + span_m - q.span_tol_m)
+            hi = np.searchsorted(px.x_m, pe.x_m[i] + span_m + q.span_tol_m)
+            if hi > lo:
+                j = lo + int(np.argmin(cx[lo:hi]))
+                if ce[i] + cx[j] < best[0]:
+                    best = (ce[i] + cx[j], i, j)
+        if not np.isfinite(best[0]):
+            return EndEstimate(False, method="transient",
+                               reason=f"no entry/exit kink pair {span_m:.2f} m apart near {a:.1f}-{b:.1f} m")
+        _, i, j = best
+    fe, fx = fit_from_profile(pe, i), fit_from_profile(px, j)
+    fe, fx = _refine_locally(sig, fe, fx, p)
+    if span_m is not None and abs((fx.position_m - fe.position_m) - span_m) > q.span_tol_m:
+        fe, fx = fit_from_profile(pe, i), fit_from_profile(px, j)
+    why, acts = _check_ends(sig, fe, fx, (i, pe), (j, px), p, q)
     if why:
         return EndEstimate(False, fe.position_m, fx.position_m, "transient", 0.0, "; ".join(why))
     score = float(np.clip(0.5 + 0.05 * min(acts) + 2.0 * min(fe.sharpness, fx.sharpness), 0.0, 1.0))

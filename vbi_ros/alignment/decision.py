@@ -1,0 +1,77 @@
+"""Decision among the kink candidates found around the different coarse guesses."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vbi_ros.alignment.kinks import min_sharpness
+from vbi_ros.alignment.params import AlignParams
+from vbi_ros.alignment.types import Alignment
+
+__all__ = ["accepted", "pick_candidate"]
+
+
+def pick_candidate(cands: list, reference, fp_shift: float | None, env, p: AlignParams):
+    """Choose among the kink candidates accepted around the different guesses.
+
+    A pair (both kinks, spaced by the span) outranks a single end (the other end assumed). A
+    single end has no span to confirm it (any kink of du within the search range, e.g. the
+    inversion error at a patch edge, would do): it is kept only when its shift is corroborated
+    by an accepted fingerprint or a strong bridge envelope (``tr_single_min_env_peak``). Two
+    candidates of the best rank at shifts more than ``tr_rival_m`` apart contradict each other:
+    ``ok=False`` unless exactly one of them agrees with an accepted fingerprint (two independent
+    measurements). Returns (fits or None, reason, summary)."""
+    if not cands:
+        return None, "", ""
+
+    def shift(f):
+        return 0.5 * ((f["entry"].position_m - reference.entry_m) + (f["exit"].position_m - reference.exit_m))
+
+    summary = ", ".join(f"{src}:{'single' if single else 'pair'}@{shift(f):+.2f}"
+                        f"(sharpness {min_sharpness(f):.3f})" for src, f, single, _ in cands)
+    pairs = [c for c in cands if not c[2]]
+    if pairs:
+        pool = pairs
+    else:
+        def corroborated(f):
+            s_ = shift(f)
+            if fp_shift is not None and abs(s_ - fp_shift) <= p.fp_transient_tol_m:
+                return True
+            return bool(env.peak >= p.tr_single_min_env_peak and math.isfinite(env.shift_m)
+                        and abs(s_ - env.shift_m) <= p.tr_search_coarse_m)
+        pool = [c for c in cands if corroborated(c[1])]
+        if not pool:
+            return None, (f"single kink not corroborated ({summary}; envelope peak {env.peak:.2f} "
+                          f"< {p.tr_single_min_env_peak}, no fingerprint within {p.fp_transient_tol_m} m)"), summary
+    first = pool[0][1]
+    rivals = [c for c in pool if abs(shift(c[1]) - shift(first)) > p.tr_rival_m]
+    if not rivals:
+        # one cluster: the guesses agree on the bridge; the best-resolved fit gives the ends
+        return max(pool, key=lambda c: min_sharpness(c[1]))[1], "", summary
+    if fp_shift is not None:
+        agree = [c for c in pool if abs(shift(c[1]) - fp_shift) <= p.fp_transient_tol_m]
+        if agree and all(abs(shift(c[1]) - shift(agree[0][1])) <= p.tr_rival_m for c in agree):
+            return agree[0][1], "", summary
+    # rivals: one cluster of resolved kinks (each end a clear minimum of its own residual)
+    # against only barely resolved ones (an end forced by the pairing, hardly a minimum) decides
+    clusters: list[list] = []
+    for c in pool:
+        for cl in clusters:
+            if abs(shift(c[1]) - shift(cl[0][1])) <= p.tr_rival_m:
+                cl.append(c)
+                break
+        else:
+            clusters.append([c])
+    sharp = [max(min_sharpness(c[1]) for c in cl) for cl in clusters]
+    b = int(np.argmax(sharp))
+    if sharp[b] >= p.tr_resolved_sharpness and all(
+            v * p.tr_dominance_ratio <= sharp[b] for k, v in enumerate(sharp) if k != b):
+        return max(clusters[b], key=lambda c: min_sharpness(c[1]))[1], "", summary
+    kind = "kink pairs" if pairs else "single kinks"
+    return None, f"{kind} at contradicting shifts ({summary})", summary
+
+
+def accepted(reference, shift: float, entry: float, exit_: float, score: float, method: str,
+            details: dict) -> Alignment:
+    return Alignment(True, float(entry), float(exit_), float(shift), float(score), method, "", details)

@@ -1,0 +1,185 @@
+"""Deciding one pass: the window around the bridge taken from the ring, checked, aligned
+(:mod:`vbi_ros.alignment`) within ``search_narrow_m`` then ``search_m``, and turned into an entry
+and an exit :class:`~vbi_ros.detector.events.BridgeEvent` (or a counted, logged reason)."""
+from __future__ import annotations
+
+import math
+import traceback
+import uuid
+from typing import Callable
+
+import numpy as np
+
+from vbi_ros.alignment import Alignment, WindowSettings, prepare_window, to_live
+from vbi_ros.detector.config import DetectorConfig
+from vbi_ros.detector.diagnostics import StreamRecord
+from vbi_ros.detector.events import BridgeEvent
+from vbi_ros.detector.passes import Pass
+from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators
+from vbi_ros.dsp.window import DistanceWindow
+
+__all__ = ["PassDecider", "window_settings"]
+
+_PASS_NS = uuid.UUID("1b3f0a51-9c3e-5d0e-8a41-7661692d7061")
+
+
+def window_settings(c: DetectorConfig) -> WindowSettings:
+    """What the alignment's window preparation needs of the detector configuration."""
+    return WindowSettings(context_m=c.context_m, min_score=c.min_score, method=c.align_method,
+                          wheelbase_m=c.wheelbase_m, vehicle=c.vehicle, max_window_gap_m=c.max_window_gap_m,
+                          min_speed_mps=c.min_speed_mps, correct_wheelbase_lag=c.correct_wheelbase_lag,
+                          params=c.align)
+
+
+class PassDecider:
+    """Decides passes (see the module docstring); writes its counters to ``record``."""
+
+    def __init__(self, config: DetectorConfig, align: Callable, indicator: IndicatorConfig,
+                 record: StreamRecord, log) -> None:
+        self.config, self.align, self.indicator_config, self.record, self.log = (
+            config, align, indicator, record, log)
+        self.settings = window_settings(config)
+
+    def reject(self, p: Pass, reason: str) -> list[BridgeEvent]:
+        self.record.count("passes_rejected")
+        self.record.note(last_reason=reason)
+        self.log.warning("bridge %s: no event: %s", p.ref.bridge_id, reason)
+        return []
+
+    def decide(self, p: Pass, end_m: float, ring) -> list[BridgeEvent]:
+        """Decide ``p`` on the ring's data up to ``end_m``."""
+        c = self.config
+        ref = p.ref
+        pred = p.pred_entry_m
+        step = c.step_m
+        lo_m = pred - c.search_m - c.context_m
+        k0 = int(np.ceil(lo_m / step - 1e-9))
+        k1 = int(np.floor(end_m / step + 1e-9)) + 1
+        win = ring.window(k0, k1)
+        margin = c.flush_min_after_m
+        # (a recording may start or end inside the search range: the alignment looks within the
+        # data; the window must hold at least the latest possible entry and earliest exit)
+        if (win is None or win.x0_m > pred + c.search_m - margin
+                or win.x_end_m < pred - c.search_m + ref.span_m + margin):
+            return self.reject(p, "distance window around the bridge is incomplete")
+        why = self._track_check(p)
+        if why:
+            return self.reject(p, why)
+        got, wide = self._align_narrow_then_wide(p, win, pred)
+        if isinstance(got, str):
+            return self.reject(p, got)
+        if wide:
+            self.record.count("passes_wide_search")
+        al, live = got
+        return self._events(p, al, live, pred)
+
+    def _track_check(self, p: Pass) -> str:
+        """Why the GPS track says the vehicle is not on the bridge's road, or ""."""
+        odom = np.asarray(p.odom)
+        if odom.size >= 3 and np.ptp(odom) > 10.0:
+            slope = np.polyfit(odom, np.asarray(p.along), 1)[0]
+            if abs(slope) < 0.5:   # along-track barely advances with the odometer: another road
+                return (f"GPS track does not follow the bridge (along-track advances "
+                        f"{slope:.2f} m per odometer metre)")
+            if slope < 0:
+                return "vehicle crosses the bridge in the opposite direction to the reference"
+        return ""
+
+    def _align_narrow_then_wide(self, p: Pass, win: DistanceWindow, pred: float):
+        """((Alignment, live window) or the reason, whether the wide search found it)."""
+        c = self.config
+        searches = [c.search_m]
+        if 0 < c.search_narrow_m < c.search_m:
+            searches.insert(0, c.search_narrow_m)
+        reasons = []
+        for search_m in searches:
+            lo = pred - search_m - c.context_m
+            hi = pred + p.ref.span_m + search_m + c.context_m
+            sub = win if search_m == c.search_m else win.slice_m(max(win.x0_m, lo), min(win.x_end_m, hi))
+            got = self._attempt(p, sub, pred, search_m)
+            if not isinstance(got, str):
+                return got, len(searches) > 1 and search_m != searches[0]
+            reasons.append(got if len(searches) == 1 else f"within +-{search_m:g} m: {got}")
+            if got.startswith("alignment failed"):
+                break                 # an exception: do not retry the same data wider
+        if any("data gap" in r for r in reasons):
+            self.record.count("passes_rejected_gap")
+        return "; ".join(reasons), False
+
+    def _events(self, p: Pass, al: Alignment, win: DistanceWindow, pred: float) -> list[BridgeEvent]:
+        c = self.config
+        ref = p.ref
+        pass_id = str(uuid.uuid5(_PASS_NS, f"{c.vehicle_id}/{ref.bridge_id}/{p.first_stamp_ns}"))
+        offset = float(al.entry_m - pred)
+        indicator = self._indicator(win, al, ref.bridge_id)
+        out = []
+        for kind, x, lat, lon in (("entry", al.entry_m, ref.entry_lat, ref.entry_lon),
+                                  ("exit", al.exit_m, ref.exit_lat, ref.exit_lon)):
+            out.append(BridgeEvent(
+                bridge_id=ref.bridge_id, event=kind, stamp_ns=win.stamp_at(float(x)), odom_m=float(x),
+                latitude=lat, longitude=lon, score=float(al.score), method=al.method,
+                gps_offset_m=offset, vehicle_id=c.vehicle_id, speed_mps=win.speed_at(float(x)),
+                ends_source=ref.ends_source, pass_id=pass_id,
+                indicator=indicator if kind == "exit" else None))
+        self.record.count("passes_detected")
+        self.record.count("events", 2)
+        self.record.note(last_reason="ok")
+        self.log.info("bridge %s: entry at %.3f m, exit at %.3f m (score %.2f, %s, GPS offset %+.2f m, "
+                      "road cancellation %.1f dB equalised / %.1f dB plain)", ref.bridge_id, al.entry_m,
+                      al.exit_m, al.score, al.method, offset,
+                      self.record.value("last_road_cancellation_db", float("nan")),
+                      self.record.value("last_road_cancellation_plain_db", float("nan")))
+        return out
+
+    def _attempt(self, p: Pass, win: DistanceWindow, pred: float, search_m: float):
+        """Align ``win`` with the pass's reference searching +- ``search_m`` around ``pred``:
+        (Alignment, live window) when convincing, else the reason (str)."""
+        c = self.config
+        ref = p.ref
+        prep = prepare_window(ref, win, pred, search_m, self.settings)
+        if isinstance(prep, str):
+            return prep
+        if prep.mapping.lag_measured:
+            self.record.note(last_wheelbase_residual_m=prep.mapping.residual_m)
+        if prep.mapping.rear_shift_m != 0.0:
+            self.record.count("wheelbase_lag_corrected")
+        if prep.reason:
+            return prep.reason
+        win = prep.live
+        try:
+            al = to_live(self.align(ref, prep.window, prep.config), prep, ref)
+        except Exception as exc:  # a bug or a degenerate window must not kill the service
+            self.record.count("alignment_errors")
+            self.log.error("alignment of bridge %s failed: %s", ref.bridge_id, traceback.format_exc(limit=4))
+            return f"alignment failed: {type(exc).__name__}: {exc}"
+        self.record.count("alignments")
+        self.record.note(last_score=float(al.score), last_method=al.method, **_cancellation(al))
+        if not al.ok:
+            return f"alignment not convincing ({al.method}): {al.reason}"
+        if not (al.score >= c.min_score):
+            return f"alignment score {al.score:.3f} below {c.min_score} ({al.method})"
+        if not (math.isfinite(al.entry_m) and math.isfinite(al.exit_m)
+                and win.x0_m <= al.entry_m < al.exit_m <= win.x_end_m):
+            return f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window"
+        return al, win
+
+    def _indicator(self, win: DistanceWindow, al: Alignment, bridge_id: str) -> dict:
+        """Bridge indicators of the exit event over the aligned on-bridge stretch of the live
+        window (front-axle odometer metres), :func:`vbi_ros.dsp.indicators.bridge_indicators`."""
+        try:
+            return bridge_indicators(win, float(al.entry_m), float(al.exit_m), self.indicator_config)
+        except Exception as exc:  # never lose the events over the indicator
+            self.record.count("indicator_errors")
+            self.log.error("indicator of bridge %s failed: %s", bridge_id, traceback.format_exc(limit=4))
+            return {"ok": False, "reason": f"indicator failed: {type(exc).__name__}: {exc}"}
+
+
+def _cancellation(al: Alignment) -> dict:
+    """The alignment's road-cancellation figures (dB) for the diagnostics."""
+    det = al.details if isinstance(al.details, dict) else {}
+    out = {}
+    for key, name in (("road_cancellation_db", "last_road_cancellation_db"),
+                      ("road_cancellation_plain_db", "last_road_cancellation_plain_db")):
+        v = det.get(key)
+        out[name] = float(v) if isinstance(v, (int, float)) and math.isfinite(v) else float("nan")
+    return out
