@@ -1,4 +1,4 @@
-"""Alignment (vbi_ros.dsp.align and its parts): physics of the inversion, synthetic signals with
+"""Alignment (vbi_ros.alignment and its parts): physics of the inversion, synthetic signals with
 known kinks and shifts, simulated passes with known truth, the independent simulator's drives,
 and bad input."""
 from __future__ import annotations
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from vbi_ros.dsp import fingerprint as fp
-from vbi_ros.dsp.align import AlignParams, align_window, span_energy_ratio, _signals
+from vbi_ros.alignment import AlignConfig, AlignParams, align_window, span_energy_ratio, window_signals
 from vbi_ros.dsp.transient import kink_profile, onset_fit
-from vbi_ros.dsp.window import AlignConfig, DistanceWindow
+from vbi_ros.dsp.window import DistanceWindow
 from vbi_ros.params import VehicleParams
 
 STEP = 0.01
@@ -65,7 +65,7 @@ def test_deconvolution_recovers_inputs_and_cancels_the_road():
     u1 = np.interp(xf, xr, road)
     u2 = np.interp(xf - L, xr, road)
     a1, a2 = _forward(u1, u2, dt)
-    r1, r2 = fp._deconvolve_time(a1, a2, dt, V, 0.5)
+    (r1, r2), = fp.deconvolve_time(a1, a2, dt, V, ((0.5, "zero"),))
     core = slice(4000, n - 4000)
     b1 = fp.bandpass(r1, v * dt, 0.5, 5.0)[core]
     t1 = fp.bandpass(u1, v * dt, 0.5, 5.0)[core]
@@ -178,7 +178,7 @@ def _align(ref_pass, test_pass, gps_err=8.0, **extra):
     ref = _Ref("P", rg.slice_m(re - 50, rx + 50), re, rx)
     pred = te + gps_err
     win = tg.slice_m(pred - 50, pred + (rx - re) + 50)
-    cfg = AlignConfig(prior_shift_m=pred - re, extra=extra)
+    cfg = AlignConfig(prior_shift_m=pred - re, params=AlignParams(**extra))
     return align_window(ref, win, cfg), te, tx
 
 
@@ -205,7 +205,8 @@ def test_rough_road_with_wander_uses_the_fingerprint(rough_ref):
     test = _pass(16.0, {"type": "iso", "class": "A", "seed": 5}, sigma=0.01, seed=4, wander=0.2)
     al, te, tx = _align(rough_ref, test, gps_err=-12.0)
     assert al.ok, al.reason
-    assert "fingerprint" in al.method or al.method == "transient"
+    assert al.method == "fingerprint+transient"     # the road matches and the kinks confirm it
+    assert al.details["fp_ok"] and al.details["fp_strong"] and al.details["tr_ok"]
     assert abs(al.entry_m - te) < 0.15 and abs(al.exit_m - tx) < 0.15
     assert al.details["fp_peak"] > 0.6
 
@@ -223,19 +224,22 @@ def test_resurfaced_road_falls_back_to_the_bridge_transient(rough_ref):
 def test_no_event_when_the_pass_does_not_cross_the_bridge(rough_ref, road_seed):
     """GPS says the bridge is here but the pass crosses none: on another road (seed 77) nothing
     matches; on the same road with the bridge gone (seed 5) the road fingerprint matches
-    perfectly, so it may decide - and then it must put the ends where the bridge was."""
+    perfectly (a strong fingerprint decides alone): the ends where the bridge was."""
     test = _pass(12.0, {"type": "iso", "class": "A", "seed": road_seed}, sigma=0.01, seed=7, bridge=False)
     al, te, tx = _align(rough_ref, test)
     if road_seed == 77:
         assert not al.ok and al.reason
-    elif al.ok:
-        assert al.method == "fingerprint" and abs(al.entry_m - te) < 0.1
+        assert not al.details["fp_ok"] and not al.details["env_ok"]
+    else:
+        assert al.ok, al.reason
+        assert al.method == "fingerprint" and al.details["fp_strong"] and not al.details["tr_ok"]
+        assert abs(al.entry_m - te) < 0.1 and abs(al.exit_m - tx) < 0.1
 
 
 def test_span_energy_ratio_separates_bridge_from_road(rough_ref):
     grid, (e, x) = rough_ref
     w = grid.slice_m(e - 50, x + 50)
-    sig = _signals(w, 3.75, V, AlignParams())
+    sig = window_signals(w, 3.75, V, AlignParams())
     assert span_energy_ratio(sig, e, x) > 2.0
     assert span_energy_ratio(sig, e - 40.0, x - 40.0) < 1.4 or np.isnan(span_energy_ratio(sig, e - 40.0, x - 40.0))
 
@@ -297,8 +301,8 @@ class _RefEnds:
 
 def _cand(src, shift, sharp_e, sharp_x, single=False):
     from vbi_ros.dsp.transient import OnsetFit
-    e = OnsetFit(100.0 + shift, 1e-3, float("nan"), sharp_e, 0.01, 1.0)
-    x = OnsetFit(130.0 + shift, float("nan") if single else -1e-3, float("nan"), sharp_x, 0.01, 1.0)
+    e = OnsetFit(100.0 + shift, 1e-3, sharp_e, 0.01, 1.0)
+    x = OnsetFit(130.0 + shift, float("nan") if single else -1e-3, sharp_x, 0.01, 1.0)
     return (src, {"entry": e, "exit": x}, single, {})
 
 
@@ -306,34 +310,34 @@ def test_pick_candidate_rejects_contradictions_and_uncorroborated_single_ends():
     """Rival kink pairs 2.8 m apart, both resolved: no answer (ok=False); a resolved pair against
     unresolved ones wins; a single end needs a fingerprint or a strong envelope at its shift;
     a pair outranks a single end; one cluster of agreeing candidates is taken as is."""
-    from vbi_ros.dsp.align import _pick_candidate
+    from vbi_ros.alignment.decision import pick_candidate
     from vbi_ros.dsp.fingerprint import FingerprintResult
     p = AlignParams()
     weak_env = FingerprintResult(2.7, 0.5, 0.2, 60.0)
     strong_env = FingerprintResult(2.7, 0.9, 0.2, 60.0)
     both = [_cand("envelope", 2.78, 0.03, 0.02), _cand("envelope-2.0", -0.01, 0.014, 0.05)]
-    fits, why, _ = _pick_candidate(both, _RefEnds, None, weak_env, p)
+    fits, why, _ = pick_candidate(both, _RefEnds, None, weak_env, p)
     assert fits is None and "contradicting" in why
     # the fingerprint confirms one of them
-    fits, _, _ = _pick_candidate(both, _RefEnds, 0.05, weak_env, p)
+    fits, _, _ = pick_candidate(both, _RefEnds, 0.05, weak_env, p)
     assert fits is both[1][1]
     # a resolved pair against an unresolved one (an end forced by the pairing)
     mixed = [_cand("envelope", 2.78, 0.001, 0.04), _cand("envelope-2.0", -0.01, 0.014, 0.05)]
-    fits, _, _ = _pick_candidate(mixed, _RefEnds, None, weak_env, p)
+    fits, _, _ = pick_candidate(mixed, _RefEnds, None, weak_env, p)
     assert fits is mixed[1][1]
     # single ends
     single = [_cand("envelope", 2.94, 0.06, 0.06, single=True)]
-    fits, why, _ = _pick_candidate(single, _RefEnds, None, weak_env, p)
+    fits, why, _ = pick_candidate(single, _RefEnds, None, weak_env, p)
     assert fits is None and "not corroborated" in why
-    fits, _, _ = _pick_candidate(single, _RefEnds, None, strong_env, p)
+    fits, _, _ = pick_candidate(single, _RefEnds, None, strong_env, p)
     assert fits is single[0][1]
-    fits, _, _ = _pick_candidate(single, _RefEnds, 2.9, weak_env, p)
+    fits, _, _ = pick_candidate(single, _RefEnds, 2.9, weak_env, p)
     assert fits is single[0][1]
     pair_and_single = single + [_cand("envelope-2.0", -0.01, 0.014, 0.05)]
-    fits, _, _ = _pick_candidate(pair_and_single, _RefEnds, None, strong_env, p)
+    fits, _, _ = pick_candidate(pair_and_single, _RefEnds, None, strong_env, p)
     assert fits is pair_and_single[1][1]
     agree = [_cand("envelope", 0.01, 0.03, 0.02), _cand("envelope-1.0", 0.02, 0.04, 0.02)]
-    fits, _, _ = _pick_candidate(agree, _RefEnds, None, weak_env, p)
+    fits, _, _ = pick_candidate(agree, _RefEnds, None, weak_env, p)
     assert fits is agree[0][1]
 
 

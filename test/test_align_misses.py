@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from vbi_ros.dsp import align as A
+from vbi_ros import alignment as A
 from vbi_ros.dsp import fingerprint as fp
 from vbi_ros.dsp.subtraction import wheelbase_residual_m
 from vbi_ros.dsp.window import DistanceWindow
@@ -91,8 +91,8 @@ def _run(monkeypatch, name, seed):
     seen = []
     orig = A.align_window
 
-    def spy(ref, win, cfg):
-        al = orig(ref, win, cfg)
+    def spy(ref, win, cfg, cache=None):
+        al = orig(ref, win, cfg, cache)
         seen.append(al)
         return al
 

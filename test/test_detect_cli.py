@@ -73,7 +73,6 @@ def test_detect_writes_schema_json_lines(drives, smooth_ref, tmp_path):
 
 
 def test_detect_smooth_drive_against_truth(drives, smooth_ref, capsys):
-    pytest.importorskip("vbi_ros.dsp.align", reason="needs the alignment (vbi_ros.dsp.align)")
     assert main(["detect", str(drives / "smooth_v13_X2.5_gps+8"), "-r", str(smooth_ref)]) == 0
     ev = [BridgeEvent.from_json(line) for line in capsys.readouterr().out.splitlines()]
     tt = json.loads((drives / "smooth_v13_X2.5_gps+8.truth.json").read_text())

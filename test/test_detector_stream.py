@@ -8,8 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from fakes import ncc_align
+
 from vbi_ros.detector.config import DetectorConfig
-from vbi_ros.detector.core import Detector, placeholder_align
+from vbi_ros.detector.core import Detector
 from vbi_ros.detector.events import BridgeEvent
 from vbi_ros.detector.offline import (_Batch, detect_bag, detect_batches, gridded_batches,
                                       gridded_pass, iter_bag, TOPIC_FRONT, TOPIC_GPS, TOPIC_ODOM,
@@ -93,7 +95,6 @@ def make_drive(speed_mps=10.0, gps_offset_m=0.0, start_c=950.0, end_c=1090.0, en
     front = road_acc(c) + bridge_acc(c, entry_c, span_m, "front") + rng.normal(0, sigma, c.size)
     rear = (road_acc(c - wheelbase_m) + bridge_acc(c - wheelbase_m, entry_c, span_m, "rear")
             + rng.normal(0, sigma, c.size))
-    odo = slice(None, None, 10)
     gps = slice(None, None, 100)
     lat, lon = chainage_to_latlon(c[gps] + gps_offset_m + rng.normal(0, 0.3, c[gps].size), LAT0, LON0)
     batches = []
@@ -134,7 +135,7 @@ def errors(drive: Synth, events: list[BridgeEvent]) -> dict[str, float]:
     return out
 
 
-def run(drive, refs, config=None, align=placeholder_align, **kw):
+def run(drive, refs, config=None, align=ncc_align, **kw):
     det = Detector(refs, config or DetectorConfig(), align=align, **kw)
     ev = detect_batches(drive.batches, refs, detector=det)
     return ev, det
@@ -160,7 +161,7 @@ def test_events_emitted_as_soon_as_window_is_past(syn_ref):
     """The events come out while feeding, at the batch where the rear axle passes
     predicted exit + search + context, not at flush()."""
     d = make_drive(speed_mps=12.0, gps_offset_m=-5.0, seed=3, end_c=1150.0)
-    det = Detector([syn_ref], align=placeholder_align)
+    det = Detector([syn_ref], align=ncc_align)
     got_at = None
     for b in d.batches:
         from vbi_ros.detector.offline import _feed
@@ -238,7 +239,7 @@ def test_identical_events_whatever_the_chunking(syn_ref):
     assert len(ref_ev) == 2
     for batches, inter in ((_one_chunk(d.batches), False), (_random_chunks(d.batches, 1), True),
                            (_split_samples(d.batches), False)):
-        det = Detector([syn_ref], align=placeholder_align)
+        det = Detector([syn_ref], align=ncc_align)
         ev = detect_batches(batches, [syn_ref], detector=det, interleave=inter)
         assert [e.to_json() for e in ev] == ref_ev
 
@@ -327,7 +328,7 @@ def test_gps_dropout_after_trigger_dead_reckons(syn_ref):
     assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05
     # fed as one chunk per stream, the whole rest of the drive is consumed in one call: the
     # window must still be cut before the ring buffer overwrites it, with identical events
-    det1 = Detector([syn_ref], align=placeholder_align)
+    det1 = Detector([syn_ref], align=ncc_align)
     ev1 = detect_batches(_one_chunk(out), [syn_ref], detector=det1, interleave=False)
     assert [e.to_json() for e in ev1] == [e.to_json() for e in ev]
 
@@ -368,7 +369,7 @@ def test_gps_dropout_over_the_whole_search_region_dead_reckons(syn_ref, after):
     assert diag["passes_dead_reckoned"] == 1 and diag["passes_opened"] == 1
     err = errors(d, ev)
     assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05
-    det1 = Detector([syn_ref], align=placeholder_align)
+    det1 = Detector([syn_ref], align=ncc_align)
     ev1 = detect_batches(_one_chunk(out), [syn_ref], detector=det1, interleave=False)
     assert [e.to_json() for e in ev1] == [e.to_json() for e in ev]
 
@@ -458,7 +459,7 @@ def test_input_after_flush_starts_a_fresh_stream(syn_ref):
     d1 = make_drive(speed_mps=12.0, gps_offset_m=5.0, seed=16)
     d2 = make_drive(speed_mps=13.0, gps_offset_m=-6.0, seed=17, t0_ns=1_767_300_000_000_000_000,
                     odom_offset_m=50.0)
-    det = Detector([syn_ref], align=placeholder_align)
+    det = Detector([syn_ref], align=ncc_align)
     ev1 = detect_batches(d1.batches, [syn_ref], detector=det)
     ev2 = detect_batches(d2.batches, [syn_ref], detector=det)
     assert len(ev1) == 2 and len(ev2) == 2
@@ -518,7 +519,6 @@ def _shared_errors(events, tt, tab):
     ("roadA2D_ref_v10", "roadA2D_v16_wander0.15_gps-12", 0.10),
 ])
 def test_shared_drives_against_truth(reference_data, ref_name, test_name, tol_m):
-    pytest.importorskip("vbi_ros.dsp.align", reason="needs the alignment (vbi_ros.dsp.align)")
     bag, ref, tt, tab = _shared_case(reference_data, ref_name, test_name)
     det = Detector([ref])
     ev = detect_bag(bag, [ref], detector=det)
@@ -536,7 +536,7 @@ def test_shared_drive_pipeline_and_gps_prior(reference_data):
     def spy(r, win, cfg):
         seen["window"] = (win.x0_m, win.x_end_m)
         seen["prior"] = cfg.prior_shift_m
-        return placeholder_align(r, win, cfg)
+        return ncc_align(r, win, cfg)
 
     batches = list(iter_bag(bag))
     ev = detect_batches(batches, [ref], detector=Detector([ref], DetectorConfig(min_score=0.0), align=spy))
@@ -547,7 +547,7 @@ def test_shared_drive_pipeline_and_gps_prior(reference_data):
     assert len(want) == 2
     for variant, inter in ((_one_chunk(batches), False), (_split_samples(batches), False)):
         got = detect_batches(variant, [ref], detector=Detector([ref], DetectorConfig(min_score=0.0),
-                                                                align=placeholder_align), interleave=inter)
+                                                                align=ncc_align), interleave=inter)
         assert [e.to_json() for e in got] == want
 
 
@@ -724,7 +724,7 @@ def test_clock_step_back_is_a_stream_break_not_lost_data(syn_ref):
     a fresh stream and finds the bridge on the new clock, whatever the chunking or topic order."""
     d = make_drive(speed_mps=12.0, gps_offset_m=6.0, seed=21, start_c=700.0)
     batches, t_jump = _stamp_jump(d, 750.0, 25.0)
-    det = Detector([syn_ref], align=placeholder_align)
+    det = Detector([syn_ref], align=ncc_align)
     ev = detect_batches(batches, [syn_ref], detector=det, interleave=False)
     diag = det.diagnostics()
     assert diag["stream_breaks"] == 1 and "stamps jumped back by 24.99" in diag["last_break_reason"], diag
@@ -737,13 +737,13 @@ def test_clock_step_back_is_a_stream_break_not_lost_data(syn_ref):
     ref_ev = [e.to_json() for e in ev]
     for variant, inter in ((_random_chunks(batches, 3), False), (batches, True),
                            (_reorder_topics(batches, [TOPIC_ODOM, TOPIC_GPS, TOPIC_REAR, TOPIC_FRONT]), False)):
-        det2 = Detector([syn_ref], align=placeholder_align)
+        det2 = Detector([syn_ref], align=ncc_align)
         got = [e.to_json() for e in detect_batches(variant, [syn_ref], detector=det2, interleave=inter)]
         assert got == ref_ev, det2.diagnostics()
         assert det2.diagnostics()["stream_breaks"] == 1
     # the old behaviour (breaks off): the new stamps are out-of-order drops and the bridge is lost
     off = DetectorConfig(break_backjump_s=0.0)
-    det3 = Detector([syn_ref], off, align=placeholder_align)
+    det3 = Detector([syn_ref], off, align=ncc_align)
     assert detect_batches(batches, [syn_ref], detector=det3, interleave=False) == []
     assert det3.diagnostics()["front_out_of_order_dropped"] > 15_000
 
@@ -753,7 +753,7 @@ def test_clock_step_during_a_pass_drops_it_with_a_counted_reason(syn_ref, caplog
     the fresh stream has too little road before the bridge, so no event at all, never a wrong one."""
     d = make_drive(speed_mps=12.0, gps_offset_m=0.0, seed=22, start_c=900.0)
     batches, _ = _stamp_jump(d, 998.0, 10.0)
-    det = Detector([syn_ref], align=placeholder_align)
+    det = Detector([syn_ref], align=ncc_align)
     with caplog.at_level(logging.WARNING, logger="vbi_ros.detector"):
         ev = detect_batches(batches, [syn_ref], detector=det, interleave=False)
     diag = det.diagnostics()
@@ -776,14 +776,14 @@ def test_odometer_reset_starts_a_fresh_stream(syn_ref):
             dist[after] -= 150.0
             b = _Batch(b.topic, b.kind, b.stamp_ns, {"distance_m": dist, "speed_mps": b.values["speed_mps"]})
         batches.append(b)
-    det = Detector([syn_ref], align=placeholder_align)
+    det = Detector([syn_ref], align=ncc_align)
     ev = detect_batches(batches, [syn_ref], detector=det)
     diag = det.diagnostics()
     assert diag["stream_breaks"] == 1 and "odometer went back" in diag["last_break_reason"], diag
     err = errors(d, ev)
     assert set(err) == {"entry", "exit"} and max(map(abs, err.values())) < 0.05, err
     assert ev[0].odom_m == pytest.approx(1000.0 - 850.0, abs=0.05)
-    det_off = Detector([syn_ref], DetectorConfig(break_odom_drop_m=0.0), align=placeholder_align)
+    det_off = Detector([syn_ref], DetectorConfig(break_odom_drop_m=0.0), align=ncc_align)
     detect_batches(batches, [syn_ref], detector=det_off)
     assert det_off.diagnostics()["odom_backwards_clamped"] > 1000 and det_off.diagnostics()["stream_breaks"] == 0
 
@@ -803,12 +803,12 @@ def test_long_hole_is_a_break_gps_dropout_is_not(syn_ref):
             out.append(b)
         return out
 
-    det = Detector([syn_ref], align=placeholder_align)
+    det = Detector([syn_ref], align=ncc_align)
     ev = detect_batches(cut({TOPIC_FRONT, TOPIC_REAR, TOPIC_ODOM, TOPIC_GPS}), [syn_ref], detector=det)
     diag = det.diagnostics()
     assert diag["stream_breaks"] == 1 and "stamps jumped ahead by 3.0" in diag["last_break_reason"], diag
     assert max(map(abs, errors(d, ev).values())) < 0.05 and len(ev) == 2
-    det = Detector([syn_ref], align=placeholder_align)
+    det = Detector([syn_ref], align=ncc_align)
     ev = detect_batches(cut({TOPIC_GPS}), [syn_ref], detector=det)
     assert det.diagnostics()["stream_breaks"] == 0 and len(ev) == 2
 
@@ -825,7 +825,7 @@ def test_one_stream_alone_stepping_back_does_not_hold_the_others_forever(syn_ref
             st[st >= t_jump] -= 10_000_000_000
             b = _Batch(b.topic, b.kind, st, b.values)
         batches.append(b)
-    det = Detector([syn_ref], align=placeholder_align)
+    det = Detector([syn_ref], align=ncc_align)
     detect_batches(batches, [syn_ref], detector=det, interleave=False)
     diag = det.diagnostics()
     assert diag["stream_breaks"] == 1 and diag["streams_adopted_without_jump"] == 3, diag
@@ -837,9 +837,53 @@ def test_one_stream_alone_stepping_back_does_not_hold_the_others_forever(syn_ref
 def test_prepare_warms_the_alignment_cache_for_each_reference(syn_ref):
     """Detector.prepare() computes the references' derived signals up front (the live node's
     start-up); a custom align function or a library beyond the cache is left alone."""
-    from vbi_ros.dsp import align as A
     ref = synth_reference(make_drive(speed_mps=10.0, seed=1), bridge_id="PREP")
     det = Detector([ref])
+    assert ref not in det.reference_cache
     assert det.prepare() == 1
-    assert any(hit[0] is ref for hit in A._CACHE.values())
-    assert Detector([ref], align=placeholder_align).prepare() == 0
+    assert ref in det.reference_cache
+    assert Detector([ref], align=ncc_align).prepare() == 0
+
+
+def test_a_registered_method_is_selected_by_align_method(syn_ref):
+    """The alignment registry: a method registered under a name is what DetectorConfig.align_method
+    selects through the default alignment (no ``align=`` callable); an unknown name is a counted,
+    reasoned rejection."""
+    from vbi_ros.alignment import register_method, unregister_method
+    calls = []
+
+    def fake(reference, window, config, cache=None):
+        calls.append(config.method)
+        return ncc_align(reference, window, config)
+
+    register_method("test-fake", fake)
+    try:
+        d = make_drive(speed_mps=13.0, gps_offset_m=8.0, seed=2)
+        ev, det = run(d, [syn_ref], DetectorConfig(align_method="test-fake"), align=None)
+        assert calls and set(calls) == {"test-fake"}
+        assert [e.event for e in ev] == ["entry", "exit"], det.diagnostics()
+        assert max(abs(v) for v in errors(d, ev).values()) < 0.03
+    finally:
+        unregister_method("test-fake")
+    ev, det = run(d, [syn_ref], DetectorConfig(align_method="test-fake"), align=None)
+    assert ev == [] and "unknown alignment method 'test-fake'" in det.diagnostics()["last_reason"]
+
+
+def test_align_section_reaches_the_alignment(tmp_path):
+    """DetectorConfig.align: from a nested ``align:`` mapping or flat ``align.<name>`` keys (ROS
+    parameters), and from detector.yaml; unknown names and wrong types are refused."""
+    from vbi_ros.detector.config import load_detector_config
+    cfg = DetectorConfig.from_dict({"align": {"fp_min_peak": 0.6}, "align.eq_max_evals": 10})
+    assert cfg.align.fp_min_peak == 0.6 and cfg.align.eq_max_evals == 10
+    assert cfg.align.fp_min_clarity == DetectorConfig().align.fp_min_clarity
+    with pytest.raises(ValueError, match="unknown align parameter"):
+        DetectorConfig.from_dict({"align": {"fp_min_peek": 0.6}})
+    with pytest.raises(ValueError, match="align.lag_refine"):
+        DetectorConfig.from_dict({"align.lag_refine": "yes"})
+    p = tmp_path / "d.yaml"
+    p.write_text("/**/detector_node:\n  ros__parameters:\n    imu_queue_depth: 10\n    search_m: 40.0\n"
+                 "    align:\n      act_min_ratio: 2.0\n")
+    cfg = load_detector_config(p)
+    assert cfg.search_m == 40.0 and cfg.align.act_min_ratio == 2.0
+    from vbi_ros.detector.decision import window_settings
+    assert window_settings(cfg).params.act_min_ratio == 2.0     # what every pass's AlignConfig carries

@@ -1,13 +1,12 @@
-"""Bridge ends from one pass without a survey (vbi_ros.dsp.ends): the paper's max/min baseline
+"""Bridge ends from one pass without a survey (vbi_ros.alignment.ends): the paper's max/min baseline
 reproduces its bias; the kink estimator finds the ends against the simulation's truth."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from vbi_ros.dsp.align import estimate_ends as estimate_ends_via_align
-from vbi_ros.dsp.ends import estimate_ends, paper_maxmin_ends
-from vbi_ros.dsp.window import AlignConfig, DistanceWindow
+from vbi_ros.alignment import AlignConfig, estimate_ends, paper_maxmin_ends
+from vbi_ros.dsp.window import DistanceWindow
 
 
 def _pass(speed, road, *, noise_pct=None, sigma=None, seed=0, span=30.0, bridge=True):
@@ -47,7 +46,7 @@ def test_kink_estimator_beats_the_paper(paper_pass):
     est = estimate_ends(w, AlignConfig())
     assert est.ok, est.reason
     assert abs(est.entry_m - e) < 0.05 and abs(est.exit_m - x) < 0.05
-    with_span = estimate_ends_via_align(w, AlignConfig(), span_m=x - e)
+    with_span = estimate_ends(w, AlignConfig(), span_m=x - e)
     assert with_span.ok and abs(with_span.entry_m - e) < 0.05 and abs(with_span.exit_m - x) < 0.05
     assert est.method == "transient" and 0.0 < est.score <= 1.0
 
@@ -56,10 +55,9 @@ def test_kink_estimator_beats_the_paper(paper_pass):
 def test_kink_estimator_other_spans(speed, span):
     w, e, x = _pass(speed, {"type": "smooth"}, noise_pct=2.0, seed=12, span=span)
     est = estimate_ends(w, AlignConfig(), span_m=span)
-    if est.ok:                              # a confident answer must be right ...
-        assert abs(est.entry_m - e) < 0.1 and abs(est.exit_m - x) < 0.1
-    else:                                   # ... or say why not
-        assert est.reason
+    assert est.ok, est.reason               # a smooth road, 2 % noise: the kinks are clear
+    assert est.method == "transient"
+    assert abs(est.entry_m - e) < 0.05 and abs(est.exit_m - x) < 0.05
 
 
 def test_no_bridge_no_ends():

@@ -237,12 +237,11 @@ def test_clock_jump_backwards_is_counted_and_never_wrong(world):
         t[t >= t_jump] -= back
     ev, det = run(world, s)
     d = det.diagnostics()
-    # counted either as a stream break (the detector restarts on the new clock) or as dropped
-    # out-of-order samples until the stamps pass the old maximum
-    assert d.get("stream_breaks", 0) > 0 or (d["front_out_of_order_dropped"] > 0
-                                             and d["odom_out_of_order_dropped"] > 0), d
-    err = assert_never_wrong(drive, ev, det, stamp_shift_ns=back)
-    assert set(err) in (set(), {"entry", "exit"})
+    # DESIGN.md, stream breaks: a back-jump beyond break_backjump_s ends the stream (no pass is
+    # open 150 m before the bridge) and a fresh stream on the new clock detects the bridge
+    assert d["stream_breaks"] == 1 and "jumped back" in d["last_break_reason"], d
+    assert d["passes_dropped_at_break"] == 0 and d["streams_lagging"] == 0, d
+    assert_correct(drive, ev, det, stamp_shift_ns=back)
 
 
 def _reversing(drive, at_m=-120.0, back_m=20.0):

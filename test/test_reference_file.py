@@ -1,9 +1,7 @@
 """Reference signature files: round trip, validation of bad files, libraries, geo fit."""
 from __future__ import annotations
 
-import io
 import json
-import zipfile
 
 import numpy as np
 import pytest

@@ -1,7 +1,6 @@
 """simulate(): Drive contents against VBI-2D and known kinematics; `vbi-ros simulate` end to end."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
