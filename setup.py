@@ -36,7 +36,7 @@ setup(
         # The ROS 2 Jazzy client library from PyPI wheels. A native Jazzy install (colcon) brings its own.
         "ros": ["ros-jazzy-rclpy[fastrtps]==7.1.6", "ros-jazzy-common-interfaces==5.3.6"],
         "fleet": ["dask[distributed]>=2024.1", "pyarrow>=14", "paho-mqtt>=2.0"],
-        "test": ["pytest>=7", "amqtt>=0.11"],
+        "test": ["pytest>=7", "amqtt>=0.11", "ruff>=0.5", "mypy>=1.8"],
     },
     zip_safe=False,
     entry_points={

@@ -131,7 +131,7 @@ def main() -> int:
     t_task = t_serial / n
     t_h = t_hash / n
     t_client = t_sched + t_ledger
-    print(f"\nscaling model T(N) = T_start + T_merge + n*t_client + n*(t_task + t_hash)/min(N, C)")
+    print("\nscaling model T(N) = T_start + T_merge + n*t_client + n*(t_task + t_hash)/min(N, C)")
     print(f"  measured separately: T_start {t_start:.2f} s (LocalCluster + client, warm), T_merge {t_merge:.2f} s, "
           f"t_task {t_task * 1e3:.0f} ms, t_hash {t_h * 1e3:.0f} ms (on the workers), t_client "
           f"{t_client * 1e3:.1f} ms/bag (scheduling {t_sched * 1e3:.1f} + ledger write {t_ledger * 1e3:.1f})")

@@ -180,15 +180,15 @@ def main() -> int:
         lat.append(wall - (t0_play_ns / 1e9 + t_done))
     print(f"bench_ros: demo route {scenario.name}, {sim_s:.1f} s of drive in real time, "
           f"ROS_DOMAIN_ID={lease.domain_id}")
-    print(f"  subscriber CPU per second of 2 x 1 kHz IMU input (same run, same stream):")
+    print("  subscriber CPU per second of 2 x 1 kHz IMU input (same run, same stream):")
     print(f"    naive (message objects, callback per sample) : {naive_pct:6.1f} % of a core "
           f"(received {counts['front']} + {counts['rear']} IMU)")
     print(f"    detector_node (raw, drained, batch decode + detection core): {det_pct:6.1f} % of a core"
           f"   [target <= 15 %]")
     print(f"    detector_node without references (plumbing: take, decode, checks, sync): {bare_pct:6.1f} % of a core")
     if lat:
-        print(f"  event latency, end to end (rear axle reaches the core's decision point -> event received "
-              f"by a subscriber): "
+        print("  event latency, end to end (rear axle reaches the core's decision point -> event received "
+              "by a subscriber): "
               + ", ".join(f"{x:.3f} s" for x in lat))
     import re
     node_lat = re.findall(r"event latency ([0-9.]+) s .*?compute ([0-9.]+) s", (tmp / "det.log").read_text())

@@ -197,7 +197,6 @@ class SimNode(Node):
                 t0 = max(t0, (time.time_ns() // 1_000_000) * 1_000_000)
 
     def _play_pass(self, t0_ns: int, rel_ns: np.ndarray) -> None:
-        pl = self.playlist
         n = rel_ns.size
         if self.mode == "realtime":
             wall0 = t0_ns / 1e9     # wall time (s, epoch) of rel = 0
