@@ -31,6 +31,10 @@ SWEEP_SPEEDS = (10.0, 15.0, 20.0)
 SWEEP_NOISE = (0.0, 2.5, 5.0)
 
 
+WRONG_M = 1.0     # an event further than this from the true end is a wrong event
+TRUTH: dict[str, dict] = {}   # run key -> {"ends": {bridge_id: (entry, exit) chainage}, "drive": Drive}
+
+
 def _event_rows(events) -> list[dict]:
     return [{"bridge_id": e.bridge_id, "event": e.event, "stamp_ns": int(e.stamp_ns),
              "odom_m": float(e.odom_m), "score": float(e.score), "method": e.method} for e in events]
@@ -73,7 +77,9 @@ def sweep_events(seeds: int) -> dict[str, list[dict]]:
         drive = simulate(scenario_from_dict(sc))
         det = Detector(refs, cfg, logger=_quiet("vbi_ros.identity.sweep"))
         events = detect_batches(drive_batches(drive), refs, detector=det)
-        out[f"sweep/{cell.case}/{cell.seed}/{cell.speed_mps:g}/{cell.noise_pct}"] = _event_rows(events)
+        key = f"sweep/{cell.case}/{cell.seed}/{cell.speed_mps:g}/{cell.noise_pct}"
+        out[key] = _event_rows(events)
+        TRUTH[key] = {"drive": drive, "ends": {} if cell.case == "nobridge" else {"P": (0.0, span)}}
     return out
 
 
@@ -105,7 +111,61 @@ def suite_events(seeds: int) -> dict[str, list[dict]]:
             det = Detector(refs, cfg, logger=_quiet("vbi_ros.identity.suite"))
             events = detect_batches(rw.drive_batches(drive), refs, detector=det)
             out[f"suite/{name}/{seed}"] = _event_rows(events)
+            TRUTH[f"suite/{name}/{seed}"] = {"drive": drive, "ends": {
+                b.bridge_id: (b.entry_chainage_m, b.exit_chainage_m) for b in drive.bridges}}
     return out
+
+
+def score_runs(runs: dict[str, list[dict]]) -> dict[str, dict]:
+    """Per group (sample / sweep case / suite scenario): bridges, detected (both ends within
+    WRONG_M), wrong or false events, max and P95 |error| of the detected ends (m)."""
+    import numpy as np
+
+    from vbi_ros.suites.real_world import true_chainage_at
+
+    groups: dict[str, dict] = {}
+    for key, events in runs.items():
+        t = TRUTH.get(key)
+        if t is None:
+            continue
+        g = groups.setdefault("/".join(key.split("/")[:2]), {"bridges": 0, "detected": 0, "wrong": 0, "err": []})
+        got: dict[str, dict[str, float]] = {}
+        for e in events:
+            ends = t["ends"].get(e["bridge_id"])
+            if ends is None:
+                g["wrong"] += 1
+                continue
+            err = float(true_chainage_at(t["drive"], e["stamp_ns"])) - ends[0 if e["event"] == "entry" else 1]
+            if abs(err) > WRONG_M or e["event"] in got.setdefault(e["bridge_id"], {}):
+                g["wrong"] += 1
+                continue
+            got[e["bridge_id"]][e["event"]] = err
+        for bid in t["ends"]:
+            g["bridges"] += 1
+            ends = got.get(bid, {})
+            if "entry" in ends and "exit" in ends:
+                g["detected"] += 1
+                g["err"] += [abs(ends["entry"]), abs(ends["exit"])]
+    for g in groups.values():
+        e = np.asarray(g.pop("err"))
+        g["max_m"] = float(e.max()) if e.size else float("nan")
+        g["p95_m"] = float(np.percentile(e, 95)) if e.size else float("nan")
+    return groups
+
+
+def table(base: dict, now: dict) -> str:
+    """Before (baseline events) / after (this run) per group, scored against the same truth."""
+    a, b = score_runs(base), score_runs(now)
+    lines = ["| group | bridges | detected before / after | wrong before / after | max err m before / after "
+             "| P95 err m before / after |", "|---|---|---|---|---|---|"]
+    for k in sorted(b):
+        x, y = a.get(k, {}), b[k]
+        lines.append(f"| {k} | {y['bridges']} | {x.get('detected', '-')} / {y['detected']} | "
+                     f"{x.get('wrong', '-')} / {y['wrong']} | {x.get('max_m', float('nan')):.4f} / {y['max_m']:.4f} | "
+                     f"{x.get('p95_m', float('nan')):.4f} / {y['p95_m']:.4f} |")
+    tot = [sum(g[f] for g in s_.values()) for s_ in (a, b) for f in ("detected", "wrong")]
+    lines.append(f"| **all** | {sum(g['bridges'] for g in b.values())} | {tot[0]} / {tot[2]} | {tot[1]} / {tot[3]} | | |")
+    return "\n".join(lines)
 
 
 def compare(base: dict, now: dict) -> list[str]:
@@ -134,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--suite-seeds", type=int, default=2)
     ap.add_argument("--baseline", type=Path, default=BASELINE)
     ap.add_argument("--save", type=Path, default=None, help="also write this run's events here")
+    ap.add_argument("--table", action="store_true",
+                    help="also print a before/after table (baseline vs this run, scored against the truth)")
     args = ap.parse_args(argv)
     parts = [p.strip() for p in args.only.split(",") if p.strip()]
     now: dict[str, list[dict]] = {}
@@ -165,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
     base = {k: v for k, v in base.items() if k.split("/")[0] in parts or (k == "sample_drive" and "sample" in parts)}
     diffs = compare(base, now)
     n = sum(len(v) for v in now.values())
+    if args.table:
+        print(table(base, now))
     if diffs:
         print(f"DIFFERENT: {len(diffs)} of {len(now)} runs differ")
         for d in diffs[:60]:
