@@ -23,7 +23,8 @@ from vbi_ros.params import VehicleParams
 if TYPE_CHECKING:
     from vbi_ros.alignment.types import AlignConfig
 
-__all__ = ["LAG_STEADY_SPEED_FRAC", "OdometerMapping", "acceleration_lag_m", "correct_lag_and_scale",
+__all__ = ["LAG_MIN_PEAK", "LAG_STEADY_SPEED_FRAC", "OdometerMapping", "acceleration_lag_m", "correct_lag_and_scale",
+           "odometer_scale_error",
            "reference_scale_error", "refine_lag", "rescale_window", "rescaled_to_reference", "shift_rear",
            "steady_tail", "wheel_input_lag_m"]
 
@@ -94,6 +95,17 @@ def acceleration_lag_m(win: DistanceWindow, end_m: float) -> tuple[float, float,
     return float("nan"), 0.0, False
 
 
+LAG_MIN_PEAK = 0.8   # front/rear correlation peak needed to trust the acceleration lag
+
+
+def odometer_scale_error(win: DistanceWindow, before_m: float, wheelbase_m: float) -> float | None:
+    """The pass's odometer scale error e (reading = (1 + e) x true distance) from the
+    wheelbase-lag residual r = -e L on the steady-speed road before ``before_m``; None when the
+    lag is not clear (not measured, or peak < LAG_MIN_PEAK)."""
+    resid, peak, _ = acceleration_lag_m(win, before_m)
+    return -resid / wheelbase_m if math.isfinite(resid) and peak >= LAG_MIN_PEAK else None
+
+
 def correct_lag_and_scale(win: DistanceWindow, reference, before_m: float, wheelbase_m: float,
                           enabled: bool = True) -> tuple[DistanceWindow, OdometerMapping]:
     """Measure the wheelbase-lag residual r on the road before ``before_m``; when clear (peak >=
@@ -104,7 +116,7 @@ def correct_lag_and_scale(win: DistanceWindow, reference, before_m: float, wheel
     resid, peak, measured = acceleration_lag_m(win, before_m)
     if not enabled:
         return win, OdometerMapping(win.x0_m, residual_m=resid, lag_measured=measured)
-    clear = math.isfinite(resid) and peak >= 0.8
+    clear = math.isfinite(resid) and peak >= LAG_MIN_PEAK
     applied = 0.0
     if clear and abs(resid) >= step / 2:
         applied = resid

@@ -169,16 +169,12 @@ def make_reference(grid: DistanceWindow, gps_odom_m, gps_lat, gps_lon, *, bridge
     else:
         w = DistanceWindow(w.x0_m, w.step_m, front, rear, w.speed_mps, w.stamp_ns)
     (elat, elon), (xlat, xlon) = fit_geo_at(gps_odom_m, gps_lat, gps_lon, [entry_m, exit_m])
-    # odometer scale of this pass (from the front/rear lag on the road before the bridge), so
-    # that a live pass can be rescaled to this reference's metres
-    from vbi_ros.dsp.subtraction import wheelbase_residual_m
+    # odometer scale of this pass (the alignment's lag measurement on the steady-speed road
+    # before the bridge), so that a live pass can be rescaled to this reference's metres
+    from vbi_ros.alignment.odometer import odometer_scale_error
     wheelbase = float((meta or {}).get("wheelbase_m", 3.75))
-    pre = grid.slice_m(entry_m - search_m - context_m - 100.0, entry_m - 2.0)
-    scale_est = None
-    if len(pre) >= 1000:
-        r, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, grid.step_m)
-        if np.isfinite(r) and peak >= 0.8:
-            scale_est = float(-r / wheelbase)
+    scale_est = odometer_scale_error(grid.slice_m(entry_m - search_m - context_m - 100.0, entry_m - 2.0),
+                                     entry_m - 2.0, wheelbase)
     on = (w.x_m >= entry_m) & (w.x_m <= exit_m)
     speed = float(np.mean(w.speed_mps[on]))
     m = dict(meta or {})
