@@ -837,8 +837,10 @@ def test_one_stream_alone_stepping_back_does_not_hold_the_others_forever(syn_ref
 def test_prepare_warms_the_alignment_cache_for_each_reference(syn_ref):
     """Detector.prepare() computes the references' derived signals up front (the live node's
     start-up); a custom align function or a library beyond the cache is left alone."""
+    from vbi_ros.alignment import ReferenceCache, shared_cache
     ref = synth_reference(make_drive(speed_mps=10.0, seed=1), bridge_id="PREP")
-    det = Detector([ref])
+    assert Detector([ref]).reference_cache is shared_cache()      # one per process by default
+    det = Detector([ref], reference_cache=ReferenceCache())
     assert ref not in det.reference_cache
     assert det.prepare() == 1
     assert ref in det.reference_cache

@@ -54,6 +54,7 @@ _EXPORTS = {   # public name -> module (imported on first use: importing the pac
     "register_method": "vbi_ros.alignment.registry",
     "rescale_window": "vbi_ros.alignment.odometer",
     "road_residual": "vbi_ros.alignment.axle",
+    "shared_cache": "vbi_ros.alignment.cache",
     "shift_rear": "vbi_ros.alignment.odometer",
     "span_energy_ratio": "vbi_ros.alignment.checks",
     "to_live": "vbi_ros.alignment.api",
@@ -73,6 +74,6 @@ __all__ = [
     "WindowSettings", "WindowSignals", "active_stretches", "align_window", "correct_lag_and_scale",
     "estimate_ends", "fill_or_trim_gaps", "fill_short_gaps", "get_method", "identify_rear_axle",
     "method_names", "paper_maxmin_ends", "paper_xcorr_align", "prepare_reference", "prepare_window",
-    "register_method", "rescale_window", "road_residual", "shift_rear", "span_energy_ratio", "to_live",
+    "register_method", "rescale_window", "road_residual", "shared_cache", "shift_rear", "span_energy_ratio", "to_live",
     "unregister_method", "wheel_input_lag_m", "window_signals",
 ]

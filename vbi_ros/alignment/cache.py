@@ -15,7 +15,7 @@ from vbi_ros.alignment.params import AlignParams
 from vbi_ros.alignment.wheel_inputs import WindowSignals, window_signals
 from vbi_ros.params import VehicleParams
 
-__all__ = ["CACHE_REFERENCES", "DerivedReference", "ReferenceCache", "derive_reference"]
+__all__ = ["CACHE_REFERENCES", "DerivedReference", "ReferenceCache", "derive_reference", "shared_cache"]
 
 CACHE_REFERENCES = 64     # derived signals of this many references are kept (LRU)
 
@@ -88,3 +88,13 @@ class ReferenceCache:
                 while len(self._entries) > self.capacity:
                     self._entries.popitem(last=False)
         return derived
+
+
+_SHARED = ReferenceCache()
+
+
+def shared_cache() -> ReferenceCache:
+    """The process's shared :class:`ReferenceCache` (what a detector uses unless given its own):
+    many detectors of one process (a fleet worker's bags, a benchmark's runs) derive each
+    reference once."""
+    return _SHARED

@@ -72,9 +72,11 @@ class Detector:
     """Streaming detector; see the module docstring. API as in DESIGN.md."""
 
     def __init__(self, references: list[ReferenceSignature], config: DetectorConfig | None = None,
-                 logger=None, align=None, indicator: IndicatorConfig | None = None) -> None:
+                 logger=None, align=None, indicator: IndicatorConfig | None = None,
+                 reference_cache: ReferenceCache | None = None) -> None:
         """``align``: an ``align_window``-compatible callable ``(reference, window, AlignConfig)``
-        (default: :func:`vbi_ros.alignment.align_window` with this detector's reference cache).
+        (default: :func:`vbi_ros.alignment.align_window` with ``reference_cache``, default the
+        process's :func:`vbi_ros.alignment.shared_cache`).
         ``indicator``: the exit event's bridge-indicator settings (default: IndicatorConfig with
         the bands of this vehicle's own modes excluded)."""
         self.config = config = config or DetectorConfig()
@@ -88,7 +90,8 @@ class Detector:
         for r in refs:
             check_compatible(r, config)
         self.references = refs
-        self.reference_cache = ReferenceCache()      # derived signals of the references
+        # derived signals of the references (shared by the process's detectors unless given)
+        self.reference_cache = reference_cache if reference_cache is not None else alignment.shared_cache()
         self._default_align = align is None
         self._align = align if align is not None else (
             lambda r, w, cfg: alignment.align_window(r, w, cfg, self.reference_cache))
