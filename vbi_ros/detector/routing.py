@@ -57,6 +57,13 @@ class StreamRouter:
         self.clocks = {name: StreamClock() for name in STREAMS}
         self._hole: tuple[int, int] | None = None   # (last stamp before, first after) of the last gap break
 
+    def reconfigure(self, config: DetectorConfig) -> None:
+        """Use ``config`` from now on, in the current stream and the one still finishing."""
+        self.config = config
+        for state in (self.current, self.old):
+            if state is not None:
+                state.reconfigure(config)
+
     def restart(self) -> None:
         """Input after the end: a fresh state and fresh clocks (counters carried)."""
         self.retire(self.current)

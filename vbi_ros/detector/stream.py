@@ -44,6 +44,12 @@ class StreamState:
         self.finished = False
         self.end_reason = END_OF_RECORDING
 
+    def reconfigure(self, config: DetectorConfig) -> None:
+        """New detection parameters (the pipeline's grid and filters stay: the caller refuses them)."""
+        from vbi_ros.detector.decision import window_settings
+        self.config = self.tracker.config = self.decider.config = config
+        self.decider.settings = window_settings(config)
+
     # -- input --------------------------------------------------------------------------------
     def feed(self, name: str, t: np.ndarray, cols: tuple) -> list[BridgeEvent]:
         """Samples of one stream (no break detection)."""
