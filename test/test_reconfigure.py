@@ -26,12 +26,12 @@ def test_min_score_raised_mid_drive_stops_the_next_bridge_events():
     def batches():
         for b in iter_bag(BAG):
             yield b
-            if len(seen) == 0 and det.counts["events"] >= 2:    # B1 done: raise the bar live
+            if len(seen) == 0 and det.diagnostics()["events"] >= 2:    # B1 done: raise the bar live
                 seen.append(det.reconfigure({"min_score": 1.0}))
     got = detect_batches(batches(), refs, DetectorConfig(), detector=det)
     assert seen and seen[0].min_score == 1.0 and det.config.min_score == 1.0
     assert [(e.bridge_id, e.event) for e in got] == [("B1", "entry"), ("B1", "exit")]
-    assert "below 1.0" in det.last_reason
+    assert "below 1.0" in det.diagnostics()["last_reason"]
 
 
 def test_reconfigure_refuses_with_a_reason():
