@@ -5,7 +5,7 @@ started) and its GPS is off by metres, so neither can be averaged directly. What
 
 * the **span** of each pass (exit - entry: independent of where its odometer started);
 * the **road** under both passes: the road fingerprint of the alignment
-  (:func:`vbi_ros.dsp.align.align_window`, wheel-input profile at 0.1-1 cycles/m) of pass j
+  (:func:`vbi_ros.alignment.align_window`, wheel-input profile at 0.1-1 cycles/m) of pass j
   against the seed pass gives the offset of j's odometer against the seed's to millimetres,
   independent of the bridge, where the road has texture (``link = "fingerprint"``).
 
@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vbi_ros.bootstrap.passes import BootstrapConfig, PassMeasurement
-from vbi_ros.dsp.window import AlignConfig
+from vbi_ros.alignment import AlignConfig
 from vbi_ros.geo import EARTH_RADIUS_M, latlon_to_local_m
 
 GEO_NOTE = ("GPS errors common to all passes (receiver model, datum, multipath at the site) do not "
@@ -141,7 +141,7 @@ def link_pass(seed_ref, m: PassMeasurement, window_ref, config: BootstrapConfig,
     its own estimate (``ends_from``). Without a fingerprint only its own-frame span counts.
     ``prior_shift_m``: where to look (this pass's metres minus the seed's), default the
     difference of the two passes' middles."""
-    from vbi_ros.dsp.align import align_window
+    from vbi_ros.alignment import align_window
 
     rec = PassInFrame(m.pass_key, m.vehicle_id, m.speed_mps, math.nan,
                       own_mid_m=0.5 * (m.entry_m + m.exit_m), own_entry_m=m.entry_m, own_exit_m=m.exit_m,
@@ -152,8 +152,7 @@ def link_pass(seed_ref, m: PassMeasurement, window_ref, config: BootstrapConfig,
         prior = prior_shift_m
     acfg = AlignConfig(search_m=config.link_search_m, context_m=config.window_context_m,
                        prior_shift_m=prior,
-                       wheelbase_m=detector_config.wheelbase_m, vehicle=detector_config.vehicle,
-                       extra={"wheelbase_residual_applied_m": 0.0, "odometer_scale": 1.0})
+                       wheelbase_m=detector_config.wheelbase_m, vehicle=detector_config.vehicle)
     try:
         al = align_window(seed_ref, window_ref.window, acfg)
     except ValueError as exc:

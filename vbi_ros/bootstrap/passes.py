@@ -14,7 +14,7 @@ For a gridded pass (:func:`vbi_ros.detector.offline.gridded_pass`) and an invent
    the inverted half-car, > 14 dB for >= 6 m) within ``search_m`` of the predicted ends; the one
    nearest the prediction (and, with an inventory span, nearest that length). No candidate: no
    dynamic response on this road here (an overpass, a culvert, another road).
-3. **Ends** (:func:`vbi_ros.dsp.ends.estimate_ends`): the kinks of du at both supports on the
+3. **Ends** (:func:`vbi_ros.alignment.estimate_ends`): the kinks of du at both supports on the
    candidate +- ``ends_margin_m``; each within ``ends_tolerance_m`` of the candidate's ends
    (status "located"). On rough roads and at speed the single-pass estimate often declines:
    the pass stays a "candidate" with the discovered stretch as provisional ends, and its kinks
@@ -35,7 +35,7 @@ import numpy as np
 
 from vbi_ros.bootstrap.inventory import InventoryBridge
 from vbi_ros.dsp.discovery import Candidate, DiscoveryConfig, discover
-from vbi_ros.dsp.window import AlignConfig
+from vbi_ros.alignment import AlignConfig
 from vbi_ros.geo import latlon_to_local_m
 
 ACCEPTED = "located"         # a bridge response and both ends resolved on its own
@@ -110,7 +110,7 @@ class PassMeasurement:
 
     @property
     def located(self) -> bool:
-        """Ends resolved from this pass alone (:func:`vbi_ros.dsp.ends.estimate_ends`)."""
+        """Ends resolved from this pass alone (:func:`vbi_ros.alignment.estimate_ends`)."""
         return self.status == ACCEPTED
 
     @property
@@ -196,7 +196,7 @@ def measure_pass(gp, bridges, config: BootstrapConfig, *, pass_key: str, vehicle
 
     Returns ``[(PassMeasurement, ReferenceSignature | None)]`` (the per-pass window when located)."""
     from vbi_ros.detector.config import DetectorConfig
-    from vbi_ros.dsp.ends import estimate_ends
+    from vbi_ros.alignment import estimate_ends
 
     dcfg = detector_config or DetectorConfig()
     acfg = AlignConfig(search_m=config.window_search_m, context_m=config.window_context_m,

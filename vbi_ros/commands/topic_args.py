@@ -32,5 +32,6 @@ def load_yaml_mapping(path: str | None, what: str = "--detector-config") -> dict
 
 
 def topic_map_from_args(args: argparse.Namespace) -> TopicMap:
-    base = topic_map_from_config(load_yaml_mapping(getattr(args, "detector_config", None)))
+    base = topic_map_from_config(load_yaml_mapping(getattr(args, "detector_config", None)
+                                                    or getattr(args, "config", None)))
     return TopicMap.parse(getattr(args, "topic", None) or [], base)

@@ -69,7 +69,7 @@ def _num(d: dict, key: str, default: float = float("nan")) -> float:
 
 
 def _fp_clear(d: dict) -> bool:
-    """A fingerprint peak that would be accepted on its own (vbi_ros.dsp.align's thresholds)."""
+    """A fingerprint peak that would be accepted on its own (vbi_ros.alignment's thresholds)."""
     peak, rival = _num(d, "fp_peak", 0.0), _num(d, "fp_rival", 1.0)
     return peak >= 0.5 and (rival <= 0 or peak / rival >= 1.4)
 

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vbi_ros.alignment.gaps import fill_short_gaps
 from vbi_ros.dsp.window import DistanceWindow
 from vbi_ros.errors import ReferenceFileError
 from vbi_ros.geo import EARTH_RADIUS_M, latlon_to_local_m
@@ -130,24 +131,6 @@ def fit_geo_at(odom_m: np.ndarray, lat: np.ndarray, lon: np.ndarray, at_m: list[
     return out
 
 
-def fill_short_gaps(values: np.ndarray, max_samples: int) -> tuple[np.ndarray, int]:
-    """Linearly fill NaN runs of at most ``max_samples``; return (filled, longest remaining run)."""
-    v = np.array(values, dtype=float)
-    bad = ~np.isfinite(v)
-    if not bad.any():
-        return v, 0
-    edges = np.diff(np.concatenate(([0], bad.astype(np.int8), [0])))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    longest = 0
-    good = np.flatnonzero(~bad)
-    for a, b in zip(starts, stops):
-        if b - a <= max_samples and a > 0 and b < v.size:
-            v[a:b] = np.interp(np.arange(a, b), good, v[good])
-        else:
-            longest = max(longest, b - a)
-    return v, longest
-
-
 def make_reference(grid: DistanceWindow, gps_odom_m, gps_lat, gps_lon, *, bridge_id: str,
                    entry_m: float, exit_m: float, ends_source: str, search_m: float = 30.0,
                    context_m: float = 20.0, meta: dict | None = None) -> ReferenceSignature:
@@ -187,16 +170,13 @@ def make_reference(grid: DistanceWindow, gps_odom_m, gps_lat, gps_lon, *, bridge
     else:
         w = DistanceWindow(w.x0_m, w.step_m, front, rear, w.speed_mps, w.stamp_ns)
     (elat, elon), (xlat, xlon) = fit_geo_at(gps_odom_m, gps_lat, gps_lon, [entry_m, exit_m])
-    # odometer scale of this pass (from the front/rear lag on the road before the bridge), so
-    # that a live pass can be rescaled to this reference's metres
-    from vbi_ros.dsp.subtraction import wheelbase_residual_m
+    # odometer scale of this pass (the alignment's lag measurement on the steady-speed road
+    # before the bridge), so that a live pass can be rescaled to this reference's metres
+    from vbi_ros.alignment.odometer import odometer_scale_error
     wheelbase = float((meta or {}).get("wheelbase_m", 3.75))
     pre = grid.slice_m(entry_m - search_m - context_m - 100.0, entry_m - 2.0)
-    scale_est = None
-    if len(pre) * grid.step_m >= 16.0:    # >= 16 m of road (a snippet's first metres would bias it)
-        r, peak = wheelbase_residual_m(pre.front_mps2, pre.rear_mps2, grid.step_m)
-        if np.isfinite(r) and peak >= 0.8:
-            scale_est = float(-r / wheelbase)
+    # >= 16 m of road (a snippet's first metres would bias it)
+    scale_est = odometer_scale_error(pre, entry_m - 2.0, wheelbase) if len(pre) * grid.step_m >= 16.0 else None
     on = (w.x_m >= entry_m) & (w.x_m <= exit_m)
     speed = float(np.mean(w.speed_mps[on]))
     m = dict(meta or {})

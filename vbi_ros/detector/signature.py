@@ -22,7 +22,7 @@ import math
 import numpy as np
 from scipy.signal import fftconvolve
 
-from vbi_ros.dsp.window import Alignment
+from vbi_ros.alignment import Alignment
 
 MIN_RHO = 0.9
 MIN_GAP = 0.15        # the best rival lobe stays this far (and 2 x (1 - rho)) below the peak

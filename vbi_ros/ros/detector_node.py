@@ -197,9 +197,14 @@ class DetectorNode(Node):
         sync.compile_kernels()       # a long-running process: the compiled per-sample kernels pay off
         cfg_cls = core.DetectorConfig
         defaults = cfg_cls()
-        names = [f.name for f in config_fields(cfg_cls)]
+        table = {f.name: (getattr(defaults, f.name), node_params.core_spec(f.name)) for f in config_fields(cfg_cls)}
+        # the alignment's thresholds (DetectorConfig.align) as align.<name>
+        table.update({f"align.{f.name}": (getattr(defaults.align, f.name), None)
+                      for f in dataclasses.fields(defaults.align)
+                      if type(getattr(defaults.align, f.name)) in _SCALARS})
+        names = list(table)
         self._core_names = set(names)
-        self._declare({n: (getattr(defaults, n), node_params.core_spec(n)) for n in names})
+        self._declare(table)
         try:
             self.config = cfg_cls.from_dict({n: self.get_parameter(n).value for n in names})
         except ValueError as exc:

@@ -45,7 +45,7 @@ CORE_PARAMS: dict[str, ParamSpec] = {
     "search_narrow_m": ParamSpec("first, narrower alignment search, m (0 = always search_m)", (0.0, 500.0), True),
     "context_m": ParamSpec("road context on both sides of the alignment window, m", (0.0, 200.0), True),
     "min_score": ParamSpec("no event below this alignment score", (0.0, 1.0), True),
-    "align_method": ParamSpec("alignment method (auto or a named method of dsp/align.py)"),
+    "align_method": ParamSpec("alignment method (auto or a method registered in vbi_ros.alignment)"),
     "max_imu_gap_s": ParamSpec("IMU stamp gap that splits the signal, s", (1e-4, 1.0)),
     "max_odom_gap_s": ParamSpec("odometry stamp gap that splits the signal, s", (0.01, 10.0)),
     "max_window_gap_m": ParamSpec("longest NaN run accepted in a signature window, m", (0.0, 10.0), True),
