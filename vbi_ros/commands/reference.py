@@ -114,7 +114,8 @@ def _add_bootstrap_arguments(sub) -> None:
                    help="look for the bridge this far from its inventory ends (inventory + GPS error; default 40)")
     b.add_argument("--max-cross-track-m", type=float, default=8.0,
                    help="passes whose GPS track is farther from the bridge's axis are another road (default 8)")
-    b.add_argument("--vehicle-id-from", choices=("dirname", "metadata"), default="dirname")
+    b.add_argument("--vehicle-id-from", choices=("dirname", "metadata"), default="dirname",
+                   help="which vehicle a bag comes from: its parent directory's name (default) or its metadata")
     b.add_argument("--json", action="store_true", help="print bootstrap.json's summary as JSON on stdout")
 
 

@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="vehicle file giving what driving does not show (body, stiffnesses); default Table I")
     i.add_argument("--json", action="store_true", help="print the estimates as JSON")
     c = sub.add_parser("check", help="validate a vehicle file")
-    c.add_argument("file", metavar="FILE.yaml")
+    c.add_argument("file", metavar="FILE.yaml", help="the vehicle file to check")
 
 
 def _combine(values):
