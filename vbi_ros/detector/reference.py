@@ -283,10 +283,8 @@ def _read_member(zf: zipfile.ZipFile, key: str, where: str) -> np.ndarray:
     return np.frombuffer(data, dtype=dtype).copy()
 
 
-def load_reference(path) -> ReferenceSignature:
-    """Load and validate one reference file; :class:`ReferenceFileError` says what is wrong."""
-    path = Path(path)
-    where = str(path)
+def _read_meta(path: Path, where: str) -> tuple[dict, dict]:
+    """The file's arrays and its metadata object, with format and version checked."""
     if not path.is_file():
         raise ReferenceFileError(f"{where}: no such reference file")
     if path.stat().st_size > _MAX_BYTES:
@@ -303,6 +301,36 @@ def load_reference(path) -> ReferenceSignature:
     if meta.get("version") != VERSION:
         raise ReferenceFileError(f"{where}: reference format version {meta.get('version')!r} is not "
                                  f"supported (this software reads version {VERSION})")
+    return arrays, meta
+
+
+def _check_arrays(arrays: dict, where: str) -> int:
+    """Shapes, dtypes and finiteness of the signal arrays; their common length."""
+    n = arrays["front_mps2"].shape
+    for k in _ARRAYS:
+        a = arrays[k]
+        if a.ndim != 1 or a.shape != n:
+            raise ReferenceFileError(f"{where}: array {k!r} has shape {a.shape}, expected {n}")
+        if k == "stamp_ns":
+            if a.dtype.kind not in "iu":
+                raise ReferenceFileError(f"{where}: array 'stamp_ns' must be integer, got {a.dtype}")
+        elif a.dtype.kind != "f":
+            raise ReferenceFileError(f"{where}: array {k!r} must be floating point, got {a.dtype}")
+        elif not np.all(np.isfinite(a)):
+            raise ReferenceFileError(f"{where}: array {k!r} contains NaN or inf "
+                                     f"({int(np.count_nonzero(~np.isfinite(a)))} samples)")
+    if n[0] < 2:
+        raise ReferenceFileError(f"{where}: reference window has {n[0]} samples")
+    if np.any(np.diff(arrays["stamp_ns"].astype(np.int64)) < 0):
+        raise ReferenceFileError(f"{where}: array 'stamp_ns' is not non-decreasing")
+    return int(n[0])
+
+
+def load_reference(path) -> ReferenceSignature:
+    """Load and validate one reference file; :class:`ReferenceFileError` says what is wrong."""
+    path = Path(path)
+    where = str(path)
+    arrays, meta = _read_meta(path, where)
 
     def num(key: str, lo: float = -np.inf, hi: float = np.inf) -> float:
         v = meta.get(key)
@@ -324,28 +352,12 @@ def load_reference(path) -> ReferenceSignature:
     ends_source = meta.get("ends_source")
     if not isinstance(ends_source, str):
         raise ReferenceFileError(f"{where}: metadata field 'ends_source' must be a string")
-    n = arrays["front_mps2"].shape
-    for k in _ARRAYS:
-        a = arrays[k]
-        if a.ndim != 1 or a.shape != n:
-            raise ReferenceFileError(f"{where}: array {k!r} has shape {a.shape}, expected {n}")
-        if k == "stamp_ns":
-            if a.dtype.kind not in "iu":
-                raise ReferenceFileError(f"{where}: array 'stamp_ns' must be integer, got {a.dtype}")
-        elif a.dtype.kind != "f":
-            raise ReferenceFileError(f"{where}: array {k!r} must be floating point, got {a.dtype}")
-        elif not np.all(np.isfinite(a)):
-            raise ReferenceFileError(f"{where}: array {k!r} contains NaN or inf "
-                                     f"({int(np.count_nonzero(~np.isfinite(a)))} samples)")
-    if n[0] < 2:
-        raise ReferenceFileError(f"{where}: reference window has {n[0]} samples")
-    if np.any(np.diff(arrays["stamp_ns"].astype(np.int64)) < 0):
-        raise ReferenceFileError(f"{where}: array 'stamp_ns' is not non-decreasing")
+    n_samples = _check_arrays(arrays, where)
     front = arrays["front_mps2"].astype(float)
     rear = arrays["rear_mps2"].astype(float)
     if np.max(np.abs(front - rear - arrays["subtraction_mps2"].astype(float))) > 1e-5:
         raise ReferenceFileError(f"{where}: 'subtraction_mps2' does not equal front - rear")
-    x_end = x0 + step * (n[0] - 1)
+    x_end = x0 + step * (n_samples - 1)
     if not (x0 <= entry < exit_ <= x_end + 1e-9):
         raise ReferenceFileError(f"{where}: ends entry={entry} / exit={exit_} m are not ordered inside "
                                  f"the window {x0:.3f}..{x_end:.3f} m")
