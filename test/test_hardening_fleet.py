@@ -53,19 +53,11 @@ def test_8_a_rerecorded_trip_replaces_its_old_rows(tmp_path):
 # MQTT against a real broker
 
 amqtt = pytest.importorskip("amqtt")
-from test_mqtt import Broker, Subscriber, events, free_port
+from test_mqtt import Broker, Subscriber, broker, events, free_port  # noqa: F401 (broker: the fixture)
 
 from vbi_ros.errors import UserError
 from vbi_ros.fleet.mqtt import MqttConfig, SpoolingPublisher
 from vbi_ros.fleet.spool import Spool
-
-
-@pytest.fixture()
-def broker(tmp_path):
-    b = Broker(tmp_path, free_port())
-    b.start()
-    yield b
-    b.kill()
 
 
 def test_2_an_unsendable_record_is_quarantined_and_the_rest_delivered(tmp_path, broker):
