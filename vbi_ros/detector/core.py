@@ -36,6 +36,7 @@ from vbi_ros.alignment import AlignConfig, ReferenceCache, prepare_reference
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.diagnostics import pipeline_counters, render_diagnostics
 from vbi_ros.detector.events import BridgeEvent
+from vbi_ros.detector.lookahead import DeferredCheck
 from vbi_ros.detector.reference import ReferenceSignature
 from vbi_ros.detector.routing import StreamRouter
 from vbi_ros.detector.stream import StreamState
@@ -104,11 +105,12 @@ class Detector:
         indicator.validate()
         self.indicator_config = indicator
         self.vehicle_check = VehicleCheck(config, self.log)     # issue 14: configured vehicle vs data
+        self._deferred_check = DeferredCheck(self.vehicle_check)  # run after a pass's events are out
         self._router = StreamRouter(config, self._new_state, self.log)
 
     def _new_state(self) -> StreamState:
         return StreamState(self.references, self.config, self._align, self.indicator_config, self.log,
-                           vehicle_check=self.vehicle_check)
+                           vehicle_check=self._deferred_check)
 
     def reconfigure(self, changes: dict) -> DetectorConfig:
         """Apply ``DetectorConfig`` changes live (the ROS node's parameter updates): the new config
@@ -168,7 +170,15 @@ class Detector:
         self._check_open()
         return self._router.route("gps", stamp_ns, (latitude_deg, longitude_deg))
 
+    def run_deferred(self) -> None:
+        """Run the work kept off the decision path (the vehicle check of decided windows); the
+        live node calls it after publishing a cycle's events, ``flush()`` and ``diagnostics()``
+        call it, and feeding does once a few windows are waiting."""
+        self._deferred_check.run_pending()
+
     def _check_open(self) -> None:
+        if self._deferred_check.pending >= 4:
+            self._deferred_check.run_pending()
         if self._router.current.finished:   # input after flush(): a new drive, only counters carried
             self._router.record.count("streams_restarted")
             self.log.info("input after flush(): starting a fresh stream")
@@ -182,12 +192,14 @@ class Detector:
         events = router.release_held()
         events += router.finish_old()
         events += router.current.finish()
+        self.run_deferred()
         return events
 
     # -- diagnostics --------------------------------------------------------------------------
     def diagnostics(self) -> dict:
         """Counters for logs and the ROS /diagnostics topic (plain JSON-able values); cumulative
         over stream breaks and restarts."""
+        self.run_deferred()
         router, cur = self._router, self._router.current
         end_m = cur.end_m
         d = render_diagnostics(

@@ -41,13 +41,20 @@ class Pass:
     # only when no fix landed in the region (dead reckoning by the odometer across a dropout)
     dead_reckoned: collections.deque = field(default_factory=_estimates)
 
+    _median: tuple[int, float] | None = field(default=None, repr=False, compare=False)
+    _n_fixes: int = field(default=0, repr=False, compare=False)
+
     @property
     def pred_entry_m(self) -> float:
         if self.estimates:
-            return float(np.median(np.asarray(self.estimates)))
+            # asked per consumed piece and per open pass: the median is kept until the next fix
+            if self._median is None or self._median[0] != self._n_fixes:
+                self._median = (self._n_fixes, float(np.median(np.asarray(self.estimates))))
+            return self._median[1]
         return float(min(self.dead_reckoned)[1])
 
     def add_fix(self, odom_m: float, along_m: float) -> None:
+        self._n_fixes += 1
         self.estimates.append(odom_m - along_m)
         self.along.append(along_m)
         self.odom.append(odom_m)

@@ -8,9 +8,9 @@ import collections
 import numpy as np
 
 from vbi_ros.detector.config import DetectorConfig
-from vbi_ros.detector.decision import PassDecider
 from vbi_ros.detector.diagnostics import StreamRecord, pipeline_counters
 from vbi_ros.detector.events import BridgeEvent
+from vbi_ros.detector.lookahead import LookaheadDecider
 from vbi_ros.detector.passes import PassTracker
 from vbi_ros.dsp.subtraction import DistanceRing, JoinedChunk, SpatialPipeline
 
@@ -37,7 +37,7 @@ class StreamState:
         history_m = longest + 2 * (config.search_m + config.context_m) + 40.0
         self.ring = DistanceRing(int(np.ceil(history_m / config.step_m)), config.step_m)
         self.tracker = PassTracker(references, config, self.record, log)
-        self.decider = PassDecider(config, align, indicator, self.record, log, vehicle_check)
+        self.decider = LookaheadDecider(config, align, indicator, self.record, log, vehicle_check)
         self._staged: list[JoinedChunk] = []
         self._fixes: collections.deque = collections.deque()
         self._in_dropout = False
@@ -84,7 +84,7 @@ class StreamState:
                 self.decider.reject(p, self.end_reason)
             else:
                 events += self.decider.decide(p, end_m, self.ring)
-            self.tracker.close(p)
+            self._close(p)
         return events
 
     @property
@@ -170,9 +170,12 @@ class StreamState:
             end = min(stop, pos + max_piece)
             k_pos = staged.k0 + pos
             for p in self.tracker.open_passes():
-                k_dec = int(np.ceil(self.tracker.decision_m(p) / step - 1e-9))
-                if k_pos <= k_dec < staged.k0 + end:
-                    end = min(end, k_dec - staged.k0 + 1)
+                # split at the decision point and where the narrow attempt can run ahead of it
+                ahead_m = self.decider.narrow_end_m(p)
+                for x_m in (self.tracker.decision_m(p),) + (() if ahead_m is None else (ahead_m,)):
+                    k_dec = int(np.ceil(x_m / step - 1e-9))
+                    if k_pos <= k_dec < staged.k0 + end:
+                        end = min(end, k_dec - staged.k0 + 1)
             self._consume(staged.slice(pos, end))
             pos = end
             events += self._check_decisions()
@@ -193,9 +196,17 @@ class StreamState:
             return []
         self.tracker.open_dead_reckoned(end_m)
         events: list[BridgeEvent] = []
-        for p in self.tracker.open_passes():
+        open_passes = self.tracker.open_passes()
+        self.decider.keep_only(open_passes)
+        for p in open_passes:
             dec = self.tracker.decision_m(p)
             if end_m >= dec:
                 events += self.decider.decide(p, dec, self.ring)
-                self.tracker.close(p)
+                self._close(p)
+            else:
+                self.decider.run_ahead(p, end_m, self.ring)   # the narrow attempt, ahead of dec
         return events
+
+    def _close(self, p) -> None:
+        self.tracker.close(p)
+        self.decider.forget(p)
