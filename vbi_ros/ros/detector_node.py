@@ -85,6 +85,37 @@ def config_fields(config_cls) -> list[dataclasses.Field]:
     return out
 
 
+def warm_up(config) -> None:
+    """Pay the one-off costs of the first input at start-up, not on the first live samples: a
+    throw-away core without references (same configuration) is fed two seconds of a synthetic
+    2 x 1 kHz drive, which loads the compiled per-sample kernels (numba's cache) for the types the
+    live input has; the rosbags typestore (the decode's slow path) is loaded too."""
+    from vbi_ros.bag.typestore import get_typestore
+    core, _ = _core()
+    get_typestore()
+    det = core.Detector([], config, logger=_Quiet())
+    t_imu = np.arange(2000, dtype=np.int64) * 1_000_000
+    t_odom = t_imu[::10]
+    speed = 10.0
+    for lo, hi in ((0, 1000), (1000, 2000)):        # two batches: the kernels' carried state too
+        sel = slice(lo // 10, hi // 10)
+        det.feed_gps(t_odom[sel][::10], np.full(t_odom[sel][::10].size, np.nan),
+                     np.full(t_odom[sel][::10].size, np.nan))
+        det.feed_odom(t_odom[sel], t_odom[sel] * 1e-9 * speed, np.full(t_odom[sel].size, speed))
+        for axle in ("front", "rear"):
+            det.feed_imu(axle, t_imu[lo:hi], np.full(hi - lo, config.gravity_mps2))
+    det.flush()
+
+
+class _Quiet:
+    """A logger that says nothing (the warm-up's synthetic drive)."""
+
+    def info(self, *args) -> None:
+        pass
+
+    warning = warn = debug = error = info
+
+
 class _TakenByWorker(CallbackGroup):
     """Callback group of the input subscriptions in poll mode: the executor never waits on or
     runs them (``can_execute`` is False, as the ROS 2 examples' custom_callback_group.py gates its
@@ -122,6 +153,10 @@ class DetectorNode(Node):
         else:
             self.references_loaded = -1
         self._factory = detector_factory
+        if self.config is not None:
+            t_warm = time.monotonic()
+            warm_up(self.config)
+            self.get_logger().info(f"detection core warmed up in {time.monotonic() - t_warm:.2f} s")
         self.detector = detector_factory()
         t_prep = time.monotonic()
         n_prep = self.detector.prepare() if hasattr(self.detector, "prepare") else 0
@@ -416,6 +451,8 @@ class DetectorNode(Node):
         self.last_compute_s = time.monotonic() - t_compute
         for event in events:
             self._publish_event(event, arrival)
+        if events and hasattr(self.detector, "run_deferred"):
+            self.detector.run_deferred()      # off the decision path: after the events are out
 
     def _restart_detector(self, reason: str) -> None:
         self.detector_restarts += 1
