@@ -6,7 +6,6 @@ changing one sensor's settings never changes another's noise).
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 from vbi_ros.drive import GpsSeries, OdomSeries
 from vbi_ros.geo import chainage_to_latlon
@@ -48,6 +47,8 @@ def decimate_zero_phase(x: np.ndarray, factor: int) -> np.ndarray:
     n_out = (x.size - 1) // factor + 1
     if x.size < 64 * factor:
         return x[::factor][:n_out].copy()
+    from scipy import signal    # late: scipy.signal costs ~1 s of start-up (simulate at the IMU rate never needs it)
+
     taps = signal.firwin(20 * factor + 1, 0.8 / factor)
     y = signal.filtfilt(taps, [1.0], x, padtype="odd", padlen=min(3 * taps.size, x.size - 1))
     return y[::factor][:n_out]

@@ -20,7 +20,6 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.signal import fftconvolve
 
 from vbi_ros.alignment import Alignment
 
@@ -41,6 +40,8 @@ def signature_align(reference, window, config, previous: Alignment | None = None
     t = np.asarray(window.subtraction, float)
     if r.size < 50 or t.size < r.size or np.mean(np.isfinite(r)) < 0.9:
         return prev
+    from scipy.signal import fftconvolve   # late: only when the hybrid alignment gave up
+
     t = np.nan_to_num(t)
     r = np.nan_to_num(r - np.nanmean(r))
     num = fftconvolve(t, r[::-1], mode="valid")             # lag k: t[k:k+n] . r

@@ -52,8 +52,6 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
-from scipy.special import beta as beta_fn
-from scipy.special import betainc
 
 from vbi_ros.errors import ScenarioError
 
@@ -96,6 +94,9 @@ def isotropic_spectrum_2d(k_cpm, gd_n0_m3: float, waviness: float = 2.0,
 
 
 def _s_regular(k, gd, w, n2):
+    from scipy.special import beta as beta_fn   # late: only the 2-D road surface needs it
+    from scipy.special import betainc
+
     x = np.clip(1.0 - (k / n2) ** 2, 0.0, 1.0)
     incomplete = 0.5 * betainc(0.5, (w + 1) / 2, x) * beta_fn(0.5, (w + 1) / 2)
     return (w / k) * iso_psd_m3(k, gd, w) * incomplete / (2 * np.pi)
