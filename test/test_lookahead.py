@@ -1,0 +1,94 @@
+"""Work moved off the decision point changes no decision (vbi_ros.detector.lookahead, issue 12).
+
+The narrow attempt computed ahead of the decision point must give the events of computing it at
+the decision, be used only when its inputs are identical, and the deferred vehicle check must
+still reach the diagnostics. Behaviour only (no timing)."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from vbi_ros.detector import lookahead
+from vbi_ros.detector.core import Detector
+from vbi_ros.detector.offline import detect_bag
+from vbi_ros.detector.reference import load_reference
+
+ROOT = Path(__file__).resolve().parents[1]
+BAG = ROOT / "bags" / "sample_drive"
+
+
+@pytest.fixture(scope="module")
+def refs():
+    return [load_reference(p) for p in sorted((ROOT / "bags" / "references").glob("*.npz"))]
+
+
+def _run(refs):
+    det = Detector(refs)
+    events = detect_bag(BAG, refs, detector=det)
+    return [dataclasses.asdict(e) for e in events], det.diagnostics()
+
+
+def _without_ahead_keys(d: dict) -> dict:
+    return {k: v for k, v in d.items() if not k.startswith("alignments_ahead")}
+
+
+@pytest.fixture(scope="module")
+def plain(refs):
+    """Everything computed at the decision point (nothing run ahead)."""
+    mp = pytest.MonkeyPatch()
+    mp.setattr(lookahead.LookaheadDecider, "run_ahead", lambda self, p, end_m, ring: None)
+    try:
+        return _run(refs)
+    finally:
+        mp.undo()
+
+
+def test_attempts_ahead_are_used_and_change_nothing(refs, plain):
+    events, diag = _run(refs)
+    assert len(events) == 4
+    assert diag["alignments_ahead_used"] == 2 and diag["alignments_ahead_redone"] == 0
+    assert plain[1]["alignments_ahead_used"] == 0
+    assert events == plain[0]                                     # stamps, positions, scores, ids
+    assert _without_ahead_keys(diag) == _without_ahead_keys(plain[1])   # counters, last_* figures
+
+
+def test_attempt_ahead_on_other_data_is_not_used(refs, plain, monkeypatch):
+    """An attempt ahead whose window differs (here: one sample) from the decision's is computed
+    again, not used (its fake outcome would reject the pass)."""
+    real = lookahead.LookaheadDecider.run_ahead
+
+    def tampered(self, p, end_m, ring):
+        real(self, p, end_m, ring)
+        got = self._ahead.get(id(p))
+        if got is not None:
+            front = got.window.front_mps2.copy()
+            front[len(front) // 2] += 1e-9
+            got.window = dataclasses.replace(got.window, front_mps2=front)
+            got.result = "tampered attempt"
+    monkeypatch.setattr(lookahead.LookaheadDecider, "run_ahead", tampered)
+    events, diag = _run(refs)
+    assert diag["alignments_ahead_redone"] == 2 and diag["alignments_ahead_used"] == 0
+    assert events == plain[0]
+    assert "tampered" not in diag["last_reason"]
+
+
+def test_vehicle_check_runs_after_the_decision(refs, plain):
+    """The deferred check still measures every decided window (diagnostics as before)."""
+    _, diag = _run(refs)
+    assert diag["vehicle_measured"] == plain[1]["vehicle_measured"]
+    assert abs(diag["vehicle_measured"]["wheelbase_m"] - 3.75) < 0.01 and diag["vehicle_mismatch"] == ""
+
+
+def test_deferred_check_waits_for_run_pending():
+    seen = []
+
+    class Check:
+        def observe(self, win, bridge_m=None):
+            seen.append((win, bridge_m))
+    d = lookahead.DeferredCheck(Check())
+    d.observe("w1", (1.0, 2.0))
+    assert seen == [] and d.pending == 1
+    d.run_pending()
+    assert seen == [("w1", (1.0, 2.0))] and d.pending == 0
