@@ -2,11 +2,15 @@
 """Live ROS 2 benchmark (one command, about a minute): ``python bench/bench_ros.py``
 
 In ONE run on an isolated domain, sim_node plays the demo route (two bridges, 2 x 1 kHz IMU) in real
-time to three subscriber processes at once:
+time to these subscriber processes at once (the same stream, the same machine load):
 
 * detector_node (raw subscriptions drained per burst, numpy batch decode, the real detection core);
-* the naive baseline: one Python message object per sample, a single-threaded executor and a
-  callback per message that reads the field (the usual rclpy subscriber);
+* the baseline detector_node: the same node from the code of ``--baseline-rev`` (default 7772ef1,
+  main before the issue-12 performance work: ``git archive`` into a temporary directory, run with the
+  same venv; ``--baseline-rev none`` skips it);
+* with ``--naive``, the naive baseline of issue 4: one Python message object per sample, a
+  single-threaded executor and a callback per message that reads the field (the usual rclpy
+  subscriber); with ``--bare``, detector_node without references (plumbing only);
 * an event listener that timestamps each bridge event on arrival.
 
 Printed: CPU (% of one core) per second of 2 x 1 kHz IMU input for both subscribers, from
@@ -15,6 +19,8 @@ its signature window was complete (the rear axle past the window's far end: stam
 clock in real-time mode); sim_node's real-time factor and p99 stamp-to-publish delay.
 Targets (issue 4): detector <= 15 % of a core (naive ~50 %), latency <= 0.2 s, RTF >= 1, p99 <= 20 ms;
 issue 12: detector <= 8 % of a core, latency <= 0.10 s after the signature window.
+CPU counts from sim_node's first published sample to its last (start-up, e.g. the node's warm-up and
+reference preparation, is not charged: it is paid once per process).
 """
 from __future__ import annotations
 
@@ -89,11 +95,38 @@ def _sim_alone(env: dict, tmp: Path) -> dict:
         "real_time_factor": float("nan"), "stamp_to_publish_delay": {"p99_s": float("nan"), "max_s": float("nan")}}
 
 
+def _baseline_tree(rev: str, tmp: Path) -> Path | None:
+    """The code of ``rev`` (``git archive``) in a temporary directory, or None (``none``)."""
+    if rev.lower() == "none":
+        return None
+    import subprocess
+    out = tmp / f"baseline_{rev}"
+    out.mkdir()
+    arch = subprocess.run(["git", "-C", str(REPO), "archive", rev], capture_output=True, check=False)
+    if arch.returncode != 0:
+        raise SystemExit(f"bench_ros: git archive {rev} failed: {arch.stderr.decode()[-500:]}")
+    subprocess.run(["tar", "-x", "-C", str(out)], input=arch.stdout, check=True)
+    return out
+
+
+def _node_latencies(log: Path) -> list[tuple[float, float]]:
+    """(arrival -> publication, detection compute) of every event the node logged."""
+    import re
+    return [(float(a), float(b)) for a, b in
+            re.findall(r"event latency ([0-9.]+) s .*?compute ([0-9.]+) s", log.read_text())]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--naive", metavar="OUT", help=argparse.SUPPRESS)
     ap.add_argument("--scenario", default=None, help="route (default: the packaged demo route)")
     ap.add_argument("--process-period", type=float, default=None, help="detector_node process_period_s")
+    ap.add_argument("--baseline-rev", default="7772ef1",
+                    help="git revision whose detector_node runs beside this one as the baseline (none: skip)")
+    ap.add_argument("--with-naive", action="store_true", help="also run issue 4's naive rclpy subscriber")
+    ap.add_argument("--with-bare", action="store_true", help="also run detector_node without references")
+    ap.add_argument("--sim-alone", action="store_true",
+                    help="afterwards, play the sample drive with only a recorder listening (sim_node alone)")
     args = ap.parse_args()
     if args.naive:
         return naive_subscriber(args.naive)
@@ -112,6 +145,7 @@ def main() -> int:
     drive = simulate(load_scenario(scenario))      # the same drive sim_node will play (deterministic)
     wheelbase = drive.wheelbase_m
     tmp = Path(tempfile.mkdtemp(prefix="bench_ros_"))
+    base_tree = _baseline_tree(args.baseline_rev, tmp)
     lease = lease_domain_id()
     env = isolated_env(lease.domain_id)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
@@ -127,43 +161,47 @@ def main() -> int:
             if st.hardware_id == "/detector_node":
                 diag.update({kv.key: kv.value for kv in st.values})
     listener.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
-    det = procs.start(procs.node_command("detector_node", params_file=config_path("detector.yaml"),
-                                         params={"references": [str(r) for r in refs],
-                                                 **({"process_period_s": args.process_period}
-                                                    if args.process_period else {})}), env, tmp / "det.log")
-    naive = procs.start([sys.executable, __file__, "--naive", str(tmp / "naive.json")], env, tmp / "naive.log")
-    # the same node without references: transport + decode + stream checks, the core only synchronises
-    bare = procs.start(procs.node_command("detector_node", params_file=config_path("detector.yaml"),
-                                          remaps=["__node:=detector_bare", "bridge_events:=bare_events"]),
-                       env, tmp / "bare.log")
-    time.sleep(3.0)   # both up and idle
+    with_refs = {"references": [str(r) for r in refs],
+                 **({"process_period_s": args.process_period} if args.process_period else {})}
+    nodes: dict[str, object] = {}
+    nodes["det"] = procs.start(procs.node_command("detector_node", params_file=config_path("detector.yaml"),
+                                                  params=with_refs), env, tmp / "det.log")
+    if base_tree is not None:
+        base_env = dict(env, PYTHONPATH=str(base_tree) + os.pathsep + env["PYTHONPATH"])
+        nodes["base"] = procs.start(procs.node_command(
+            "detector_node", params_file=config_path("detector.yaml"), params=with_refs,
+            remaps=["__node:=detector_base", "bridge_events:=base_events", "bridge_events_typed:=base_events_typed"]),
+            base_env, tmp / "base.log")
+    if args.with_naive:
+        nodes["naive"] = procs.start([sys.executable, __file__, "--naive", str(tmp / "naive.json")], env,
+                                     tmp / "naive.log")
+    if args.with_bare:
+        # the same node without references: transport + decode + stream checks, the core only synchronises
+        nodes["bare"] = procs.start(procs.node_command("detector_node", params_file=config_path("detector.yaml"),
+                                                       remaps=["__node:=detector_bare", "bridge_events:=bare_events",
+                                                               "bridge_events_typed:=bare_events_typed"]),
+                                    env, tmp / "bare.log")
+    time.sleep(3.0)   # all up (they subscribe after their start-up work; sim_node waits for them)
     sim = procs.start(procs.node_command("sim_node", params={"scenario": str(scenario), "mode": "realtime",
-                                                             "wait_for_subscribers": 3,
+                                                             "wait_for_subscribers": len(nodes),
                                                              "stats_file": str(tmp / "sim.json")}),
                       env, tmp / "sim.log")
     # CPU is integrated from the first to the last published sample (sim_node's log tells when)
     while "drive ready" not in (tmp / "sim.log").read_text() and sim.poll() is None:
         time.sleep(0.02)
-    c0 = {"det": _cpu_s(det.pid), "naive": _cpu_s(naive.pid), "bare": _cpu_s(bare.pid)}
+    c0 = {k: _cpu_s(p.pid) for k, p in nodes.items()}
     w0 = time.monotonic()
-    sim.wait(timeout=120)
-    c1 = {"det": _cpu_s(det.pid), "naive": _cpu_s(naive.pid), "bare": _cpu_s(bare.pid)}
+    sim.wait(timeout=300)
+    c1 = {k: _cpu_s(p.pid) for k, p in nodes.items()}
     w1 = time.monotonic()
     time.sleep(2.0)
-    procs.stop(det)
-    procs.stop(naive)
-    procs.stop(bare)
+    for p in nodes.values():
+        procs.stop(p)
     listener.close()
-    lease.release()
 
     stats = json.loads((tmp / "sim.json").read_text())
-    counts = json.loads((tmp / "naive.json").read_text())
     sim_s = stats["sim_s"]
-    # sim_node waits ~1 s (settle) after "drive ready" before playing; charge CPU per second of input
-    imu_seconds = sim_s
-    det_pct = 100.0 * (c1["det"] - c0["det"]) / imu_seconds
-    naive_pct = 100.0 * (c1["naive"] - c0["naive"]) / imu_seconds
-    bare_pct = 100.0 * (c1["bare"] - c0["bare"]) / imu_seconds
+    pct = {k: 100.0 * (c1[k] - c0[k]) / sim_s for k in nodes}    # per second of 2 x 1 kHz input
     # end-to-end latency: the core decides when D(x) reaches pred_entry + span + search + context
     # (pred_entry = GPS-predicted entry = true entry - gps_offset_m), i.e. when the REAR axle is
     # there; in real time stamps follow the wall clock, so that moment is t0_play + t(odometer)
@@ -180,35 +218,42 @@ def main() -> int:
         t_done = float(np.interp(dec_m + wheelbase, d_odom, t_odom))     # s into the drive
         lat.append(wall - (t0_play_ns / 1e9 + t_done))
     print(f"bench_ros: demo route {scenario.name}, {sim_s:.1f} s of drive in real time, "
-          f"ROS_DOMAIN_ID={lease.domain_id}")
-    print("  subscriber CPU per second of 2 x 1 kHz IMU input (same run, same stream):")
-    print(f"    naive (message objects, callback per sample) : {naive_pct:6.1f} % of a core "
-          f"(received {counts['front']} + {counts['rear']} IMU)")
-    print(f"    detector_node (raw, drained, batch decode + detection core): {det_pct:6.1f} % of a core"
-          f"   [target <= 15 %]")
-    print(f"    detector_node without references (plumbing: take, decode, checks, sync): {bare_pct:6.1f} % of a core")
+          f"ROS_DOMAIN_ID={lease.domain_id}, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print("  CPU per second of 2 x 1 kHz IMU input (same run, same stream; % of one core):")
+    labels = {"det": "detector_node (this code)", "base": f"detector_node at {args.baseline_rev} (baseline)",
+              "naive": "naive subscriber (message objects, callback per sample)",
+              "bare": "detector_node without references (plumbing)"}
+    for k in nodes:
+        print(f"    {labels[k]:<58}: {pct[k]:6.1f} %" + ("   [target <= 8 %]" if k == "det" else ""))
+    if args.with_naive and (tmp / "naive.json").exists():
+        counts = json.loads((tmp / "naive.json").read_text())
+        print(f"    (naive received {counts['front']} + {counts['rear']} IMU)")
+    print("  event latency in the node (data completing the window arrives -> published; detection compute):")
+    for k, log in (("det", tmp / "det.log"), ("base", tmp / "base.log")):
+        if k in nodes:
+            got = _node_latencies(log)
+            print(f"    {labels[k]:<58}: " + (", ".join(f"{a:.3f} ({b:.3f})" for a, b in got) or "no events")
+                  + (f"; max {max(a for a, _ in got):.3f} s" if got else "")
+                  + ("   [target <= 0.10 s]" if k == "det" else ""))
     if lat:
-        print("  event latency, end to end (rear axle reaches the core's decision point -> event received "
-              "by a subscriber): "
+        print("  end to end, this node (rear axle reaches the decision point -> exit event received): "
               + ", ".join(f"{x:.3f} s" for x in lat))
-    import re
-    node_lat = re.findall(r"event latency ([0-9.]+) s .*?compute ([0-9.]+) s", (tmp / "det.log").read_text())
-    if node_lat:
-        print("  event latency in detector_node (data completing the window arrives -> published): "
-              + ", ".join(f"{float(a):.3f} s (of which detection core {float(b):.3f} s)" for a, b in node_lat[1::2])
-              + "   [target <= 0.2 s]")
     if diag:
         print(f"  detector_node input: front {diag.get('front.received')} received / {diag.get('front.dropped')} "
               f"dropped, rear {diag.get('rear.received')} / {diag.get('rear.dropped')}, odom "
-              f"{diag.get('odom.received')} / {diag.get('odom.dropped')}, gps {diag.get('gps.received')}")
+              f"{diag.get('odom.received')} / {diag.get('odom.dropped')}, gps {diag.get('gps.received')}; "
+              f"alignments computed ahead and used {diag.get('core.alignments_ahead_used', '-')}")
     print(f"  events: {len(arrivals)} ({', '.join(e['bridge_id'] + ' ' + e['event'] for _, e in arrivals)})")
     d = stats["stamp_to_publish_delay"]
     print(f"  sim_node: real-time factor {stats['real_time_factor']:.3f} [>= 1], stamp-to-publish p50 "
           f"{d['p50_s'] * 1e3:.1f} ms, p99 {d['p99_s'] * 1e3:.1f} ms [<= 20 ms], max {d['max_s'] * 1e3:.1f} ms")
-    alone = _sim_alone(env, tmp)
-    print(f"  sim_node alone (one recorder subscribed, no detector computing): real-time factor "
-          f"{alone['real_time_factor']:.3f}, p99 stamp-to-publish {alone['stamp_to_publish_delay']['p99_s'] * 1e3:.1f} ms, "
-          f"max {alone['stamp_to_publish_delay']['max_s'] * 1e3:.1f} ms")
+    if args.sim_alone:
+        alone = _sim_alone(env, tmp)
+        print(f"  sim_node alone (one recorder subscribed, no detector computing): real-time factor "
+              f"{alone['real_time_factor']:.3f}, p99 stamp-to-publish "
+              f"{alone['stamp_to_publish_delay']['p99_s'] * 1e3:.1f} ms, "
+              f"max {alone['stamp_to_publish_delay']['max_s'] * 1e3:.1f} ms")
+    lease.release()
     print(f"  sim_node CPU while playing: {100.0 * stats.get('play_cpu_s', float('nan')) / sim_s:.1f} % of a core")
     print(f"  wall {w1 - w0:.1f} s; logs in {tmp}")
     return 0

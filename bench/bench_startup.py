@@ -1,16 +1,18 @@
 #!/usr/bin/env python3
-"""Whole-process time of one-shot commands (one command, about a minute): ``python bench/bench_startup.py``
+"""Whole-process time of one-shot commands (one command, a few minutes): ``python bench/bench_startup.py``
 
-Measured in ONE run, each command ``--repeat`` times (median; wall and CPU = user + sys of the child):
+Measured in ONE run, each command ``--repeat`` times (median; CPU = user + sys of the child, the
+figure that counts on a shared machine; wall beside it):
 
 * ``vbi-ros detect bags/sample_drive --references bags/references`` (the README's offline example),
 * ``vbi-ros simulate -o BAG`` of the paper's 90 m crossing (``vbi_ros/config/paper.yaml``),
 
-each beside the baseline of the same run: the same command with the imports the code made at
-start-up before the lazy imports (numba and scipy.signal loaded up front, as
-``vbi_ros.dsp.sync``/``odometry`` and ``vbi_ros.dsp.indicators`` did), so the difference is what
-start-up no longer pays. Also printed: the import time of ``vbi_ros.cli`` + the detector core
-(``python -X importtime``). Targets (issue 12): each command <= 1.0 s wall on a quiet machine.
+each beside the baseline of the same run: the same command on the code of ``--baseline-rev``
+(default 7772ef1, main before the issue-12 performance work; ``git archive`` into a temporary
+directory, run from there with the same venv), interleaved so both see the same machine load.
+Also printed: the import time of ``vbi_ros.cli`` + the detector core (``python -X importtime``)
+and the CPU split of one detect (imports / reference preparation / detection).
+Targets (issue 12): each command <= 1.0 s.
 """
 from __future__ import annotations
 
@@ -25,7 +27,6 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-EAGER = "import numba, scipy.signal; "     # what start-up imported before
 
 
 def _run(code: str, cwd: Path) -> tuple[float, float]:
@@ -51,25 +52,66 @@ def _import_s(module: str) -> float:
     return total / 1e6
 
 
+def _baseline_tree(rev: str) -> Path:
+    out = Path(tempfile.mkdtemp(prefix=f"vbi_bench_startup_{rev}_"))
+    arch = subprocess.run(["git", "-C", str(REPO), "archive", rev], capture_output=True, check=False)
+    if arch.returncode != 0:
+        raise SystemExit(f"bench_startup: git archive {rev} failed: {arch.stderr.decode()[-500:]}")
+    subprocess.run(["tar", "-x", "-C", str(out)], input=arch.stdout, check=True)
+    return out
+
+
+SPLIT = """
+import sys, time
+t0 = time.process_time()
+from pathlib import Path
+from vbi_ros.detector.core import Detector
+from vbi_ros.detector.offline import detect_bag
+from vbi_ros.detector.reference import load_library
+t1 = time.process_time()
+refs = load_library([Path('bags/references')])
+det = Detector(refs)
+det.prepare()
+t2 = time.process_time()
+events = detect_bag(Path('bags/sample_drive'), refs, detector=det)
+t3 = time.process_time()
+print(f'{t1 - t0:.2f} {t2 - t1:.2f} {t3 - t2:.2f} {len(events)}')
+"""
+
+
+def _split(cwd: Path) -> list[float]:
+    res = subprocess.run([sys.executable, "-c", SPLIT], cwd=cwd, capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        raise SystemExit(f"bench_startup: split failed\n{res.stderr[-2000:]}")
+    return [float(x) for x in res.stdout.split()]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="runs per command (median is printed)")
+    ap.add_argument("--baseline-rev", default="7772ef1", help="git revision measured beside this code")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="vbi_bench_startup_"))
+    base = _baseline_tree(args.baseline_rev)
     cmds = {
         "detect sample_drive": "from vbi_ros.cli import main; import sys; sys.stdout = open(__import__('os').devnull, 'w'); "
                                "raise SystemExit(main(['detect', 'bags/sample_drive', '--references', 'bags/references']))",
         "simulate paper 90 m": "from vbi_ros.cli import main; import sys, uuid; "
                                f"raise SystemExit(main(['simulate', '-o', '{tmp}/' + uuid.uuid4().hex]))",
     }
-    print(f"{'command':<22} {'wall s (median)':>16} {'CPU s':>8}   {'baseline wall s':>16} {'CPU s':>8}")
+    print(f"bench_startup: this code vs {args.baseline_rev} (median of {args.repeat}, interleaved)")
+    print(f"{'command':<22} {'CPU s':>8} {'wall s':>8}   {'baseline CPU s':>15} {'wall s':>8}   [target <= 1.0 s]")
     for name, code in cmds.items():
-        now, base = [], []
+        now, old = [], []
         for _ in range(args.repeat):      # interleaved: both see the same machine load
             now.append(_run(code, REPO))
-            base.append(_run(EAGER + code, REPO))
+            old.append(_run(code, base))
         m = lambda xs, i: statistics.median(x[i] for x in xs)  # noqa: E731
-        print(f"{name:<22} {m(now, 0):>16.2f} {m(now, 1):>8.2f}   {m(base, 0):>16.2f} {m(base, 1):>8.2f}")
+        print(f"{name:<22} {m(now, 1):>8.2f} {m(now, 0):>8.2f}   {m(old, 1):>15.2f} {m(old, 0):>8.2f}")
+    for label, cwd in (("this code", REPO), (args.baseline_rev, base)):
+        imp, prep, det, n = _split(cwd)
+        print(f"detect CPU split, {label:<10}: imports {imp:.2f} s, references + prepare {prep:.2f} s, "
+              f"detection {det:.2f} s ({n:.0f} events)")
     print(f"import vbi_ros.cli + vbi_ros.detector.core: {_import_s('vbi_ros.cli, vbi_ros.detector.core'):.2f} s; "
           f"numba + scipy.signal alone: {_import_s('numba, scipy.signal'):.2f} s "
           f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
