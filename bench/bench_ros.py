@@ -159,7 +159,9 @@ def main() -> int:
     def on_diag(msg) -> None:
         for st in msg.status:
             if st.hardware_id == "/detector_node":
-                diag.update({kv.key: kv.value for kv in st.values})
+                vals = {kv.key: kv.value for kv in st.values}
+                used = max(int(float(diag.get("ahead_used", 0))), int(float(vals.get("core.alignments_ahead_used", 0))))
+                diag.update(vals, ahead_used=used)     # (a flush at the end of the drive starts a new core)
     listener.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     with_refs = {"references": [str(r) for r in refs],
                  **({"process_period_s": args.process_period} if args.process_period else {})}
@@ -171,7 +173,7 @@ def main() -> int:
         nodes["base"] = procs.start(procs.node_command(
             "detector_node", params_file=config_path("detector.yaml"), params=with_refs,
             remaps=["__node:=detector_base", "bridge_events:=base_events", "bridge_events_typed:=base_events_typed"]),
-            base_env, tmp / "base.log")
+            base_env, tmp / "base.log", cwd=base_tree)    # python -m puts the cwd first on sys.path
     if args.with_naive:
         nodes["naive"] = procs.start([sys.executable, __file__, "--naive", str(tmp / "naive.json")], env,
                                      tmp / "naive.log")
@@ -181,6 +183,7 @@ def main() -> int:
                                                        remaps=["__node:=detector_bare", "bridge_events:=bare_events",
                                                                "bridge_events_typed:=bare_events_typed"]),
                                     env, tmp / "bare.log")
+    base_cwd = os.readlink(f"/proc/{nodes['base'].pid}/cwd") if "base" in nodes else None
     time.sleep(3.0)   # all up (they subscribe after their start-up work; sim_node waits for them)
     sim = procs.start(procs.node_command("sim_node", params={"scenario": str(scenario), "mode": "realtime",
                                                              "wait_for_subscribers": len(nodes),
@@ -228,6 +231,8 @@ def main() -> int:
     if args.with_naive and (tmp / "naive.json").exists():
         counts = json.loads((tmp / "naive.json").read_text())
         print(f"    (naive received {counts['front']} + {counts['rear']} IMU)")
+    if "base" in nodes:
+        print(f"  baseline node ran from {base_cwd} (python -m: its code first on sys.path)")
     print("  event latency in the node (data completing the window arrives -> published; detection compute):")
     for k, log in (("det", tmp / "det.log"), ("base", tmp / "base.log")):
         if k in nodes:
@@ -242,7 +247,7 @@ def main() -> int:
         print(f"  detector_node input: front {diag.get('front.received')} received / {diag.get('front.dropped')} "
               f"dropped, rear {diag.get('rear.received')} / {diag.get('rear.dropped')}, odom "
               f"{diag.get('odom.received')} / {diag.get('odom.dropped')}, gps {diag.get('gps.received')}; "
-              f"alignments computed ahead and used {diag.get('core.alignments_ahead_used', '-')}")
+              f"narrow alignments computed ahead and used {diag.get('ahead_used', '-')}")
     print(f"  events: {len(arrivals)} ({', '.join(e['bridge_id'] + ' ' + e['event'] for _, e in arrivals)})")
     d = stats["stamp_to_publish_delay"]
     print(f"  sim_node: real-time factor {stats['real_time_factor']:.3f} [>= 1], stamp-to-publish p50 "

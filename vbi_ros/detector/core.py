@@ -170,6 +170,16 @@ class Detector:
         self._check_open()
         return self._router.route("gps", stamp_ns, (latitude_deg, longitude_deg))
 
+    def next_decision_in_m(self) -> float | None:
+        """Odometer metres until the nearest open pass's signature window is complete (None:
+        no pass open); the live node processes its input more often when this is small."""
+        cur = self._router.current
+        end_m = cur.end_m
+        passes = cur.tracker.open_passes()
+        if end_m is None or not passes:
+            return None
+        return min(cur.tracker.decision_m(p) for p in passes) - end_m
+
     def run_deferred(self) -> None:
         """Run the work kept off the decision path (the vehicle check of decided windows); the
         live node calls it after publishing a cycle's events, ``flush()`` and ``diagnostics()``

@@ -65,6 +65,7 @@ class _Ahead:
     result: object
     record: _CallLog
     log: _CallLog
+    indicator: tuple | None = None     # (live window, alignment, indicator dict, record, log)
 
     def matches(self, p: Pass, win: DistanceWindow, pred: float, search_m: float, config) -> bool:
         w = self.window
@@ -82,6 +83,7 @@ class LookaheadDecider(PassDecider):
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self._ahead: dict[int, _Ahead] = {}
+        self._indicators: dict[int, _Ahead] = {}    # until the pass's events are made
         self._tries: dict[int, int] = {}
         self.ahead_used = self.ahead_recomputed = 0
 
@@ -124,7 +126,17 @@ class LookaheadDecider(PassDecider):
             return
         finally:
             self.record, self.log = real_record, real_log
-        self._ahead[key] = _Ahead(key, pred, search, c, sub, result, record, log)
+        ahead = _Ahead(key, pred, search, c, sub, result, record, log)
+        if isinstance(result, tuple) and not result[2].abstain_reason:   # the exit event's indicator too
+            al, live = result[0], result[1]
+            irec, ilog = _CallLog(StreamRecord()), _CallLog()
+            self.record, self.log = irec, ilog  # type: ignore[assignment]
+            try:
+                ahead.indicator = (live, al, super()._indicator(live, al, p.ref.bridge_id), irec, ilog)
+            finally:
+                self.record, self.log = real_record, real_log
+        self._ahead[key] = ahead
+        self._indicators[key] = ahead
 
     def _attempt(self, p: Pass, win: DistanceWindow, pred: float, search_m: float):
         got = self._ahead.pop(id(p), None)
@@ -146,10 +158,23 @@ class LookaheadDecider(PassDecider):
             del self._ahead[key]
         for key in [k for k in self._tries if k not in ids]:
             del self._tries[key]
+        for key in [k for k in self._indicators if k not in ids]:
+            del self._indicators[key]
+
+    def _indicator(self, win: DistanceWindow, al, bridge_id: str) -> dict:
+        for key, got in list(self._indicators.items()):
+            if got.indicator is not None and got.indicator[0] is win and got.indicator[1] is al:
+                del self._indicators[key]            # the very window and alignment used ahead
+                _, _, indicator, record, log = got.indicator
+                record.replay(self.record)
+                log.replay(self.log)
+                return indicator
+        return super()._indicator(win, al, bridge_id)
 
     def forget(self, p: Pass) -> None:
         """The pass is decided or dropped: its attempt ahead (if unused) goes."""
         self._ahead.pop(id(p), None)
+        self._indicators.pop(id(p), None)
         self._tries.pop(id(p), None)
 
 

@@ -53,6 +53,7 @@ from vbi_ros.ros.streams import StreamMonitor  # noqa: E402
 from vbi_ros.ros.topics import DIAGNOSTICS_TOPIC, EVENTS_TOPIC, FRONT_IMU, GPS, ODOM, REAR_IMU, msg_class  # noqa: E402
 
 _STREAMS = {"front": FRONT_IMU, "rear": REAR_IMU, "odom": ODOM, "gps": GPS}
+HOT_M = 10.0      # within this of a pass's decision point the worker runs at the poll period
 _SCALARS = (bool, int, float, str)
 
 
@@ -206,6 +207,7 @@ class DetectorNode(Node):
         self.health = Health(silent_error_s=float(g("silent_error_s")))
         self._process_period = float(g("process_period_s"))
         self._lock = threading.Lock()
+        self._take_lock = threading.Lock()
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
         self._poller: threading.Thread | None = None
@@ -352,10 +354,11 @@ class DetectorNode(Node):
 
     def poll_inputs(self) -> None:
         """Take everything waiting in the input subscriptions' queues (poll mode)."""
-        for name, sub in self._subs.items():
-            got_all = _drain(sub)
-            if got_all:
-                self._append(name, got_all)
+        with self._take_lock:          # the poller and (near a decision) the worker
+            for name, sub in self._subs.items():
+                got_all = _drain(sub)
+                if got_all:
+                    self._append(name, got_all)
 
     def _poll_loop(self) -> None:
         while not self._stop.wait(self._poll_period):
@@ -375,11 +378,26 @@ class DetectorNode(Node):
             self._worker.join(timeout=10.0)
             self._worker = None
 
+    def _period_s(self) -> float:
+        """The worker's period: ``process_period_s``, or the poll period while a pass is within
+        ``HOT_M`` of its decision point (the event then leaves within ~10 ms of the data that
+        completes its window, not up to a whole period later)."""
+        due = getattr(self.detector, "next_decision_in_m", None)
+        try:
+            near = due is not None and (d := due()) is not None and d <= HOT_M
+        except Exception:  # noqa: BLE001 - a period hint must never stop the worker
+            near = False
+        return self._poll_period if near else self._process_period
+
     def _work(self) -> None:
         next_diag = time.monotonic() + self._diag_period
-        while not self._stop.wait(self._process_period):
+        period = self._process_period
+        while not self._stop.wait(period):
             try:
+                if period < self._process_period and self.input_group is not None:
+                    self.poll_inputs()        # take what arrived now rather than at the poller's next turn
                 self.process()
+                period = self._period_s()
                 if time.monotonic() >= next_diag:
                     next_diag += self._diag_period
                     self.publish_diagnostics()

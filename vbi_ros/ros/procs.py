@@ -26,11 +26,13 @@ def node_command(node: str, ros_args: list[str] | None = None, params: dict | No
     return cmd + list(ros_args or [])
 
 
-def start(cmd: list[str], env: dict[str, str], log_path: str | Path | None = None) -> subprocess.Popen:
-    """Start a node; its stdout+stderr go to ``log_path`` (or are discarded)."""
+def start(cmd: list[str], env: dict[str, str], log_path: str | Path | None = None,
+          cwd: str | Path | None = None) -> subprocess.Popen:
+    """Start a node (in ``cwd``, default ours); its stdout+stderr go to ``log_path`` (or are discarded)."""
     out = open(log_path, "wb") if log_path else subprocess.DEVNULL
     try:
-        return subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        return subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                cwd=cwd)
     finally:
         if log_path:
             out.close()
