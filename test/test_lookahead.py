@@ -92,3 +92,22 @@ def test_deferred_check_waits_for_run_pending():
     assert seen == [] and d.pending == 1
     d.run_pending()
     assert seen == [("w1", (1.0, 2.0))] and d.pending == 0
+
+
+def test_next_decision_in_m_counts_down_to_each_decision(refs):
+    """Live feeding in 0.5 s slices: no pass, then the metres to the decision shrinking while the
+    pass is open, the events when it reaches zero, None again after the flush."""
+    from vbi_ros.detector.offline import FEED_ORDER, _feed, interleave_batches, iter_bag
+
+    det = Detector(refs)
+    seen, at_events = [], []
+    for b in interleave_batches(iter_bag(BAG), FEED_ORDER, 0.5):
+        before = det.next_decision_in_m()
+        if _feed(det, b):
+            at_events.append(before)
+        seen.append(det.next_decision_in_m())
+    det.flush()
+    assert seen[0] is None and det.next_decision_in_m() is None
+    assert len(at_events) == 2 and all(x is not None and 0.0 < x <= 15.0 for x in at_events)  # < one slice
+    open_runs = [x for x in seen if x is not None]
+    assert open_runs and min(open_runs) >= 0.0
