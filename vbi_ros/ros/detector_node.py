@@ -90,10 +90,17 @@ def warm_up(config) -> None:
     """Pay the one-off costs of the first input at start-up, not on the first live samples: a
     throw-away core without references (same configuration) is fed two seconds of a synthetic
     2 x 1 kHz drive, which loads the compiled per-sample kernels (numba's cache) for the types the
-    live input has; the rosbags typestore (the decode's slow path) is loaded too."""
+    live input has; the rosbags typestore (the decode's slow path) and the scipy modules the
+    alignment imports late are loaded too."""
+    import importlib
+
     from vbi_ros.bag.typestore import get_typestore
     core, _ = _core()
     get_typestore()
+    # what the alignment and the indicator import on their first call (late imports keep one-shot
+    # commands fast): the first bridge's attempt ahead must not pay for them
+    for name in ("scipy.fft", "scipy.interpolate", "scipy.ndimage", "scipy.optimize", "scipy.signal"):
+        importlib.import_module(name)
     det = core.Detector([], config, logger=_Quiet())
     t_imu = np.arange(2000, dtype=np.int64) * 1_000_000
     t_odom = t_imu[::10]
