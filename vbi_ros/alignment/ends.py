@@ -29,7 +29,7 @@ from vbi_ros.dsp.transient import OnsetFit, fit_from_profile
 from vbi_ros.dsp.window import DistanceWindow
 from vbi_ros.params import VehicleParams
 
-__all__ = ["active_stretches", "estimate_ends", "paper_maxmin_ends"]
+__all__ = ["active_stretches", "ends_from_signals", "estimate_ends", "paper_maxmin_ends"]
 
 _DEFAULT = AlignConfig()
 
@@ -190,7 +190,6 @@ def estimate_ends(window: DistanceWindow, config: AlignConfig = _DEFAULT,
                   span_m: float | None = None) -> EndEstimate:
     """Bridge entry/exit (front-axle odometer metres) from one pass (see module docstring)."""
     p = config.params
-    q = config.ends
     vehicle = config.vehicle if isinstance(config.vehicle, VehicleParams) else VehicleParams()
     if span_m is not None and not (np.isfinite(span_m) and span_m > 0):
         return EndEstimate(False, method="transient", reason=f"span_m must be > 0, got {span_m!r}")
@@ -201,6 +200,14 @@ def estimate_ends(window: DistanceWindow, config: AlignConfig = _DEFAULT,
         sig = window_signals(window, float(config.wheelbase_m), vehicle, p)
     except ValueError as exc:
         return EndEstimate(False, method="transient", reason=str(exc))
+    return ends_from_signals(sig, config, span_m)
+
+
+def ends_from_signals(sig, config: AlignConfig = _DEFAULT, span_m: float | None = None) -> EndEstimate:
+    """:func:`estimate_ends` on a window's wheel-input signals (also a stack of aligned passes'
+    signals, :mod:`vbi_ros.bootstrap.stack`)."""
+    p = config.params
+    q = config.ends
     a, b, why0 = activity_ends(sig, p, q, span_m)
     if why0:
         return EndEstimate(False, method="transient", reason=why0)

@@ -33,6 +33,7 @@ from vbi_ros.bootstrap.consensus import (
 )
 from vbi_ros.bootstrap.inventory import InventoryBridge
 from vbi_ros.bootstrap.passes import BootstrapConfig, PassMeasurement
+from vbi_ros.bootstrap.stack import stack_consensus
 
 CONFIRMED, NOT_CONFIRMED, TOO_FEW = "confirmed", "not confirmed", "too few passes"
 _ROAD_REJECTIONS = ("GPS track", "driven against", "does not cover")
@@ -96,7 +97,8 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
             return _no_ends(entry, responded, config)
         seed = seed_record(seed_m)
         others = [(m, w) for m, w in responded if m is not seed_m]
-        for _ in range(2):     # link to provisional ends, then once more to the consensus if it moved
+        records, ends = [], None
+        for _ in range(2 if prov is not None else 0):  # link to provisional ends, then to the consensus if it moved
             seed_ref = dataclasses.replace(seed_win, entry_m=prov[0], exit_m=prov[1])
             records = [dataclasses.replace(seed)] + [link_pass(seed_ref, m, w, config, detector_config,
                                                                 prior_shift_m=stretch[2].get(m.pass_key))
@@ -105,6 +107,12 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
             if ends.mode != "linked" or max(abs(ends.entry_m - prov[0]), abs(ends.exit_m - prov[1])) <= 0.03:
                 break
             prov = (ends.entry_m, ends.exit_m)
+        if ends is None or ends.n_used < config.min_passes:
+            stacked = stack_consensus(seed_m, seed_win, others, records, stretch, config, detector_config)
+            if stacked is not None:
+                records, ends = stacked
+            elif ends is None:
+                return _no_ends(entry, responded, config)
         seed_ref = seed_win
     used = [r for r in records if r.used]
     entry["passes"] = [r.to_dict() for r in records]
@@ -118,7 +126,7 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
                                               f"needs {config.min_passes}")
     if ends.span_sigma_m > config.max_span_sigma_m:
         return _not_confirmed(entry, NOT_CONFIRMED, f"passes disagree on the span (sigma {ends.span_sigma_m:.2f} m)")
-    if ends.mode == "linked" and abs(ends.entry_m - stretch[0]) > config.stretch_tolerance_m:
+    if ends.mode in ("linked", "stacked") and abs(ends.entry_m - stretch[0]) > config.stretch_tolerance_m:
         return _not_confirmed(entry, NOT_CONFIRMED, f"consensus entry {ends.entry_m - stretch[0]:+.2f} m from where the "
                                                     f"passes' bridge response starts")
     if max(ends.entry_u_m, ends.exit_u_m) > config.max_uncertainty_m:
@@ -189,7 +197,7 @@ def _seed_and_provisional(responded, config: BootstrapConfig, detector_config):
     if len(links) >= 3 and min(ne, nx) >= 2 and x - e > 1.0:
         return seed_m, seed_win, (e, x), stretch, ""
     if not located:
-        return None, None, None, stretch, "no ends"
+        return seed_m, seed_win, None, stretch, "no ends"
     return seed_m, seed_win, prov, stretch, ""
 
 
