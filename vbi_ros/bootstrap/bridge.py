@@ -147,11 +147,38 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
     return entry, ref
 
 
+def response_length_vs_speed(responded) -> tuple[float, float, int]:
+    """(length at 0 m/s, seconds per m/s, n) of the passes' discovered responses: Theil-Sen fit
+    of length = L0 + tau * speed. A deck responds over its span at any speed (L0 ~ span, plus
+    the vehicle's ringing after the exit, tau * v); the vehicle ringing after a road feature
+    (a culvert's joints, a pothole) lasts a time, not a distance: L0 ~ the feature's length."""
+    from scipy.stats import theilslopes
+
+    pts = [(m.speed_mps, m.candidate["end_m"] - m.candidate["start_m"]) for m, _ in responded
+           if m.candidate and math.isfinite(m.speed_mps)]
+    if len(pts) < 3:
+        return math.nan, math.nan, len(pts)
+    v, length = np.array(pts, float).T
+    if np.ptp(v) < 0.3 * float(np.median(v)):      # too narrow a speed range to tell time from distance
+        return math.nan, math.nan, len(pts)
+    tau, l0, _, _ = theilslopes(length, v)
+    return float(l0), float(tau), len(pts)
+
+
 def _no_ends(entry: dict, responded, config: BootstrapConfig) -> tuple[dict, None]:
     """Responses but no deck ends in any pass: a deck's response lasts its span (more passes may
-    resolve its ends), a few metres of response are road features (a culvert's joints)."""
+    resolve its ends); a response that lasts a time rather than a distance, or only a few
+    metres, is the vehicle ringing after a road feature (a culvert's joints), no deck."""
     lengths = [m.candidate["end_m"] - m.candidate["start_m"] for m, _ in responded if m.candidate]
     length = float(np.median(lengths)) if lengths else 0.0
+    l0, tau, n = response_length_vs_speed(responded)
+    entry.update(response_length_m=_r(length, 2), response_length_at_0_mps_m=_r(l0, 2),
+                 response_seconds_per_mps=_r(tau, 3))
+    if math.isfinite(l0) and l0 < config.min_deck_response_m:
+        return _not_confirmed(entry, NOT_CONFIRMED, f"no dynamic response of a deck: the ~{length:.0f} m responses of "
+                                                    f"{n} passes grow with speed ({tau:.2f} s per m/s) and extrapolate "
+                                                    f"to {l0:.1f} m at standstill (< {config.min_deck_response_m:g} m): "
+                                                    f"the vehicle ringing after a road feature such as a culvert's joints")
     if length >= config.min_deck_response_m:
         return _not_confirmed(entry, TOO_FEW, f"a bridge response over ~{length:.0f} m in {len(responded)} passes but "
                                               f"its ends resolved in none (no kink pair, no two passes agreeing): "
