@@ -124,7 +124,8 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
     if ends.n_used < config.min_passes:
         return _not_confirmed(entry, TOO_FEW, f"{ends.n_used} consistent passes of {n_resp} with a response; "
                                               f"needs {config.min_passes}")
-    if ends.span_sigma_m > config.max_span_sigma_m:
+    if ends.mode != "stacked" and ends.span_sigma_m > config.max_span_sigma_m:   # (stacked: the jackknife's
+        # spread is the ends' uncertainty, checked below)
         return _not_confirmed(entry, NOT_CONFIRMED, f"passes disagree on the span (sigma {ends.span_sigma_m:.2f} m)")
     if ends.mode in ("linked", "stacked") and abs(ends.entry_m - stretch[0]) > config.stretch_tolerance_m:
         return _not_confirmed(entry, NOT_CONFIRMED, f"consensus entry {ends.entry_m - stretch[0]:+.2f} m from where the "

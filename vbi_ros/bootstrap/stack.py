@@ -113,7 +113,7 @@ def _outward(sig: WindowSignals, side: str, pos: float, acfg: AlignConfig):
     minima = [j for j in range(1, len(r) - 1) if r[j] <= r[j - 1] and r[j] <= r[j + 1] and pr.slope[j] * sign > 0]
     for j in sorted(minima, key=lambda j: abs(pr.x_m[j] - pos)):
         f = fit_from_profile(pr, j)
-        if f.sharpness >= p.tr_min_sharpness and _quiet_side_ok(sig, side, f.position_m, acfg):
+        if f.sharpness > 0 and _quiet_side_ok(sig, side, f.position_m, acfg):
             return f
     return None
 
