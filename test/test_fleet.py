@@ -274,3 +274,34 @@ def test_indicator_trend_follows_a_stiffness_loss():
     assert bins[0]["frequency_hz"] == pytest.approx(4.0, abs=0.05)
     assert bins[-1]["frequency_hz"] == pytest.approx(4.0 * (1 - 0.029), abs=0.05)
     assert ind["frequency_hz"] == pytest.approx(4.0 * (1 - 0.0145), abs=0.06)
+
+
+def keyed_task(bag_path: str, options: dict) -> dict:
+    from distributed import get_worker
+    with open(options["log"], "a") as fh:
+        fh.write(f"{get_worker().get_current_task()} {bag_path}\n")
+    return fake_task(bag_path, {})
+
+
+def test_short_bags_share_dask_tasks_and_results_are_per_bag(tmp_path, monkeypatch):
+    """Short bags go several per Dask task (its ~15 ms of overhead per task would dominate
+    them); every bag still gets its own result or failure, identical to one task per bag."""
+    import vbi_ros.fleet.runner as runner
+
+    make_bags(tmp_path / "bags", 12, fail={5})
+    bags = discover_bags([str(tmp_path / "bags")])
+    rows = {}
+    for label, max_batch in (("batched", runner.MAX_BATCH), ("one per task", 1)):
+        monkeypatch.setattr(runner, "MAX_BATCH", max_batch)
+        log = tmp_path / f"{label}.log"
+        out = tmp_path / label
+        s = run_fleet(bags, str(out), {"log": str(log)}, task=keyed_task, workers=1, progress_stream=None)
+        assert (s.n_processed, s.n_failed) == (11, 1)
+        keys = [line.split()[0] for line in log.read_text().splitlines()]
+        assert len(keys) == 12
+        rows[label] = sorted((r["trip"], r["event"], r["stamp_ns"]) for r in pq.read_table(out / "events.parquet").to_pylist())
+        if max_batch > 1:
+            assert len(set(keys)) == 4          # 12 short bags, 1 worker: 4 tasks of 3 bags
+        else:
+            assert len(set(keys)) == 12
+    assert rows["batched"] == rows["one per task"] and len(rows["batched"]) == 22

@@ -66,8 +66,10 @@ def _umask_mode() -> int:
 
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, mode: str = "w", *, encoding: str | None = "utf-8",
-                  what: str = "output", check: bool = True) -> Iterator[IO]:
-    """Write ``path`` through a temporary file renamed into place when the block succeeds."""
+                  what: str = "output", check: bool = True, durable: bool = True) -> Iterator[IO]:
+    """Write ``path`` through a temporary file renamed into place when the block succeeds.
+    ``durable=False``: no fsync of the file and its directory (still all-or-nothing for a killed
+    process; for a file whose loss in a power cut is detected by a durable record of its hash)."""
     p = check_output_path(path, what) if check else Path(path)
     binary = "b" in mode
     try:
@@ -78,7 +80,8 @@ def atomic_output(path: str | os.PathLike, mode: str = "w", *, encoding: str | N
         with os.fdopen(fd, mode, encoding=None if binary else encoding) as fh:
             yield fh
             fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                os.fsync(fh.fileno())
         os.chmod(tmp, _umask_mode())
         os.replace(tmp, p)
     except OSError as exc:
@@ -87,7 +90,8 @@ def atomic_output(path: str | os.PathLike, mode: str = "w", *, encoding: str | N
     except BaseException:
         _unlink(tmp)
         raise
-    fsync_dir(p.parent)
+    if durable:
+        fsync_dir(p.parent)
 
 
 def _unlink(path: str) -> None:
@@ -97,8 +101,9 @@ def _unlink(path: str) -> None:
         pass
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes, what: str = "output") -> None:
-    """Write ``data`` to ``path`` atomically (temporary file + fsync + rename + directory fsync).
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, what: str = "output", durable: bool = True) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file + fsync + rename + directory fsync;
+    ``durable=False``: without the two fsyncs, see :func:`atomic_output`).
     The directory must exist (the caller creates its own output directories)."""
-    with atomic_output(path, "wb", what=what, check=False) as fh:
+    with atomic_output(path, "wb", what=what, check=False, durable=durable) as fh:
         fh.write(data)

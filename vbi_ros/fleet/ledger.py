@@ -11,8 +11,10 @@ replaced) at the same path is a new recording of the same trip: its result repla
 one's (the old hash's files are retired when the new result or failure is stored), so the
 merged outputs hold each trip once. The same bytes at several paths are one recording, done once.
 
-Each file is written to a temporary name, fsynced, renamed into place and the directory
-fsynced, so a run killed at any instant leaves either a complete result or none: a rerun
+Each file is written to a temporary name and renamed into place; the ``.done`` marker (and a
+``.failed`` record) is fsynced with its directory, the ``.jsonl`` is not (the marker holds its
+SHA-256: a ``.jsonl`` lost in a power cut fails the check). So a run killed at any instant (or
+a power cut) leaves either a complete result or none: a rerun
 redoes exactly the bags without a valid ``.done`` (nothing lost) and skips the others (nothing
 duplicated). The merged outputs (events.parquet, ...) are always rebuilt from these files.
 """
@@ -72,7 +74,9 @@ class Ledger:
         lines = [json.dumps(head, sort_keys=True)]
         lines += [json.dumps(dict(e, kind="event"), sort_keys=True) for e in events]
         data = ("\n".join(lines) + "\n").encode("utf-8")
-        atomic_write_bytes(jsonl, data)
+        # the .jsonl needs no fsync of its own: the durable marker holds its SHA-256, so a .jsonl
+        # lost or torn in a power cut fails is_done and the bag is redone (2 fsyncs per bag, not 4)
+        atomic_write_bytes(jsonl, data, durable=False)
         marker = {"bag_hash": bag_hash, "n_events": len(events),
                   "jsonl_sha256": hashlib.sha256(data).hexdigest()}
         atomic_write_bytes(done, json.dumps(marker, sort_keys=True).encode("utf-8"))

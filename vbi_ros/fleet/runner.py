@@ -30,6 +30,11 @@ log = logging.getLogger(__name__)
 
 BagTask = Callable[[str, dict], dict]
 
+# bags up to this size are hashed on the client (a few ms of SHA-256) instead of in a Dask task,
+# and processed several per task (:func:`_batch_size`): per-task overhead dominates short bags
+SHORT_BAG_BYTES = 16 << 20
+MAX_BATCH = 16
+
 
 @dataclass
 class FleetSummary:
@@ -152,6 +157,25 @@ def local_cluster(workers: int, processes: bool, dashboard: str | None = None):
                             silence_logs=logging.ERROR)
 
 
+def _run_batch(task: BagTask, jobs: list[tuple[str, dict]]) -> list[dict]:
+    """Worker side: several short bags in one Dask task (each with its own failure record)."""
+    return [_run_task(task, path, opts) for path, opts in jobs]
+
+
+def _bag_size(bag: BagRef) -> int | None:
+    try:
+        return sum(os.stat(f).st_size for f in bag.mcap_files)
+    except OSError:
+        return None
+
+
+def _batch_size(n_small: int, n_workers: int) -> int:
+    """Short bags per task: a Dask round trip costs ~15 ms of CPU, as much as a short bag's
+    whole detection, so short bags go in batches, small enough that every worker still gets
+    about four batches to balance the load."""
+    return max(1, min(MAX_BATCH, -(-n_small // (4 * max(n_workers, 1)))))
+
+
 def _hash_task(files: tuple[str, ...]) -> str:
     """Worker side: SHA-256 of a bag's MCAP bytes (the bag is read where it is processed)."""
     return content_hash(BagRef(files[0], tuple(files), ""))
@@ -219,7 +243,16 @@ def run_fleet(bags: list[BagRef], out_dir: str, options: dict, *, task: BagTask 
         except (UserError, OSError) as exc:
             _record_failure(ledger, summary, bag, None, f"vehicle id: {exc}", "vehicle_id")
             continue
-        entries.append((bag, vid, cache.get(bag)))
+        h = cache.get(bag)
+        size = _bag_size(bag)
+        if h is None and size is not None and size <= SHORT_BAG_BYTES:
+            try:
+                h = content_hash(bag)
+            except OSError as exc:
+                _record_failure(ledger, summary, bag, None, f"{type(exc).__name__}: {exc}", "hash", vid)
+                continue
+            cache.put(bag, h)
+        entries.append((bag, vid, h))
     # nothing to hash and everything done: no cluster at all (a rerun over a complete output)
     needs_work = any(h is None or not ledger.is_done(h) for _, _, h in entries)
     prog = Progress(len(entries), progress_stream)
@@ -262,18 +295,41 @@ def _submit_and_collect(client, task, entries, options, ledger, cache, summary, 
     ac = as_completed()
     pending: dict = {}
     seen: set[str] = set()
-
     trips = _Trips(ledger)
+    batch: list[tuple[BagRef, str, str]] = []
+    try:
+        n_workers = sum(client.nthreads().values())
+    except Exception:  # noqa: BLE001 - an unusual scheduler: no batching
+        n_workers = 0
+    n_short = sum(1 for b, _, h in entries if h is not None and (_bag_size(b) or SHORT_BAG_BYTES + 1) <= SHORT_BAG_BYTES)
+    per_task = _batch_size(n_short, n_workers) if n_workers else 1
 
-    def consider(bag: BagRef, vid: str, h: str) -> None:
+    def opts_for(vid: str) -> dict:
+        return dict(options, vehicle_id=vid) if vid else options
+
+    def flush() -> None:
+        if batch:
+            jobs = [(b.path, opts_for(v)) for b, v, _ in batch]
+            fut = client.submit(_run_batch, task, jobs, key=f"vbi-batch-{batch[0][2][:16]}-{time.time_ns()}",
+                                pure=False)
+            pending[fut] = ("batch", list(batch), None, None)
+            ac.add(fut)
+            batch.clear()
+
+    def consider(bag: BagRef, vid: str, h: str, short: bool = False) -> None:
         if ledger.is_done(h) or h in seen:
             trips.stored(bag, h)  # this path now holds that recording: retire its older one
             summary.n_skipped += 1
             prog.update(True)
             return
         seen.add(h)
-        opts = dict(options, vehicle_id=vid) if vid else options
-        fut = client.submit(_run_task, task, bag.path, opts, key=f"vbi-bag-{h[:16]}-{time.time_ns()}", pure=False)
+        if short and per_task > 1:
+            batch.append((bag, vid, h))
+            if len(batch) >= per_task:
+                flush()
+            return
+        fut = client.submit(_run_task, task, bag.path, opts_for(vid), key=f"vbi-bag-{h[:16]}-{time.time_ns()}",
+                            pure=False)
         pending[fut] = ("process", bag, vid, h)
         ac.add(fut)
 
@@ -285,7 +341,8 @@ def _submit_and_collect(client, task, entries, options, ledger, cache, summary, 
             ac.add(fut)
     for bag, vid, h in entries:
         if h is not None:
-            consider(bag, vid, h)
+            consider(bag, vid, h, short=(_bag_size(bag) or SHORT_BAG_BYTES + 1) <= SHORT_BAG_BYTES)
+    flush()
 
     for fut in ac:
         stage, bag, vid, h = pending.pop(fut)
@@ -299,33 +356,47 @@ def _submit_and_collect(client, task, entries, options, ledger, cache, summary, 
             cache.put(bag, h)
             consider(bag, vid, h)
             continue
+        if stage == "batch":
+            try:
+                results = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a killed worker, a lost task: every bag of it
+                results = [{"ok": False, "reason": f"{type(exc).__name__}: {exc}"}] * len(bag)
+            for (b, v, hh), result in zip(bag, results):
+                _store(result, b, v, hh, ledger, summary, trips, prog, vehicle_id_from)
+            continue
         try:
             result = fut.result()
         except Exception as exc:  # noqa: BLE001 - a killed worker, a lost task
             result = {"ok": False, "reason": f"{type(exc).__name__}: {exc}"}
-        if result.get("ok") and not vid:
-            vid = _vehicle_from_events(result.get("events", []))
-            if not vid:
-                result = {"ok": False, "reason": f"no vehicle_id for the bag (--vehicle-id-from "
-                                                 f"{vehicle_id_from}: none in its metadata nor its events)"}
-        if result.get("ok"):
-            events = _events_for_ledger(bag, h, vid, list(result.get("events", [])))
-            n_imu = result.get("n_imu_msgs")
-            if n_imu is None:
-                n_imu = imu_message_count(bag) or 0
-            header = {"bag_path": bag.path, "bag_abspath": os.path.abspath(bag.path), "trip": bag.trip,
-                      "vehicle_id": vid,
-                      "n_imu_msgs": int(n_imu), "elapsed_s": result.get("elapsed_s"),
-                      "info": result.get("info", {}), "passes": result.get("passes", [])}
-            ledger.write_result(h, header, events)
-            trips.stored(bag, h)
-            summary.n_processed += 1
-            summary.n_events += len(events)
-            summary.n_imu_msgs += int(n_imu)
-        else:
-            _record_failure(ledger, summary, bag, h, str(result.get("reason", "unknown failure")), "process", vid)
-            trips.stored(bag, h)
-        prog.update(bool(result.get("ok")))
+        _store(result, bag, vid, h, ledger, summary, trips, prog, vehicle_id_from)
+
+
+def _store(result: dict, bag: BagRef, vid: str, h: str, ledger: Ledger, summary: FleetSummary, trips,
+           prog: Progress, vehicle_id_from: str) -> None:
+    """One bag's task result into the ledger (events or a failure record)."""
+    if result.get("ok") and not vid:
+        vid = _vehicle_from_events(result.get("events", []))
+        if not vid:
+            result = {"ok": False, "reason": f"no vehicle_id for the bag (--vehicle-id-from "
+                                             f"{vehicle_id_from}: none in its metadata nor its events)"}
+    if result.get("ok"):
+        events = _events_for_ledger(bag, h, vid, list(result.get("events", [])))
+        n_imu = result.get("n_imu_msgs")
+        if n_imu is None:
+            n_imu = imu_message_count(bag) or 0
+        header = {"bag_path": bag.path, "bag_abspath": os.path.abspath(bag.path), "trip": bag.trip,
+                  "vehicle_id": vid,
+                  "n_imu_msgs": int(n_imu), "elapsed_s": result.get("elapsed_s"),
+                  "info": result.get("info", {}), "passes": result.get("passes", [])}
+        ledger.write_result(h, header, events)
+        trips.stored(bag, h)
+        summary.n_processed += 1
+        summary.n_events += len(events)
+        summary.n_imu_msgs += int(n_imu)
+    else:
+        _record_failure(ledger, summary, bag, h, str(result.get("reason", "unknown failure")), "process", vid)
+        trips.stored(bag, h)
+    prog.update(bool(result.get("ok")))
 
 
 class _Trips:
