@@ -92,28 +92,10 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
         records += [link_pass(seed_ref, m, w, config, detector_config) for m, w in responded]
         ends = consensus_ends(records, seed, config)
     else:
-        seed_m, seed_win, prov, stretch, why = _seed_and_provisional(responded, config, detector_config)
-        if seed_m is None:
+        first = _first_consensus(responded, config, detector_config)
+        if first is None:
             return _no_ends(entry, responded, config)
-        seed = seed_record(seed_m)
-        others = [(m, w) for m, w in responded if m is not seed_m]
-        records, ends = [], None
-        for _ in range(2 if prov is not None else 0):  # link to provisional ends, then to the consensus if it moved
-            seed_ref = dataclasses.replace(seed_win, entry_m=prov[0], exit_m=prov[1])
-            records = [dataclasses.replace(seed)] + [link_pass(seed_ref, m, w, config, detector_config,
-                                                                prior_shift_m=stretch[2].get(m.pass_key))
-                                                      for m, w in others]
-            ends = consensus_ends(records, records[0], config)
-            if ends.mode != "linked" or max(abs(ends.entry_m - prov[0]), abs(ends.exit_m - prov[1])) <= 0.03:
-                break
-            prov = (ends.entry_m, ends.exit_m)
-        if ends is None or ends.n_used < config.min_passes:
-            stacked = stack_consensus(seed_m, seed_win, others, records, stretch, config, detector_config)
-            if stacked is not None:
-                records, ends = stacked
-            elif ends is None:
-                return _no_ends(entry, responded, config)
-        seed_ref = seed_win
+        seed, seed_ref, records, ends, stretch = first
     used = [r for r in records if r.used]
     entry["passes"] = [r.to_dict() for r in records]
     entry["rejected"] += [{"pass_key": r.pass_key, "vehicle_id": r.vehicle_id, "reason": r.reason}
@@ -164,6 +146,34 @@ def response_length_vs_speed(responded) -> tuple[float, float, int]:
         return math.nan, math.nan, len(pts)
     tau, l0, _, _ = theilslopes(length, v)
     return float(l0), float(tau), len(pts)
+
+
+def _first_consensus(responded, config: BootstrapConfig, detector_config):
+    """(seed record, seed window, records, ends, stretch) of a bridge's first bootstrap: the
+    passes linked to the seed and their consensus; the stack of the linked passes when fewer
+    than ``min_passes`` resolve ends (:mod:`vbi_ros.bootstrap.stack`); None: no ends at all."""
+    seed_m, seed_win, prov, stretch, why = _seed_and_provisional(responded, config, detector_config)
+    if seed_m is None:
+        return None
+    seed = seed_record(seed_m)
+    others = [(m, w) for m, w in responded if m is not seed_m]
+    records, ends = [], None
+    for _ in range(2 if prov is not None else 0):  # link to provisional ends, then to the consensus if it moved
+        seed_ref = dataclasses.replace(seed_win, entry_m=prov[0], exit_m=prov[1])
+        records = [dataclasses.replace(seed)] + [link_pass(seed_ref, m, w, config, detector_config,
+                                                            prior_shift_m=stretch[2].get(m.pass_key))
+                                                  for m, w in others]
+        ends = consensus_ends(records, records[0], config)
+        if ends.mode != "linked" or max(abs(ends.entry_m - prov[0]), abs(ends.exit_m - prov[1])) <= 0.03:
+            break
+        prov = (ends.entry_m, ends.exit_m)
+    if ends is None or ends.n_used < config.min_passes:
+        stacked = stack_consensus(seed_m, seed_win, others, records, stretch, config, detector_config)
+        if stacked is not None:
+            records, ends = stacked
+        elif ends is None:
+            return None
+    return seed, seed_win, records, ends, stretch
 
 
 def _no_ends(entry: dict, responded, config: BootstrapConfig) -> tuple[dict, None]:
