@@ -85,6 +85,9 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
         return _not_confirmed(entry, TOO_FEW, f"a bridge response in {n_resp} passes of {on_road}; "
                                               f"needs {config.min_passes}")
     stretch: tuple = (math.nan, math.nan, {})
+    if prev_ref is not None and prev_entry.get("mode") == "stacked" and not responded:
+        # the stack's passes have no ends of their own to recount: nothing new, the result stands
+        return dict(prev_entry, note="no new passes: the stacked ends stand"), prev_ref
     if prev_ref is not None:
         seed_ref = prev_ref
         seed = next((r for r in stored if r.link == "seed"), None) or stored[0]
