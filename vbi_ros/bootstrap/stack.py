@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,6 +34,10 @@ from vbi_ros.alignment.ends import ends_from_signals
 from vbi_ros.alignment.kinks import kink_fit
 from vbi_ros.alignment.wheel_inputs import WindowSignals, window_signals
 from vbi_ros.dsp.transient import fit_from_profile
+from vbi_ros.dsp.window import DistanceWindow
+
+if TYPE_CHECKING:
+    from vbi_ros.bootstrap.consensus import PassInFrame
 
 _FIELDS = ("profile", "du_env", "u1_env", "du_entry", "du_exit")
 OUTWARD_M = (0.3, 3.0)          # outward search of an end whose road side is busy
@@ -149,8 +154,8 @@ def _jackknife_se(values: list[float]) -> float:
     return float(math.sqrt((n - 1) / n * np.sum((v - v.mean()) ** 2)))
 
 
-def stacked_ends(seed_window, linked: list[tuple[object, object]], exclude_m: tuple[float, float],
-                 detector_config, acfg: AlignConfig) -> StackedEnds:
+def stacked_ends(seed_window: DistanceWindow, linked: list[tuple[DistanceWindow, PassInFrame]],
+                 exclude_m: tuple[float, float], detector_config, acfg: AlignConfig) -> StackedEnds:
     """Ends in the seed's metres from the stack of the seed and ``linked`` = [(window, rec)]
     (rec: a fingerprint-linked :class:`~vbi_ros.bootstrap.consensus.PassInFrame`)."""
     wb, veh, p = float(detector_config.wheelbase_m), detector_config.vehicle, acfg.params
@@ -165,7 +170,7 @@ def stacked_ends(seed_window, linked: list[tuple[object, object]], exclude_m: tu
             sig = window_signals(window, wb, veh, p)
         except ValueError:
             continue
-        stack.add(sig, rec.own_from_seed(stack.x))
+        stack.add(sig, rec.own_from_seed(stack.x))  # type: ignore[arg-type]  # affine: works on arrays
     n = len(stack.parts)
     full = stack.signals()
     if full is None:
