@@ -9,6 +9,14 @@ publish time. Modes:
   message so ``use_sim_time`` nodes follow; paced at ``rate`` x real time (0 = unpaced; best-effort
   subscribers lose samples when they cannot keep up, so pace it).
 
+``lossless`` (default false: a vehicle's sensors do not wait for anyone): reliable + keep-all
+publishers (:func:`vbi_ros.ros.qos.lossless_qos`). A subscriber that also asks for it (detector_node
+``lossless``, ``vbi-ros record``) then never loses a sample: when it lags, its full history stops
+acknowledging, ``publish`` blocks and sim_node waits for it (counted as ``waits`` / ``waited_s`` in the
+stats). In fast mode the playback then re-bases its schedule instead of bursting to catch up, so the
+pace is ``rate`` or whatever the slowest lossless subscriber sustains. Best-effort subscribers still
+match (and may drop).
+
 Usage: ``sim_node --ros-args -p scenario:=route.yaml -p mode:=fast -p rate:=10.0``
 (or ``-p bag:=drive.mcap`` to replay a recorded drive).
 """
@@ -31,6 +39,7 @@ import rclpy  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from vbi_ros.errors import UserError  # noqa: E402
@@ -46,6 +55,7 @@ from .source import Overrides, load_source  # noqa: E402
 _DEPTHS = {"imu": 5 * qos.IMU_DEPTH, "odom": 5 * qos.ODOM_DEPTH, "truth": 5 * qos.ODOM_DEPTH,
            "gps": 5 * qos.GPS_DEPTH}
 MAX_BURST = 300   # messages published back to back before yielding to the middleware threads
+REBASE_BEHIND_S = 0.2   # lossless fast mode: this far behind the schedule (a subscriber made us wait), re-base it
 
 
 @dataclass
@@ -100,6 +110,8 @@ class SimNode(Node):
         self.declare_parameter("gps_sigma_m", math.nan, _desc("override: GPS white noise sigma, m",
                                                               P.PARAMETER_DOUBLE))
         self.declare_parameter("seed", -1, _desc("override: random seed (-1 = scenario's)", P.PARAMETER_INTEGER))
+        self.declare_parameter("lossless", False, _desc("reliable + keep-all publishers: wait for lagging "
+                                                        "lossless subscribers instead of dropping", P.PARAMETER_BOOL))
         self.declare_parameter("publish_truth", True, _desc("publish ground_truth/odom", P.PARAMETER_BOOL))
         self.declare_parameter("wait_for_subscribers", 0, _desc("wait until the front IMU topic has this many "
                                                                 "subscribers before playing", P.PARAMETER_INTEGER))
@@ -133,6 +145,10 @@ class SimNode(Node):
                                    f"(prepared in {time.monotonic() - t:.2f} s)")
         self.playlist = playlist
         self.publish_truth = bool(g("publish_truth"))
+        self.lossless = bool(g("lossless"))
+        self.waits = 0              # publish calls that timed out on a full lossless subscriber (retried)
+        self.waited_s = 0.0
+        self.rebases = 0
         self.wait_for_subscribers = int(g("wait_for_subscribers"))
         self.wait_timeout_s = float(g("wait_timeout_s"))
         self.linger_s = float(g("linger_s"))
@@ -149,8 +165,8 @@ class SimNode(Node):
             if spec is TRUTH and not self.publish_truth:
                 self._pubs.append(None)
                 continue
-            self._pubs.append(self.create_publisher(msg_class(spec.type_name), spec.name,
-                                                    qos.sensor_qos(_DEPTHS[spec.kind])))
+            profile = qos.lossless_qos() if self.lossless else qos.sensor_qos(_DEPTHS[spec.kind])
+            self._pubs.append(self.create_publisher(msg_class(spec.type_name), spec.name, profile))
         self._front = next((p for p, t in zip(self._pubs, playlist.tracks) if t.topic.endswith("front_axle/imu")),
                            None)
         self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, qos.clock_qos()) if self.mode == "fast" else None
@@ -226,6 +242,12 @@ class SimNode(Node):
                 self.delays.add(now() - due)
             behind = rate > 0 and stop < n and rel_ns[stop] <= due_rel_ns
             i = stop
+            if behind and self.lossless and self.mode == "fast" and i < n:
+                lag_s = (now() - wall0) - rel_ns[i] / 1e9 / rate
+                if lag_s > REBASE_BEHIND_S:     # a lossless subscriber held us back: keep its pace, no burst
+                    wall0 += lag_s
+                    self.rebases += 1
+                    behind = False
             if behind:
                 time.sleep(0.0005)     # catching up: yield briefly, then the next burst
             elif rate > 0 and i < n:
@@ -244,7 +266,7 @@ class SimNode(Node):
             track = pl.tracks[ti]
             idx = int(pl.order_index[k])
             stamp = t0_ns + int(track.stamp_ns[idx]) - first
-            pub.publish(restamp(track.payloads[idx], stamp))
+            self._publish(pub, restamp(track.payloads[idx], stamp))
             last_stamp = stamp
             self.published += 1
         if self._clock_pub is not None and last_stamp is not None:
@@ -252,12 +274,32 @@ class SimNode(Node):
             msg.clock.sec, msg.clock.nanosec = divmod(last_stamp, 1_000_000_000)
             self._clock_pub.publish(msg)
 
+    def _publish(self, pub, data: bytes) -> None:
+        """Publish; in lossless mode a publish that timed out on a full subscriber is retried until
+        it goes through (or the node shuts down): the subscriber sets the pace."""
+        if not self.lossless:
+            pub.publish(data)
+            return
+        while True:
+            t = time.monotonic()
+            try:
+                pub.publish(data)
+                return
+            except _rclpy.RCLError:
+                self.waits += 1
+                self.waited_s += time.monotonic() - t
+                if not rclpy.ok():
+                    return
+                if self.waits == 1:
+                    self.get_logger().info("a lossless subscriber lags: waiting for it (publish retried)")
+
     def write_stats(self) -> dict:
         sim_s = (self.passes_done * self.playlist.duration_ns + max(self.passes_done - 1, 0) * self.gap_ns) / 1e9
         wall_s = (self._last_pub_wall - self._first_pub_wall) if self._first_pub_wall is not None else 0.0
         stats = {"mode": self.mode, "rate": self.rate, "published": self.published, "passes": self.passes_done,
                  "wall_s": wall_s, "sim_s": sim_s, "play_cpu_s": time.process_time() - self._cpu0, "real_time_factor": sim_s / wall_s if wall_s > 0 else math.nan,
-                 "stamp_to_publish_delay": self.delays.summary()}
+                 "stamp_to_publish_delay": self.delays.summary(), "lossless": self.lossless,
+                 "waits": self.waits, "waited_s": round(self.waited_s, 3), "rebases": self.rebases}
         if self.stats_file:
             Path(self.stats_file).write_text(json.dumps(stats, indent=1))
         return stats

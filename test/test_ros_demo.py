@@ -15,12 +15,14 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 @pytest.mark.skipif(not ros_available(), reason="rclpy not installed")
 def test_two_demos_at_once_both_detect_every_bridge_end():
     pytest.importorskip("vbi_ros.detector.core")
-    # two live systems on a machine of about one core: 2 x real time each (4 x each, 16 kHz of
-    # IMU in all, starves the subscribers and the detector rightly refuses the holes it sees)
-    cmd = [sys.executable, "-m", "vbi_ros.cli", "demo", "--fast", "--rate", "2", "--timeout", "90"]
+    # two live systems on a machine of about one core, possibly loaded by other jobs: lossless
+    # playback (reliable keep-all topics), so a starved detector makes its sim_node wait instead of
+    # losing samples (which the detector would rightly refuse as data gaps); the timeouts only
+    # bound a hung run, the pace is whatever the machine sustains
+    cmd = [sys.executable, "-m", "vbi_ros.cli", "demo", "--fast", "--rate", "2", "--lossless", "--timeout", "400"]
     procs = [subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
              for _ in range(2)]
-    outs = [p.communicate(timeout=150)[0] for p in procs]
+    outs = [p.communicate(timeout=500)[0] for p in procs]
     domains = []
     for p, out in zip(procs, outs):
         assert p.returncode == 0, out[-3000:]

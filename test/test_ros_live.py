@@ -80,16 +80,21 @@ class EventSink:
         return self.truth_x[-1] if self.truth_x else -1e9
 
 
-def _detector(session, refs: Path, log: Path, flush_after_silence_s: float = 1.0, **params):
+def _detector(session, refs: Path, log: Path, flush_after_silence_s: float = 1.0, lossless: bool = False,
+              **params):
     from vbi_ros.ros import procs
-    cmd = procs.node_command("detector_node", params={"references": [str(refs)],
+    cmd = procs.node_command("detector_node", params={"references": [str(refs)], "lossless": lossless,
                                                       "flush_after_silence_s": flush_after_silence_s, **params})
     return procs.start(cmd, session.env, log)
 
 
-def _sim(session, scenario: Path, log: Path, subscribers: int, **params):
+def _sim(session, scenario: Path, log: Path, subscribers: int, lossless: bool = False, **params):
+    """sim_node in fast mode; ``lossless``: reliable keep-all topics, so lossless subscribers
+    (detector_node lossless, ``vbi-ros record``) never lose a sample on a loaded machine: sim_node
+    waits for them instead."""
     from vbi_ros.ros import procs
-    p = {"scenario": str(scenario), "mode": "fast", "rate": 3.0, "wait_for_subscribers": subscribers}
+    p = {"scenario": str(scenario), "mode": "fast", "rate": 3.0, "wait_for_subscribers": subscribers,
+         "lossless": lossless}
     p.update(params)
     return procs.start(procs.node_command("sim_node", params=p), session.env, log)
 
@@ -118,14 +123,16 @@ def test_live_events_equal_detect_on_recorded_bag(ros_session, drive_files, tmp_
     probe = ros_session.add(rclpy.create_node("diag_probe", context=ros_session.context))
     probe.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     ros_session.spin()
-    det = _detector(ros_session, drive_files / "refs", tmp_path / "det.log")
+    # lossless playback: on a loaded machine a starved subscriber would lose samples and the
+    # detector would rightly refuse the pass with a data gap; here sim_node waits instead
+    det = _detector(ros_session, drive_files / "refs", tmp_path / "det.log", lossless=True)
     # `vbi-ros record` in its own process, like a user would run it next to the live graph
     rec = procs.start([sys.executable, "-m", "vbi_ros.cli", "record", "-o", str(tmp_path / "recorded"),
                        "--idle-stop", "1.5", "--quiet"], ros_session.env, tmp_path / "rec.log")
     time.sleep(2.0)   # let both finish starting up: on one shared core their start-up starves the others
     try:
-        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim.log", subscribers=2)
-        assert sim.wait(timeout=180) == 0, (tmp_path / "sim.log").read_text()[-2000:]
+        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim.log", subscribers=2, lossless=True)
+        assert sim.wait(timeout=400) == 0, (tmp_path / "sim.log").read_text()[-2000:]
         assert rec.wait(timeout=90) == 0, (tmp_path / "rec.log").read_text()[-2000:]
         assert wait_until(lambda: len(sink.events) >= 2, 60.0), (tmp_path / "det.log").read_text()[-3000:]
         n_imu = simulate(load_scenario(drive_files / "drive.yaml")).imu.t_s.size
@@ -175,14 +182,16 @@ def test_detector_survives_sim_node_kill_and_restart_mid_bridge(ros_session, dri
     det_log = tmp_path / "det.log"
     # a long silence would end the pass as "end of drive" (flush); here the restart must be caught
     # by the stamps jumping back (fast mode replays the same stamps)
-    det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=30.0)
+    det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=30.0, lossless=True)
     try:
-        first = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.0)
+        first = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.0,
+                     lossless=True)
         assert wait_until(lambda: sink.chainage() >= 15.0, 120.0), "first pass never reached mid-bridge"
         first.send_signal(signal.SIGKILL)
         first.wait(timeout=60)
-        second = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim2.log", subscribers=1, rate=3.0)
-        assert second.wait(timeout=180) == 0
+        second = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim2.log", subscribers=1, rate=3.0,
+                      lossless=True)
+        assert second.wait(timeout=400) == 0
         assert wait_until(lambda: len(sink.events) >= 2, 60.0), det_log.read_text()[-3000:]
         def breaks():   # the diagnostics of the next period(s) report it (no fixed sleep: load)
             return [s for d in list(diags) for s in d.status for kv in s.values

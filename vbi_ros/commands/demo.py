@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fast", action="store_true", help="fast mode (sim time on /clock) instead of real time")
     parser.add_argument("--rate", type=float, default=None,
                         help="simulated seconds per wall second (default 1 in real time, 4 in fast mode)")
+    parser.add_argument("--lossless", action="store_true",
+                        help="reliable keep-all topics: sim_node waits when the detector lags instead of the "
+                             "detector losing samples (for a loaded machine; real sensors never wait)")
     parser.add_argument("--namespace", default="", help="run the vehicle in a namespace, e.g. /bus042")
     parser.add_argument("--timeout", type=float, default=55.0, help="give up after this many seconds")
     parser.add_argument("--keep-logs", action="store_true", help="keep the node logs (printed path)")
@@ -29,4 +32,5 @@ def run(args: argparse.Namespace) -> int:
     if rate <= 0:
         raise UserError(f"--rate must be > 0, got {rate}")
     return run_demo(scenario=args.scenario, references=args.references, mode="fast" if args.fast else "realtime",
-                    rate=rate, timeout_s=args.timeout, namespace=args.namespace, keep_logs=args.keep_logs)
+                    rate=rate, timeout_s=args.timeout, namespace=args.namespace, keep_logs=args.keep_logs,
+                    lossless=args.lossless)

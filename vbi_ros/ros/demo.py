@@ -77,7 +77,7 @@ def _bridge_ends(scenario_path: Path) -> dict[tuple[str, str], float]:
 class _Listener:
     """In-process rclpy node on the demo's domain: bridge_events + ground_truth/odom."""
 
-    def __init__(self, domain_id: int, namespace: str, on_event) -> None:
+    def __init__(self, domain_id: int, namespace: str, on_event, lossless: bool = False) -> None:
         import rclpy
         from nav_msgs.msg import Odometry
         from rclpy.executors import SingleThreadedExecutor
@@ -95,7 +95,8 @@ class _Listener:
         self._lock = threading.Lock()
         self.node.create_subscription(String, "bridge_events", lambda m: on_event(m.data), qos.events_qos())
         self.node.create_subscription(Odometry, "ground_truth/odom", self._on_truth,
-                                      qos.sensor_qos(qos.ODOM_DEPTH), raw=True)
+                                      qos.lossless_qos() if lossless else qos.sensor_qos(qos.ODOM_DEPTH),
+                                      raw=True)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         from vbi_ros.ros.runtime import spin_in_thread
@@ -122,8 +123,10 @@ class _Listener:
 
 def run_demo(*, scenario: Path | None = None, references: list[str] | None = None, mode: str = "realtime",
              rate: float = 1.0, timeout_s: float = 55.0, namespace: str = "", keep_logs: bool = False,
-             extra_sim_params: dict | None = None, out: TextIO = sys.stdout) -> int:
-    """Run the live demo; returns the exit code (0 = every bridge end detected)."""
+             extra_sim_params: dict | None = None, lossless: bool = False, out: TextIO = sys.stdout) -> int:
+    """Run the live demo; returns the exit code (0 = every bridge end detected). ``lossless``:
+    sim_node, detector_node and the truth listener on reliable keep-all topics (sim_node waits
+    for a lagging detector instead of the detector losing samples)."""
     t_start = time.monotonic()
     scenario = Path(scenario) if scenario else demo_route()
     if not scenario.is_file():
@@ -164,12 +167,14 @@ def run_demo(*, scenario: Path | None = None, references: list[str] | None = Non
               f"error vs truth {row.error_m:+.3f} m, score {row.score:.2f} ({row.method})", file=out, flush=True)
 
     try:
-        listener = _Listener(lease.domain_id, namespace or "", on_event)
+        listener = _Listener(lease.domain_id, namespace or "", on_event, lossless=lossless)
         det = procs.start(procs.node_command("detector_node", params_file=config_path("detector.yaml"),
-                                             params={"references": [str(r) for r in refs]}, ros_args=ns_args),
+                                             params={"references": [str(r) for r in refs], "lossless": lossless},
+                                             ros_args=ns_args),
                           env, log_dir / "detector_node.log")
         sim_params = {"scenario": str(scenario), "mode": mode, "rate": float(rate), "wait_for_subscribers": 1,
-                      "wait_timeout_s": 20.0, "stats_file": str(log_dir / "sim_stats.json")}
+                      "wait_timeout_s": 20.0, "stats_file": str(log_dir / "sim_stats.json"),
+                      "lossless": lossless}
         sim_params.update(extra_sim_params or {})
         sim = procs.start(procs.node_command("sim_node", params_file=config_path("sim.yaml"), params=sim_params,
                                              ros_args=ns_args), env, log_dir / "sim_node.log")

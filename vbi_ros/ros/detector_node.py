@@ -141,6 +141,13 @@ class DetectorNode(Node):
         if self.input_mode not in ("poll", "callback"):
             raise UserError(f"detector_node parameter input_mode must be 'poll' or 'callback', got {self.input_mode!r}")
         self.input_group = _TakenByWorker() if self.input_mode == "poll" else None
+        self.lossless = bool(g("lossless"))
+        if self.lossless and self.input_mode != "poll":
+            raise UserError("detector_node parameter lossless needs input_mode 'poll' (the poller holds back "
+                            "when the worker lags)")
+
+        def profile(stream: str):
+            return qos.lossless_qos() if self.lossless else qos.sensor_qos(int(depths[stream]))
         for name, spec in _STREAMS.items():
             # the topic map (detector.yaml topics:, as offline --topic): contract stream -> topic
             self.declare_parameter(f"topics.{spec.key}", spec.name, ParameterDescriptor(
@@ -149,7 +156,7 @@ class DetectorNode(Node):
             topic = TopicMap({spec.key: str(g(f"topics.{spec.key}"))}).name(spec.key)
             self._subs[name] = self.create_subscription(msg_class(spec.type_name), topic,
                                                         self._make_callback(name),
-                                                        qos.sensor_qos(int(depths[name])), raw=True,
+                                                        profile(name), raw=True,
                                                         callback_group=self.input_group)
         self.events_pub = self.create_publisher(String, EVENTS_TOPIC, qos.events_qos(int(g("events_depth"))))
         self.event_format, self.typed_pub, self._typed_cls = self._typed_events(str(g("event_format")),
@@ -176,6 +183,7 @@ class DetectorNode(Node):
         self._poller: threading.Thread | None = None
         self._poll_period = min(0.01, self._process_period)
         self.overflow_dropped = 0
+        self.held_back = 0     # lossless: polls that left a full topic in the middleware queue
         self._max_pending = int(g("max_pending_messages"))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"listening on {', '.join(s.topic_name for s in self._subs.values())}; "
@@ -294,7 +302,9 @@ class DetectorNode(Node):
                 self._first_arrival = time.monotonic()
             self._last_arrival[name] = time.monotonic()
             pending = self._pending[name]
-            if len(pending) + len(msgs) > self._max_pending:
+            # lossless: never dropped here; the poller stops taking at the bound (one drain, at most the
+            # middleware's history, may overshoot it)
+            if not self.lossless and len(pending) + len(msgs) > self._max_pending:
                 self.overflow_dropped += len(msgs)
                 return
             pending.extend(msgs)
@@ -316,8 +326,17 @@ class DetectorNode(Node):
         super().destroy_node()
 
     def poll_inputs(self) -> None:
-        """Take everything waiting in the input subscriptions' queues (poll mode)."""
+        """Take everything waiting in the input subscriptions' queues (poll mode). Lossless: a topic
+        whose pending list is full is not taken (back-pressure: its reliable keep-all queue fills and
+        the publisher waits), so the backlog is bounded by max_pending_messages + the middleware's
+        history, and nothing is dropped."""
         for name, sub in self._subs.items():
+            if self.lossless:
+                with self._lock:
+                    full = len(self._pending[name]) >= self._max_pending
+                if full:
+                    self.held_back += 1
+                    continue
             got_all = _drain(sub)
             if got_all:
                 self._append(name, got_all)
@@ -465,6 +484,7 @@ class DetectorNode(Node):
                     "event_format": self.event_format, "tf_static": self.tf_pub is not None,
                     "detector_restarts": self.detector_restarts, "last_restart_reason": self.last_restart_reason,
                     "decode_rejected": self.decode_rejected, "overflow_dropped": self.overflow_dropped,
+                    "lossless": self.lossless, "held_back": self.held_back,
                     "pending_messages": sum(len(v) for v in self._pending.values()), "last_score": self.last_score,
                     "last_event_latency_s": self.last_latency_s, "last_event_compute_s": self.last_compute_s,
                     "last_event_stamp_latency_s": self.last_stamp_latency_s})

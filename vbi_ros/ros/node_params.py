@@ -85,8 +85,12 @@ NODE_PARAMS: dict[str, tuple[Any, ParamSpec]] = {
     "process_period_s": (0.05, ParamSpec("decode + detect period, s", (0.001, 1.0), True)),
     "input_mode": ("poll", ParamSpec("poll: the worker takes bursts from the middleware queues; "
                                      "callback: executor callbacks drain them")),
+    "lossless": (False, ParamSpec("reliable + keep-all input subscriptions (with a lossless publisher, e.g. "
+                                  "sim_node lossless:=true): a full queue makes the publisher wait instead of "
+                                  "dropping; for playback and tests, not for a vehicle's sensors")),
     "max_pending_messages": (200_000, ParamSpec("messages waiting for the worker per topic before new ones "
-                                                "are dropped (counted)", (1000, 100_000_000))),
+                                                "are dropped (counted; lossless: left in the middleware "
+                                                "queue, so the publisher waits)", (1000, 100_000_000))),
     "diagnostics_period_s": (1.0, ParamSpec("/diagnostics period, s", (0.1, 60.0), True)),
     "flush_after_silence_s": (2.0, ParamSpec("no input for this long = end of the drive: flush the core "
                                              "(0 = never), s", (0.0, 3600.0), True)),

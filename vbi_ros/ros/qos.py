@@ -1,7 +1,9 @@
 """QoS profiles of the live system.
 
 Sensor streams are best effort (REP-2003 sensor data) but with queues deep enough for bursts at
-1 kHz: a depth of 5 loses samples whenever the executor is late by 5 ms.
+1 kHz: a depth of 5 loses samples whenever the executor is late by 5 ms. Playback and tests may
+choose :func:`lossless_qos` instead (sim_node / detector_node parameter ``lossless``): reliable +
+keep all on both sides, so a starved subscriber makes the publisher wait instead of losing samples.
 """
 from __future__ import annotations
 
@@ -19,6 +21,15 @@ def sensor_qos(depth: int) -> QoSProfile:
         raise ValueError(f"queue depth must be >= 1, got {depth}")
     return QoSProfile(depth=int(depth), history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+
+
+def lossless_qos() -> QoSProfile:
+    """Reliable, volatile, keep all: nothing is dropped; when the subscriber's history is full
+    (Fast DDS's default resource limit, 5000 samples) it stops acknowledging and the publisher's
+    ``publish`` blocks (then fails after the writer's max_blocking_time, 100 ms: the caller retries).
+    Both sides must use it: a best-effort or keep-last reader still drops."""
+    return QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
 def events_qos(depth: int = EVENTS_DEPTH) -> QoSProfile:

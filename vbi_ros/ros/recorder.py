@@ -91,10 +91,13 @@ def _rosbags_qos(p) -> Qos:
 
 
 def subscription_qos(offered: list, depth: int) -> QoSProfile:
-    """QoS that matches every offered profile: reliable / transient local only if all are."""
+    """QoS that matches every offered profile: reliable / transient local only if all are; reliable
+    volatile publishers (sim_node ``lossless``) get keep all, so a recording never drops a sample a
+    reliable publisher would resend (the publisher waits while the recorder lags)."""
     reliable = bool(offered) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
     latched = bool(offered) and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
-    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+    keep_all = reliable and not latched
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
