@@ -13,7 +13,7 @@ publish time. Modes:
 publishers (:func:`vbi_ros.ros.qos.lossless_qos`). A subscriber that also asks for it (detector_node
 ``lossless``, ``vbi-ros record``) then never loses a sample: when it lags, its full history stops
 acknowledging, ``publish`` blocks and sim_node waits for it (counted as ``waits`` / ``waited_s`` in the
-stats). In fast mode the playback then re-bases its schedule instead of bursting to catch up, so the
+stats); at the end it waits (``ack_timeout_s``) until every message is acknowledged before exiting. In fast mode the playback then re-bases its schedule instead of bursting to catch up, so the
 pace is ``rate`` or whatever the slowest lossless subscriber sustains. Best-effort subscribers still
 match (and may drop).
 
@@ -112,6 +112,9 @@ class SimNode(Node):
         self.declare_parameter("seed", -1, _desc("override: random seed (-1 = scenario's)", P.PARAMETER_INTEGER))
         self.declare_parameter("lossless", False, _desc("reliable + keep-all publishers: wait for lagging "
                                                         "lossless subscribers instead of dropping", P.PARAMETER_BOOL))
+        self.declare_parameter("ack_timeout_s", 120.0, _desc("lossless: at the end wait this long for the "
+                                                             "subscribers to acknowledge every message, s",
+                                                             P.PARAMETER_DOUBLE))
         self.declare_parameter("publish_truth", True, _desc("publish ground_truth/odom", P.PARAMETER_BOOL))
         self.declare_parameter("wait_for_subscribers", 0, _desc("wait until the front IMU topic has this many "
                                                                 "subscribers before playing", P.PARAMETER_INTEGER))
@@ -146,6 +149,7 @@ class SimNode(Node):
         self.playlist = playlist
         self.publish_truth = bool(g("publish_truth"))
         self.lossless = bool(g("lossless"))
+        self.ack_timeout_s = float(g("ack_timeout_s"))
         self.waits = 0              # publish calls that timed out on a full lossless subscriber (retried)
         self.waited_s = 0.0
         self.rebases = 0
@@ -274,6 +278,21 @@ class SimNode(Node):
             msg.clock.sec, msg.clock.nanosec = divmod(last_stamp, 1_000_000_000)
             self._clock_pub.publish(msg)
 
+    def wait_for_acks(self) -> bool:
+        """Lossless: block until every subscriber has every message (a process that exits with
+        unacknowledged samples in its writer history loses them)."""
+        if not self.lossless:
+            return True
+        from rclpy.duration import Duration
+        deadline = time.monotonic() + self.ack_timeout_s
+        for pub in [p for p in self._pubs if p is not None]:
+            left = max(deadline - time.monotonic(), 0.0)
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                self.get_logger().warn(f"{pub.topic_name}: not every message acknowledged after "
+                                       f"{self.ack_timeout_s:g} s")
+                return False
+        return True
+
     def _publish(self, pub, data: bytes) -> None:
         """Publish; in lossless mode a publish that timed out on a full subscriber is retried until
         it goes through (or the node shuts down): the subscriber sets the pace."""
@@ -318,6 +337,7 @@ def main(args: list[str] | None = None) -> int:
         spinner = spin_in_thread(executor)
         node.wait_for_peers()
         node.play()
+        node.wait_for_acks()
         stats = node.write_stats()
         if rclpy.ok():
             node.get_logger().info(f"done: {json.dumps(stats)}")

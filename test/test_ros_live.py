@@ -181,8 +181,9 @@ def test_detector_survives_sim_node_kill_and_restart_mid_bridge(ros_session, dri
     ros_session.spin()
     det_log = tmp_path / "det.log"
     # a long silence would end the pass as "end of drive" (flush); here the restart must be caught
-    # by the stamps jumping back (fast mode replays the same stamps)
-    det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=30.0, lossless=True)
+    # by the stamps jumping back (fast mode replays the same stamps), however long the second
+    # sim_node takes to start on a loaded machine (it simulates the drive first)
+    det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=900.0, lossless=True)
     try:
         first = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.0,
                      lossless=True)

@@ -121,3 +121,54 @@ def test_every_sample_arrives_exactly(ros_session, namespace, remap):
     assert wait_until(lambda: len(late) >= fake.emitted, 60.0), f"late subscriber got {len(late)}/{fake.emitted}"
     assert [e["odom_m"] for e in late] == sorted(e["odom_m"] for e in late)
     assert late[0]["bridge_id"] == "STANDIN"
+
+
+class SlowRecordingDetector(RecordingDetector):
+    """A detector that lags far behind the input: every front-IMU batch takes ``delay_s``."""
+
+    def __init__(self, delay_s: float):
+        super().__init__()
+        self.delay_s = delay_s
+        self.batch_sizes: list[int] = []
+
+    def feed_imu(self, axle, stamp_ns, acc):
+        if axle == "front":
+            self.batch_sizes.append(len(stamp_ns))
+            import time
+            time.sleep(self.delay_s)
+        return super().feed_imu(axle, stamp_ns, acc)
+
+
+@pytest.mark.skipif(not REF_DRIVE.is_dir(), reason="shared reference drive missing")
+def test_lossless_input_holds_back_a_lagging_detector_without_losing_a_sample(ros_session, tmp_path):
+    """Lossless playback into a detector far slower than the (unpaced) publisher: the node takes no
+    more than ``max_pending_messages`` (+ one drain of the middleware queue) per topic, leaves the
+    rest in the reliable keep-all queue, and every sample still arrives, exactly once, in order."""
+    import subprocess
+
+    from rclpy.parameter import Parameter
+
+    from vbi_ros.bag.reader import iter_batches
+    from vbi_ros.ros.detector_node import DetectorNode
+    from vbi_ros.ros.procs import node_command
+
+    max_pending, history = 1000, 5000        # the node's bound; Fast DDS's keep-all history (resource limit)
+    fake = SlowRecordingDetector(delay_s=1.0)
+    node = ros_session.add(DetectorNode(detector_factory=lambda: fake, context=ros_session.context,
+                                        parameter_overrides=[Parameter("lossless", value=True),
+                                                             Parameter("max_pending_messages", value=max_pending)]))
+    node.start_worker()
+    ros_session.spin()
+    cmd = node_command("sim_node", params={"bag": str(REF_DRIVE), "mode": "fast", "rate": 0.0, "lossless": True,
+                                           "wait_for_subscribers": 1, "publish_truth": False,
+                                           "stats_file": str(tmp_path / "sim.json")})
+    res = subprocess.run(cmd, env=ros_session.env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    want = np.concatenate([b.stamp_ns for b in iter_batches(REF_DRIVE) if b.topic == "/vehicle/front_axle/imu"])
+    assert wait_until(lambda: sum(len(x) for x in fake.imu["front"][0]) >= want.size, 120.0), \
+        ({k: m.as_dict() for k, m in node.monitors.items()}, node.held_back, fake.batch_sizes)
+    np.testing.assert_array_equal(_cat(fake.imu["front"][0]).astype(np.int64), want)   # all, once, in order
+    assert sum(len(x) for x in fake.imu["rear"][0]) == want.size
+    assert node.monitors["front"].dropped == node.monitors["rear"].dropped == node.overflow_dropped == 0
+    assert node.held_back > 0, "the detector never lagged: the test proves nothing"
+    assert max(fake.batch_sizes) <= max_pending + history, fake.batch_sizes
