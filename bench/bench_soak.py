@@ -60,6 +60,9 @@ def main(argv: list[str] | None = None) -> int:
 
     bag = REPO_BAGS / "sample_drive"
     refs = [str(p) for p in sorted((REPO_BAGS / "references").glob("*.npz"))]
+    drive_s = load_bag(bag).duration_ns / 1e9
+    pass_s = drive_s + 1.0
+    expected_wall = args.passes * pass_s / (args.rate if args.rate > 0 else 4.0)   # rate 0: unpaced
     tmp = Path(tempfile.mkdtemp(prefix="bench_soak_"))
     lease = lease_domain_id()
     env = isolated_env(lease.domain_id)
@@ -83,9 +86,6 @@ def main(argv: list[str] | None = None) -> int:
         "stats_file": str(tmp / "sim.json")}), env, tmp / "sim.log")
     samples: list[tuple[float, int, float]] = []   # (wall s, events so far, RSS MiB)
     t0 = time.monotonic()
-    drive_s = load_bag(bag).duration_ns / 1e9
-    pass_s = drive_s + 1.0
-    expected_wall = args.passes * pass_s / args.rate
     try:
         while sim.poll() is None and time.monotonic() - t0 < 3 * expected_wall + 120:
             samples.append((time.monotonic() - t0, len(events), rss_mb(det.pid)))

@@ -55,11 +55,13 @@ class RecordingDetector:
         return {"buffer_length": 0}
 
 
-def _run_sim(session, extra_args, timeout_s=60):
+def _run_sim(session, extra_args, timeout_s=300):
+    """sim_node on the reference drive, lossless (the detector's input is lossless too): on a
+    machine loaded by other jobs a starved moment must not punch holes into an exact comparison."""
     import subprocess
 
     from vbi_ros.ros.procs import node_command
-    cmd = node_command("sim_node", params={"bag": str(REF_DRIVE), "mode": "fast", "rate": 5.0,
+    cmd = node_command("sim_node", params={"bag": str(REF_DRIVE), "mode": "fast", "rate": 5.0, "lossless": True,
                                            "wait_for_subscribers": 1, "publish_truth": False}) + extra_args
     return subprocess.run(cmd, env=session.env, capture_output=True, text=True, timeout=timeout_s)
 
@@ -71,9 +73,10 @@ def _cat(parts):
 @pytest.mark.skipif(not REF_DRIVE.is_dir(), reason="shared reference drive missing")
 @pytest.mark.parametrize("namespace,remap", [("", False), ("bus042", True)])
 def test_every_sample_arrives_exactly(ros_session, namespace, remap):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter import Parameter
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
-    from diagnostic_msgs.msg import DiagnosticArray
 
     from vbi_ros.bag.reader import iter_batches
     from vbi_ros.ros.detector_node import DetectorNode
@@ -81,7 +84,8 @@ def test_every_sample_arrives_exactly(ros_session, namespace, remap):
     fake = RecordingDetector()
     cli = ["--ros-args", "-r", "gps/fix:=gnss/fix"] if remap else None
     node = ros_session.add(DetectorNode(detector_factory=lambda: fake, context=ros_session.context,
-                                        namespace=namespace, cli_args=cli))
+                                        namespace=namespace, cli_args=cli,
+                                        parameter_overrides=[Parameter("lossless", value=True)]))
     node.start_worker()
     diags = []
     probe = ros_session.add(__import__("rclpy").create_node("probe", context=ros_session.context))
@@ -172,3 +176,35 @@ def test_lossless_input_holds_back_a_lagging_detector_without_losing_a_sample(ro
     assert node.monitors["front"].dropped == node.monitors["rear"].dropped == node.overflow_dropped == 0
     assert node.held_back > 0, "the detector never lagged: the test proves nothing"
     assert max(fake.batch_sizes) <= max_pending + history, fake.batch_sizes
+
+
+@pytest.mark.skipif(not REF_DRIVE.is_dir(), reason="shared reference drive missing")
+def test_best_effort_backlog_of_a_lagging_detector_is_bounded_and_counted(ros_session):
+    """Best effort (a vehicle's sensors never wait): a detector far slower than its input holds at
+    most ``max_pending_messages`` per topic; what does not fit is dropped and counted."""
+    import subprocess
+
+    from rclpy.parameter import Parameter
+
+    from vbi_ros.ros.detector_node import DetectorNode
+    from vbi_ros.ros.procs import node_command
+
+    max_pending = 1000
+    fake = SlowRecordingDetector(delay_s=1.0)
+    node = ros_session.add(DetectorNode(detector_factory=lambda: fake, context=ros_session.context,
+                                        parameter_overrides=[Parameter("max_pending_messages", value=max_pending)]))
+    node.start_worker()
+    ros_session.spin()
+    cmd = node_command("sim_node", params={"bag": str(REF_DRIVE), "mode": "fast", "rate": 0.0,
+                                           "wait_for_subscribers": 1, "publish_truth": False})
+    res = subprocess.run(cmd, env=ros_session.env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+
+    def drained():      # the worker has taken everything the node kept
+        with node._lock:
+            return not any(node._pending.values())
+    assert wait_until(drained, 120.0)
+    with node._core_lock:   # the batch being fed, if any, is done
+        pass
+    assert node.overflow_dropped > 0, "the detector never lagged past the bound: the test proves nothing"
+    assert max(fake.batch_sizes) <= max_pending, fake.batch_sizes

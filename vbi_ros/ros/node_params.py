@@ -88,7 +88,7 @@ NODE_PARAMS: dict[str, tuple[Any, ParamSpec]] = {
     "lossless": (False, ParamSpec("reliable + keep-all input subscriptions (with a lossless publisher, e.g. "
                                   "sim_node lossless:=true): a full queue makes the publisher wait instead of "
                                   "dropping; for playback and tests, not for a vehicle's sensors")),
-    "max_pending_messages": (200_000, ParamSpec("messages waiting for the worker per topic before new ones "
+    "max_pending_messages": (20_000, ParamSpec("messages waiting for the worker per topic before new ones "
                                                 "are dropped (counted; lossless: left in the middleware "
                                                 "queue, so the publisher waits)", (1000, 100_000_000))),
     "diagnostics_period_s": (1.0, ParamSpec("/diagnostics period, s", (0.1, 60.0), True)),
