@@ -35,6 +35,8 @@
     imu_queue_depth: 1000      # 1 s at 1 kHz (depth 5 loses bursts)
     odom_queue_depth: 200
     gps_queue_depth: 50
+    lossless: false            # true (with sim_node lossless): reliable keep-all input, the publisher waits when we lag
+    max_pending_messages: 20000  # per topic; beyond it: dropped and counted (lossless: left in the middleware queue)
     events_depth: 100          # bridge_events kept for late subscribers (transient local)
     process_period_s: 0.05     # decode + detect period (latency +<= 50 ms, fewer core calls)
     diagnostics_period_s: 1.0

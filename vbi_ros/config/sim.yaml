@@ -8,6 +8,8 @@
     gap_s: 1.0                 # stamp gap between passes, s
     batch_period_s: 0.005      # publish batches every 5 ms (<= 10 ms)
     publish_truth: true        # ground_truth/odom (evaluation only)
+    lossless: false            # true: reliable keep-all topics, wait for lagging lossless subscribers (playback, tests)
+    ack_timeout_s: 120.0       # lossless: at the end wait this long for every message to be acknowledged
     wait_for_subscribers: 0    # wait for this many front-IMU subscribers before playing
     wait_timeout_s: 20.0
     linger_s: 0.5
