@@ -30,10 +30,11 @@ def test_live_node_malformed_cdr_topic_map_and_flush_events(ros_session):  # noq
     node = ros_session.add(DetectorNode(context=ros_session.context, parameter_overrides=[
         Parameter("references", value=[str(REFS)]),
         Parameter("topics.front_imu", value="imu_front/data"),   # the topic map, as detector.yaml topics:
-        Parameter("flush_after_silence_s", value=2.0)]))
+        Parameter("flush_after_silence_s", value=2.0),
+        Parameter("lossless", value=True)]))    # a loaded machine must not punch holes into the drive
     node.start_worker()
     pub_node = ros_session.add(rclpy.create_node("malformed_publisher", context=ros_session.context))
-    pubs = [pub_node.create_publisher(t, name, qos.sensor_qos(100)) for t, name in
+    pubs = [pub_node.create_publisher(t, name, qos.lossless_qos()) for t, name in
             ((Imu, "imu_front/data"), (Imu, "vehicle/rear_axle/imu"), (Odometry, "vehicle/odom"),
              (NavSatFix, "gps/fix"))]
     ros_session.spin()
@@ -42,7 +43,7 @@ def test_live_node_malformed_cdr_topic_map_and_flush_events(ros_session):  # noq
         for raw in MALFORMED:
             p.publish(raw)      # serialized bytes straight onto the wire
     assert wait_until(lambda: node.decode_rejected >= 4 * len(MALFORMED) - 4, 60.0), node.decode_rejected
-    cmd = node_command("sim_node", params={"bag": str(SAMPLE), "mode": "fast", "rate": 2.0,
+    cmd = node_command("sim_node", params={"bag": str(SAMPLE), "mode": "fast", "rate": 2.0, "lossless": True,
                                            "wait_for_subscribers": 1, "publish_truth": False}) + \
         ["-r", "vehicle/front_axle/imu:=imu_front/data"]
     res = subprocess.run(cmd, env=ros_session.env, capture_output=True, text=True, timeout=300, check=False)

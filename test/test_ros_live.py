@@ -239,11 +239,10 @@ def test_parameters_rejected_with_a_reason_and_min_score_applied_live(ros_sessio
     probe = ros_session.add(rclpy.create_node("param_probe", context=ros_session.context))
     ros_session.spin()
     det_log = tmp_path / "det.log"
-    # deep queues: on a machine loaded by other jobs a starved moment must not punch holes in the drive
+    # lossless: on a machine loaded by other jobs a starved moment must not punch holes in the drive
     # no flush between the drives: the second one (same stamps again: a stream break) runs through
     # the very detector whose min_score was changed
-    det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=60.0, imu_queue_depth=8000,
-                    odom_queue_depth=1000)
+    det = _detector(ros_session, drive_files / "refs", det_log, flush_after_silence_s=900.0, lossless=True)
     try:
         # invalid values and read-only parameters are refused, each with its reason
         bad = _set_parameters(probe, "/detector_node", search_m=-10.0)
@@ -253,18 +252,21 @@ def test_parameters_rejected_with_a_reason_and_min_score_applied_live(ros_sessio
         ro = _set_parameters(probe, "/detector_node", wheelbase_m=3.0)
         assert not ro[0].successful, "the wheelbase must not change under a running detector"
         # a pass is detected with the start-up min_score ...
-        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.0)
-        assert sim.wait(timeout=60) == 0, (tmp_path / "sim1.log").read_text()[-2000:]
-        assert wait_until(lambda: len(sink.events) >= 2, 10.0), det_log.read_text()[-3000:]
+        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim1.log", subscribers=1, rate=1.0,
+                   lossless=True)
+        assert sim.wait(timeout=400) == 0, (tmp_path / "sim1.log").read_text()[-2000:]
+        assert wait_until(lambda: len(sink.events) >= 2, 60.0), det_log.read_text()[-3000:]
         scores = [e["score"] for e in sink.events]
         assert all(s < 1.0 for s in scores), scores
         # ... raised live above every score, the same drive played again gives no event
         ok = _set_parameters(probe, "/detector_node", min_score=1.0)
         assert ok[0].successful, ok[0].reason
         n_before = len(sink.events)
-        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim2.log", subscribers=1, rate=1.0)
-        assert sim.wait(timeout=60) == 0, (tmp_path / "sim2.log").read_text()[-2000:]
-        time.sleep(3.0)     # the second drive's pass is decided (road after the bridge)
+        sim = _sim(ros_session, drive_files / "drive.yaml", tmp_path / "sim2.log", subscribers=1, rate=1.0,
+                   lossless=True)
+        assert sim.wait(timeout=400) == 0, (tmp_path / "sim2.log").read_text()[-2000:]
+        # the second drive's pass is decided (road after the bridge): refused below min_score
+        wait_until(lambda: "below 1.0" in det_log.read_text(), 60.0)
     finally:
         rc = procs.stop(det)
     assert rc == 0
