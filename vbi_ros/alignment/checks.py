@@ -35,12 +35,12 @@ def activity_ratio(sig: WindowSignals, end_m: float, side: str, p: AlignParams) 
 
 
 def span_energy_ratio(sig: WindowSignals, entry_m: float, exit_m: float, margin_m: float = 3.0,
-                      band_hz: tuple[float, float] = (6.0, 30.0)) -> float:
+                      band_hz: tuple[float, float] = (6.0, 30.0), edge_m: float = 10.0) -> float:
     """RMS of du (zero-phase high-pass) on the span over that on the road around it: about 1
     where no bridge is, well above 1 on a bridge (the road cancels in du, the bridge does not)."""
     x = sig.x
     on = (x > entry_m + 1.0) & (x < exit_m - 1.0)
-    off = ((x < entry_m - margin_m) | (x > exit_m + margin_m)) & (x > x[0] + 10.0) & (x < x[-1] - 10.0)
+    off = ((x < entry_m - margin_m) | (x > exit_m + margin_m)) & (x > x[0] + edge_m) & (x < x[-1] - edge_m)
     if np.count_nonzero(on) < 50 or np.count_nonzero(off) < 50:
         return float("nan")
     v = max(sig.speed_mps, 0.5)

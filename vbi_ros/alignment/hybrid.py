@@ -22,7 +22,14 @@ from vbi_ros.alignment.cancellation import road_cancellation
 from vbi_ros.alignment.checks import check_ends, span_energy_ratio
 from vbi_ros.alignment.decision import accepted, pick_candidate
 from vbi_ros.alignment.envelope import coarse_envelope
-from vbi_ros.alignment.fingerprint import fingerprint_reason, fingerprint_score, road_fingerprint, road_texture_rms
+from vbi_ros.alignment.fingerprint import (
+    fingerprint_reason,
+    fingerprint_score,
+    is_snippet,
+    road_fingerprint,
+    road_texture_rms,
+    snippet_edge_m,
+)
 from vbi_ros.alignment.kinks import joint_kinks, transient_score
 from vbi_ros.alignment.odometer import refine_lag
 from vbi_ros.alignment.params import AlignParams
@@ -33,6 +40,8 @@ from vbi_ros.dsp.window import DistanceWindow
 from vbi_ros.params import VehicleParams
 
 __all__ = ["Evidence", "align_signals", "hybrid_align"]
+
+SNIPPET_ALONE_PEAK = 0.8     # a snippet's fingerprint decides alone only at this peak (and x1.7)
 
 
 def hybrid_align(reference, window: DistanceWindow, config: AlignConfig,
@@ -97,8 +106,10 @@ def gather_evidence(reference, test: WindowSignals, ref: WindowSignals, prior: f
     """Fingerprint (steps 2) and envelope (step 3); a non-strong fingerprint far from a strong
     envelope is rejected."""
     fp = road_fingerprint(test, ref, reference, prior, search, p) if method in ("auto", "fingerprint") else None
-    road_rms = min(road_texture_rms(test, reference, prior, p), road_texture_rms(ref, reference, 0.0, p))
+    snippet = is_snippet(test, reference, p)
+    road_rms = min(road_texture_rms(test, reference, prior, p, snippet), road_texture_rms(ref, reference, 0.0, p))
     details["road_rms_m"] = road_rms
+    details["fp_snippet"] = snippet
     fp_ok = bool(fp is not None and math.isfinite(fp.shift_m) and fp.peak >= p.fp_min_peak
                  and fp.clarity >= p.fp_min_clarity and road_rms >= p.fp_min_road_rms_m)
     if fp is not None:
@@ -106,7 +117,7 @@ def gather_evidence(reference, test: WindowSignals, ref: WindowSignals, prior: f
     co = coarse_envelope(test, ref, reference, prior, search, p)
     co_ok = bool(math.isfinite(co.shift_m) and co.peak >= p.env_min_peak)
     details.update(env_shift_m=co.shift_m, env_peak=co.peak, env_rival=co.rival, env_ok=co_ok)
-    fp_strong = bool(fp_ok and fp.peak >= p.fp_strong_peak and fp.clarity >= p.fp_strong_clarity)
+    fp_strong = bool(fp_ok and not snippet and fp.peak >= p.fp_strong_peak and fp.clarity >= p.fp_strong_clarity)
     details["fp_strong"] = fp_strong
     if (fp_ok and not fp_strong and co.peak >= p.env_veto_peak
             and abs(fp.shift_m - co.shift_m) > p.fp_env_tol_m):
@@ -220,9 +231,21 @@ def _without_kinks(reference, test: WindowSignals, ev: Evidence, method: str, re
     """No kink candidate: the accepted fingerprint alone (auto), with bridge energy on the span
     unless strong; otherwise no alignment."""
     fp = ev.fp
+    if ev.fp_ok and method == "auto" and details.get("fp_snippet"):
+        # a snippet: fewer independent road samples, so alone only at a high, clear peak; the
+        # road then places the vehicle on the reference's deck (no span-energy test: a light
+        # vehicle's du barely rises on a stiff deck, and the snippet has little road to compare)
+        if not (fp.peak >= SNIPPET_ALONE_PEAK and fp.clarity >= p.fp_strong_clarity):
+            return Alignment(False, method="transient", details=details,
+                             reason=f"bridge transient not convincing ({reason}); a snippet's fingerprint "
+                                    f"(peak {fp.peak:.2f} / rival {fp.rival:.2f}) is not strong enough alone")
+        details["transient_rejected"] = reason
+        return accepted(reference, fp.shift_m, reference.entry_m + fp.shift_m,
+                        reference.exit_m + fp.shift_m, fingerprint_score(fp, p), "fingerprint", details)
     if ev.fp_ok and method == "auto":
         details["transient_rejected"] = reason
-        ser = span_energy_ratio(test, reference.entry_m + fp.shift_m, reference.exit_m + fp.shift_m)
+        edge = snippet_edge_m(test, p) if details.get("fp_snippet") else 10.0
+        ser = span_energy_ratio(test, reference.entry_m + fp.shift_m, reference.exit_m + fp.shift_m, edge_m=edge)
         details["span_energy_ratio"] = ser
         if not ev.fp_strong and not (ser >= p.fp_min_span_energy):
             return Alignment(False, method="fingerprint", details=details,

@@ -334,8 +334,12 @@ def detector_config(case: EnvCase) -> DetectorConfig:
 def _recording_align(log: list, drive: Drive | None = None):
     """The default alignment, recording each result's details, its confidence parts and (given
     the test drive) the errors its ends would have (for the calibration fit)."""
-    from vbi_ros.detector.core import _align_function
-    align = _align_function()
+    from vbi_ros import alignment
+
+    cache = alignment.shared_cache()
+
+    def align(reference, window, config):
+        return alignment.align_window(reference, window, config, cache)
 
     from vbi_ros.detector.confidence import assess
 
