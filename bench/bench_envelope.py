@@ -8,7 +8,8 @@ of a drawn vehicle / bridge / speed / road / IMU / GPS / recording, build a surv
 run the streaming detector on the test pass and score every event against truth. Prints per
 condition: passes, found, events, wrong (> 0.5 m off), P95 / max |error|, the observed fraction
 within 0.3 m beside the mean score, the events > 0.3 m off that carry uncertainty_m >= 0.15 m,
-abstentions; then the reliability table of the score. Targets (targeted conditions together): 0
+abstentions; then the reliability tables of the score (emitted events; every decided pass,
+scored before abstention). Targets (targeted conditions together): 0
 wrong events, 0 false events on bridge-free road, >= 95 % found, P95 <= 0.30 m, every event
 > 0.3 m off with uncertainty_m >= 0.15 m. Baseline in the same run: none (the table is the
 instrument; compare with an earlier --out file).
@@ -51,7 +52,7 @@ def main(argv=None) -> int:
     for name in names:
         n = max(1, math.ceil(seeds * SLOW.get(name, 1.0)))
         (s, os_), = env.run_envelope([name], n, first_seed=a.first_seed, progress=prog,
-                                     record_alignments=bool(a.dump))
+                                     record_alignments=True)
         sums.append(s)
         outs += os_
         print(f"{s.condition:16s} found {s.found}/{s.passes}  wrong {s.wrong}  P95 {s.p95_m:.3f}  max "
@@ -62,6 +63,7 @@ def main(argv=None) -> int:
     table = env.markdown_table(sums, outs)
     events = [e for o in outs if env.CONDITIONS[o.condition].targeted for e in o.events]
     rel = env.reliability_table(events)
+    rel_all = env.reliability_table(env.decided_ends(outs))
     wall = time.perf_counter() - t0
     t = env.totals(sums)
     stamp = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
@@ -70,7 +72,10 @@ def main(argv=None) -> int:
         (f" --first-seed {a.first_seed}" if a.first_seed else "")
     md = (f"`{cmd}` — {stamp}, {wall:.0f} s, {t['passes']} passes in the targeted conditions.\n\n"
           + table + "\nReliability of `score` (targeted conditions; score = the stated probability that "
-          "the end is within 0.3 m):\n\n" + rel)
+          "the end is within 0.3 m):\n\n" + rel
+          + "\nReliability over every decided pass (every condition, the not-told ones included; both ends of "
+          "the first convincing alignment of each pass, score computed BEFORE abstention, so abstained "
+          "passes take part):\n\n" + rel_all)
     print("\n" + md)
     Path(a.out).write_text(md, encoding="utf-8")
     if a.dump:

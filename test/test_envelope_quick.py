@@ -52,3 +52,27 @@ def test_event_json_gains_uncertainty_and_still_reads_old_lines():
     old = ('{"schema": "vbi_ros/bridge_event/1", "bridge_id": "B1", "event": "exit", "stamp_ns": 5, "odom_m": 1.0, '
            '"latitude": 36.0, "longitude": 140.0, "score": 0.8, "method": "fingerprint", "gps_offset_m": 0.0}')
     assert math.isnan(BridgeEvent.from_json(old).uncertainty_m)
+
+
+@pytest.mark.parametrize("seed", [0, 4])
+def test_a_snippet_is_found_against_a_full_pass_reference(seed):
+    """A recording [entry - 10..15 m, exit + 10..20 m] against a reference from a full pass: the
+    road fingerprint over the whole snippet (the deck included) places it, within 0.1 m."""
+    o = ev.run_case("snippet", seed)
+    assert o.found == 1, (o.label, o.reasons)
+    assert all(abs(e.error_m) <= 0.1 for e in o.events), o.events
+    _check_targets(o)
+
+
+def test_an_untold_vehicle_mismatch_widens_the_uncertainty():
+    """The light car (wheelbase 3.0 m) with the detector left at the half-car's 3.75 m: the
+    vehicle check measures the wheelbase, and each event's sigma holds |W - W0| / sqrt(12)."""
+    o = ev.run_case("car_not_told", 0)
+    assert "wheelbase" in o.diagnostics["vehicle_mismatch"], o.diagnostics
+    dw = abs(o.diagnostics["vehicle_measured"]["wheelbase_m"] - 3.75)
+    assert dw == pytest.approx(0.75, abs=0.05)
+    assert o.events, o.reasons
+    for e in o.events:
+        assert e.uncertainty_m >= dw / math.sqrt(12.0), e
+        assert e.score < 0.9, e
+    _check_targets(o)

@@ -16,6 +16,10 @@ Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live 
     (The bridge envelope's coarse shift is recorded in the parts but not used: on the envelope
     suite it was metres off on correct passes under braking, acceleration and soft bridges,
     while every wrong pass it flagged also had unresolved kinks, which the fit term catches);
+  - a vehicle mismatch the detector measured but was not told (:mod:`.vehicle_check`): a
+    wheelbase W measured where W0 is configured leaves the rear axle's grid |W - W0| off, and
+    the kinks of both axles take part in each end, so the end is biased by up to that much:
+    |W - W0| / sqrt(12) (uniform over the misregistration);
   - a floor ``floor_m``;
   multiplied by ``sigma_scale`` (fitted on the envelope suite: |error| / sigma ~ N(0, 1)).
 * ``score`` = P(|error| <= 0.3 m) = erf(0.3 / (sqrt(2) sigma)) x (1 - ``p_gross``), ``p_gross``
@@ -90,8 +94,11 @@ def _resolution_m(window, entry_m: float, exit_m: float) -> float:
         return 0.0
 
 
-def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceConfig()) -> Confidence:
-    """Per-end sigma, score and the abstention verdict of an accepted alignment."""
+def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceConfig(),
+           wheelbase_mismatch_m: float = 0.0) -> Confidence:
+    """Per-end sigma, score and the abstention verdict of an accepted alignment
+    (``wheelbase_mismatch_m``: measured minus configured wheelbase, when the detector measured
+    one that does not match)."""
     c = config
     d = alignment.details if isinstance(alignment.details, dict) else {}
     method = str(alignment.method)
@@ -133,7 +140,10 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         parts["env_dev_m"] = abs(shift - _num(d, "env_shift_m"))   # recorded, not used (see above)
     res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m))
     parts["resolution_m"] = res
-    common = span_term ** 2 + dis ** 2 + res ** 2 + c.floor_m ** 2
+    veh = abs(float(wheelbase_mismatch_m)) / math.sqrt(12.0) if math.isfinite(wheelbase_mismatch_m) else 0.0
+    if veh > 0.0:
+        parts["vehicle_mismatch_m"] = veh
+    common = span_term ** 2 + dis ** 2 + res ** 2 + veh ** 2 + c.floor_m ** 2
     sig_e = c.sigma_scale * math.sqrt(se ** 2 + common)
     sig_x = c.sigma_scale * math.sqrt(sx ** 2 + common)
     if "fingerprint+" in method and "fp_dev_m" in parts:
@@ -141,7 +151,7 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         # how far the kinks moved from it (the better of the two bounds)
         fp_peak = float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0))
         s_fp = c.sigma_scale * math.hypot(c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - fp_peak),
-                                          parts["fp_dev_m"], res, c.floor_m)
+                                          parts["fp_dev_m"], res, veh, c.floor_m)
         parts["fp_bound_m"] = s_fp
         sig_e, sig_x = min(sig_e, s_fp), min(sig_x, s_fp)
         if s_fp <= max(sig_e, sig_x):

@@ -109,6 +109,14 @@ class VehicleCheck:
             self.log.warning("vehicle mismatch: %s (set the detector up with --vehicle / vehicle_file, or "
                              "run vbi-ros vehicle identify)", self.mismatch)
 
+    def wheelbase_mismatch_m(self) -> float:
+        """Median measured minus configured wheelbase when it is a mismatch, else 0."""
+        if not self.wheelbases:
+            return 0.0
+        w0 = float(self.config.wheelbase_m)
+        d = float(np.median(self.wheelbases)) - w0
+        return d if abs(d) > WHEELBASE_TOL * w0 else 0.0
+
     def diagnostics(self) -> dict:
         meas = {}
         if self.wheelbases:

@@ -331,7 +331,7 @@ def detector_config(case: EnvCase) -> DetectorConfig:
     return DetectorConfig(**kw)
 
 
-def _recording_align(log: list, drive: Drive | None = None):
+def _recording_align(log: list, drive: Drive | None = None, detector_box: list | None = None):
     """The default alignment, recording each result's details, its confidence parts and (given
     the test drive) the errors its ends would have (for the calibration fit)."""
     from vbi_ros import alignment
@@ -345,7 +345,9 @@ def _recording_align(log: list, drive: Drive | None = None):
 
     def wrapped(reference, window, config):
         al = align(reference, window, config)
-        conf = assess(al, reference, window) if al.ok else None
+        det = detector_box[0] if detector_box else None
+        dw = det.vehicle_check.wheelbase_mismatch_m() if det is not None else 0.0
+        conf = assess(al, reference, window, wheelbase_mismatch_m=dw) if al.ok else None
         parts = dict(conf.parts or {}, sigma_entry_m=conf.entry_sigma_m, sigma_exit_m=conf.exit_sigma_m,
                      p_gross=conf.p_gross) if conf is not None else {}
         if conf is not None and drive is not None:
@@ -388,7 +390,10 @@ def run_case(cond: Condition | str, seed: int, *, record_alignments: bool = Fals
     handler = rw._ListHandler()
     log.handlers[:] = [handler]
     aligns: list = []
-    det = Detector(refs, cfg, logger=log, align=_recording_align(aligns, test_drive) if record_alignments else None)
+    box: list = []
+    det = Detector(refs, cfg, logger=log,
+                   align=_recording_align(aligns, test_drive, box) if record_alignments else None)
+    box.append(det)
     events = detect_batches(rw.drive_batches(test_drive), refs, detector=det)
     sites = {b.bridge_id: b for b in test_drive.bridges}
     recs: list[EventRecord] = []
@@ -517,6 +522,26 @@ def markdown_table(summaries: list[EnvSummary], outs: list[CaseOutcome] | None =
             rows[-1] = rows[-1].replace("| | | | |", f"| {_f(float(np.percentile(err, 95)))} / "
                                         f"{_f(float(err.max()))} (all targeted events) | | | |", 1)
     return head + "\n".join(rows) + "\n"
+
+
+def decided_ends(outs: list[CaseOutcome]) -> list[EventRecord]:
+    """Both ends of every decided pass (the first convincing alignment of each bridge pass, run
+    with ``record_alignments``), scored BEFORE abstention: score = erf(0.3 / (sqrt(2) sigma)) x
+    (1 - p_gross) of :mod:`vbi_ros.detector.confidence`, error against truth. Abstained passes
+    take part, so the score's calibration is measured where it spreads."""
+    out = []
+    for o in outs:
+        seen = set()
+        for a in o.alignments:
+            pa = a.get("parts") or {}
+            if not a.get("ok") or a["bridge_id"] in seen or "sigma_entry_m" not in pa:
+                continue
+            seen.add(a["bridge_id"])
+            for end in ("entry", "exit"):
+                sig, err = pa[f"sigma_{end}_m"], pa.get(f"err_{end}_m", float("nan"))
+                sc = math.erf(WITHIN_M / (math.sqrt(2.0) * max(sig, 1e-6))) * (1.0 - pa.get("p_gross", 0.0))
+                out.append(EventRecord(o.condition, o.seed, a["bridge_id"], end, err, sc, sig, a["method"]))
+    return out
 
 
 def reliability_table(events: list[EventRecord], edges=(0.0, 0.5, 0.7, 0.8, 0.9, 0.95, 1.0001)) -> str:
