@@ -100,17 +100,12 @@ def _run(monkeypatch, name, seed):
     return rw.run_case(name, seed), seen
 
 
-# mismatched_axles 11: the issue-14 confidence abstains (end sigma 0.37 m > 0.25 m) although the
-# pass was detected within 0.5 m before it: the sigma is over-estimated on differing axles (open in
-# issue 14). strict: the day it is detected again this mark must go.
-_ABSTAINS = pytest.mark.xfail(strict=True, reason="issue 14: confidence over-estimates sigma on mismatched axles")
-
-
-@pytest.mark.parametrize("name,seed", [pytest.param("mismatched_axles", 11, marks=_ABSTAINS),
-                                       ("resurfaced", 4), ("patched", 19)])
+@pytest.mark.parametrize("name,seed", [("mismatched_axles", 11), ("resurfaced", 4), ("patched", 19)])
 def test_formerly_missed_passes_are_detected_within_half_a_metre(monkeypatch, name, seed):
     """Seeds the 19:37 suite missed (biased lag on differing axles; an envelope 8.5 m / 16 m
-    off on a new surface): both ends within 0.5 m of truth, no wrong event."""
+    off on a new surface): both ends within 0.5 m of truth, no wrong event. (mismatched_axles
+    11 was an issue-14 abstention: the fingerprint's shift and the reference span were compared
+    with the kinks across the odometer-scale resampling, 0.37 m of frame, not of evidence.)"""
     res, seen = _run(monkeypatch, name, seed)
     assert res.false_events == 0, res.false_detail
     (b,) = res.bridges

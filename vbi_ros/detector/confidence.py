@@ -78,6 +78,19 @@ def _fp_clear(d: dict) -> bool:
     return peak >= 0.5 and (rival <= 0 or peak / rival >= 1.4)
 
 
+def _frame(d: dict, window) -> tuple[float, float]:
+    """(k, x0): the alignment resampled the window by k (odometer scale, ``scale_correction``)
+    and mapped its ends back by x0 + (w - x0) k; the fingerprint's shift and the reference's
+    span are in the resampled metres."""
+    k = _num(d, "scale_correction", 1.0)
+    k = k if math.isfinite(k) and k > 0 and abs(k - 1.0) > 2e-4 else 1.0
+    try:
+        x0 = float(window.x0_m)
+    except (AttributeError, TypeError, ValueError):
+        x0, k = 0.0, 1.0
+    return k, x0
+
+
 def _resolution_m(window, entry_m: float, exit_m: float) -> float:
     """Distance travelled between two IMU samples on the bridge, over sqrt(12)."""
     try:
@@ -106,10 +119,11 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
     shift = float(alignment.shift_m)
     parts: dict = {}
     single = False
+    k, x0 = _frame(d, window)
     if "transient" in method:
         se, sx = _num(d, "tr_entry_sigma_m"), _num(d, "tr_exit_sigma_m")
         span_fit = float(alignment.exit_m - alignment.entry_m)
-        dspan = abs(span_fit - span_ref)
+        dspan = abs(span_fit - span_ref * k)             # the reference's span in the window's metres
         ok_e, ok_x = math.isfinite(se) and se < 1.0, math.isfinite(sx) and sx < 1.0
         if not (ok_e or ok_x):
             se = sx = 0.5
@@ -130,7 +144,10 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         parts.update(fit_entry_m=se, fit_exit_m=sx)
     dis = 0.0
     if d.get("fp_ok") and "transient" in method and math.isfinite(_num(d, "fp_shift_m")):
-        dis = abs(shift - _num(d, "fp_shift_m"))      # two independent fine estimates
+        # two independent fine estimates, the fingerprint's ends mapped to the window's metres
+        fp_sh = _num(d, "fp_shift_m")
+        fe, fx = (x0 + (reference.entry_m + fp_sh - x0) * k, x0 + (reference.exit_m + fp_sh - x0) * k)
+        dis = max(abs(float(alignment.entry_m) - fe), abs(float(alignment.exit_m) - fx))
         parts["fp_dev_m"] = dis
     elif "transient" in method and math.isfinite(_num(d, "tr_fp_dev_m")) and _fp_clear(d):
         # the kinks overruled a clear fingerprint: the two still disagree by that much
