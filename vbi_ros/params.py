@@ -71,6 +71,25 @@ class VehicleParams:
 
 
 @dataclass(frozen=True)
+class TrafficVehicle:
+    """Another vehicle on the road at the same time (issue 14; :mod:`vbi_ros.physics.traffic`):
+    constant axle loads moving at constant speed in the instrumented vehicle's direction."""
+
+    axle_loads_n: tuple[float, ...] = (80e3, 120e3)   # downward, front axle first
+    axle_spacing_m: tuple[float, ...] = (5.0,)         # from each axle to the next one back
+    speed_mps: float = 10.0
+    front_start_m: float = -60.0                       # chainage of its front axle at t = 0
+
+    def validate(self, where: str = "traffic") -> None:
+        if len(self.axle_spacing_m) != len(self.axle_loads_n) - 1:
+            raise ValueError(f"{where}.axle_spacing_m needs one entry fewer than axle_loads_n")
+        if not all(p > 0 for p in self.axle_loads_n) or not all(d > 0 for d in self.axle_spacing_m):
+            raise ValueError(f"{where}: axle loads and spacings must be positive")
+        if not self.speed_mps > 0:
+            raise ValueError(f"{where}.speed_mps must be positive, got {self.speed_mps!r}")
+
+
+@dataclass(frozen=True)
 class BridgeParams:
     """Simply supported Euler-Bernoulli beam (Eq. 7) discretised with Hermite elements, Table II.
 

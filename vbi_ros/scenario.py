@@ -100,7 +100,7 @@ import numpy as np
 import yaml
 
 from vbi_ros.errors import ScenarioError
-from vbi_ros.params import BridgeParams, VehicleParams
+from vbi_ros.params import BridgeParams, TrafficVehicle, VehicleParams
 from vbi_ros.physics.road import ISO_CLASSES_M3, read_profile_csv
 
 MAX_SAMPLES = 5_000_000  # ~1.4 h at 1 kHz; the coupled result holds ~25 floats per step
@@ -217,6 +217,7 @@ class Scenario:
     solver_rate_hz: float | None = None
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     bridges: tuple[BridgeParams, ...] = field(default_factory=lambda: (BridgeParams(),))
+    traffic: tuple[TrafficVehicle, ...] = ()   # other vehicles (constant moving loads) on the bridges
     road: RoadSpec = field(default_factory=RoadSpec)
     speed: SpeedProfile = field(default_factory=SpeedProfile)
     sensors: SensorSpec = field(default_factory=SensorSpec)
@@ -549,6 +550,11 @@ def validate_scenario(s: Scenario) -> None:
     if not s.vehicle.gravity_mps2 > 0:
         _fail("vehicle.gravity_mps2", f"must be > 0, got {s.vehicle.gravity_mps2!r}")
     ids = set()
+    for j, tv in enumerate(s.traffic):
+        try:
+            tv.validate(where=f"traffic[{j}]")
+        except ValueError as exc:
+            _fail(f"traffic[{j}]", str(exc).split(": ", 1)[-1])
     for j, b in enumerate(s.bridges):
         try:
             b.validate(where=f"bridges[{j}]")

@@ -72,6 +72,24 @@ def road_line(s: Scenario) -> road_mod.FadedLine:
                               fade_in_m=float(fade))
 
 
+def _add_traffic(s: Scenario, t, x_front, x_rear, r_front, r_rear) -> np.ndarray:
+    """Add the deck deflection under the other vehicles (:mod:`vbi_ros.physics.traffic`) to the
+    road under each wheel (in place); returns its share of the first bridge's midspan deflection."""
+    mid = np.zeros(len(t))
+    if not s.traffic:
+        return mid
+    from vbi_ros.physics.beam import assemble_beam
+    from vbi_ros.physics.traffic import traffic_deflection_m
+    for j, b in enumerate(s.bridges):
+        model = assemble_beam(b)
+        r_front += traffic_deflection_m(model, s.traffic, t, x_front, b.start_chainage_m)
+        r_rear += traffic_deflection_m(model, s.traffic, t, x_rear, b.start_chainage_m)
+        if j == 0:
+            mid += traffic_deflection_m(model, s.traffic, t, np.full(len(t), b.start_chainage_m + 0.5 * b.span_m),
+                                        b.start_chainage_m)
+    return mid
+
+
 def simulate(s: Scenario) -> Drive:
     """Simulate one drive of the scenario (validated first); deterministic for a given seed."""
     validate_scenario(s)
@@ -84,12 +102,13 @@ def simulate(s: Scenario) -> Drive:
     x_rear = x_front - wheelbase
     line = road_line(s)
     r_front, r_rear = line(x_front), line(x_rear)
+    traffic_mid = _add_traffic(s, t, x_front, x_rear, r_front, r_rear)
     res = simulate_coupled(s.vehicle, list(s.bridges), x_front, r_front, r_rear, dt,
                            vehicle_dynamics=s.vehicle_dynamics)
     acc_f = np.asarray(res.acc_front_axle_mps2, dtype=float)
     acc_r = np.asarray(res.acc_rear_axle_mps2, dtype=float)
     n = t.size
-    midspan = (np.asarray(res.bridge_midspan_disp_m)[:, 0] if s.bridges else np.full(n, np.nan))
+    midspan = (np.asarray(res.bridge_midspan_disp_m)[:, 0] + traffic_mid if s.bridges else np.full(n, np.nan))
     force = np.asarray(res.contact_force_n, dtype=float)
     trace = SimulationTrace(t_s=t, x_front_m=x_front, x_rear_m=x_rear, acc_front_mps2=acc_f,
                             acc_rear_mps2=acc_r, midspan_disp_m=midspan,
