@@ -3,7 +3,7 @@
 Every condition draws, per seed, a vehicle (the paper's half-car, the light truck and the light
 car of issue 14, or a vehicle between two of them), a bridge (span 10-60 m, first frequency
 about 100/L Hz, damping 0-5 %, EI x 0.5-1.5, mass x 0.7-1.3, optionally a two-span continuous
-deck), a speed (5-25 m/s, constant, braking or accelerating over the bridge), a road (smooth or
+deck, a second heavy vehicle on it), a speed (5-25 m/s, constant, braking or accelerating over the bridge), a road (smooth or
 ISO A-C, 0-0.4 m wander, resurfaced since the reference pass), an IMU (100 Hz-1 kHz, sigma
 0.005-0.03 m/s^2), a GPS offset (up to +-40 m) and a recording (a snippet of [entry - 10..15 m,
 exit + 10..20 m] cut out of a continuous drive, the usual 230 m, or a long drive). Each
@@ -106,6 +106,7 @@ class Draw:
     gps_offset_m: tuple = (-30.0, 30.0)
     recording: str = "usual"                 # usual | snippet | snippet_self | long
     bridge_free: bool = False
+    traffic: bool = False                    # a second heavy vehicle on the deck during the test pass
 
 
 def _u(rng, lo_hi) -> float:
@@ -152,6 +153,18 @@ def _road(cls: str, seed: int) -> dict:
     return {"type": "smooth"} if cls == "smooth" else {"type": "iso", "class": cls, "seed": int(seed)}
 
 
+def _truck_ahead(rng, speed, span_m: float, start_m: float) -> dict:
+    """A two-axle truck (150-220 kN) ahead in the lane, slower, so that it is still on the deck
+    while the instrumented vehicle's front axle reaches midspan (physics.traffic: moving loads)."""
+    v1 = speed if isinstance(speed, float) else float(speed["initial_mps"])
+    v2 = v1 * float(rng.uniform(0.6, 0.95))
+    t_mid = (0.5 * span_m - start_m) / v1
+    x_mid = 0.5 * span_m + float(rng.uniform(6.0, 0.5 * span_m + 6.0))   # its front then
+    return {"axle_loads_n": [float(rng.uniform(60e3, 90e3)), float(rng.uniform(90e3, 130e3))],
+            "axle_spacing_m": [float(rng.uniform(4.0, 6.0))], "speed_mps": v2,
+            "front_start_m": x_mid - v2 * t_mid}
+
+
 @dataclass(frozen=True)
 class EnvCase:
     label: dict                       # what was drawn (for the per-case line)
@@ -196,6 +209,8 @@ def build_case(d: Draw, rng: np.random.Generator, seed: int) -> EnvCase:
     test = {"name": "envelope-test", "seed": 2 * seed + 1, "start_m": start, "end_m": end,
             "wander_m": wander, "vehicle": vdict, "bridges": [b], "road": test_road, "speed": speed,
             "sensors": sensors(off)}
+    if d.traffic:
+        test["traffic"] = [_truck_ahead(rng, speed, span, start)]
     cut = None
     if d.recording in ("snippet", "snippet_self"):
         cut = (-float(rng.uniform(10.0, 15.0)), span + float(rng.uniform(10.0, 20.0)))
@@ -205,6 +220,8 @@ def build_case(d: Draw, rng: np.random.Generator, seed: int) -> EnvCase:
              f"{speed['segments'][1]['until_speed_mps']:.0f}",
              "road": road_cls + ("/new" if test_road is not ref_road else ""), "wander": round(wander, 2),
              "fs": fs, "sigma": round(sigma, 4), "gps": round(off, 1), "rec": d.recording}
+    if d.traffic:
+        label["truck_kn"] = round(sum(test["traffic"][0]["axle_loads_n"]) / 1e3)
     if d.recording == "snippet_self":
         # the reference IS the snippet: the detector must find it in itself
         return EnvCase(label, test, test, det, told, cut, self_reference=True)
@@ -252,6 +269,8 @@ CONDITIONS: dict[str, Condition] = dict([
     _c("resurfaced", "road resurfaced since the reference (class A/B)", resurfaced=True),
     _c("imu_poor", "100 Hz IMU, sigma 0.02-0.03 m/s^2", fs_hz=(100.0,), sigma_mps2=(0.02, 0.03)),
     _c("gps_40", "GPS offset 30-40 m either way", gps_offset_m=(30.0, 40.0)),
+    _c("second_vehicle", "a 150-220 kN two-axle truck ahead on the deck at the same time (slower)",
+       traffic=True),
     _c("snippet", "recording [entry - 10..15 m, exit + 10..20 m], reference from a full pass",
        quick=True, recording="snippet"),
     _c("snippet_self", "the snippet is its own reference (must find itself within 0.05 m)",
