@@ -9,6 +9,9 @@ the lag found is W - W0. Windows whose road is too smooth (correlation peak < ``
 no verdict. A mismatch beyond the tolerances (the median over the windows so far) is logged once
 as a warning and kept in the diagnostics: ``vehicle_mismatch`` (the reason, "" when none) and
 ``vehicle_measured`` (median measured wheelbase / axle hops over the windows so far).
+A window's wheelbase is *confident* when the road before and the road after the bridge each
+give it (within 3 cm): only confident windows enter :meth:`VehicleCheck.wheelbase_mismatch_m`,
+which the confidence turns into uncertainty (a smooth road's body transients correlate too).
 """
 from __future__ import annotations
 
@@ -27,6 +30,7 @@ from vbi_ros.identify import (
 WHEELBASE_TOL = 0.02      # relative
 HOP_TOL = 0.06            # relative (the axle-hop fit on ~10 s of data: a few %)
 MIN_WINDOWS = 1
+CONFIDENT_TOL_M = 0.03     # the lags of the road before and after the bridge agree this well
 
 
 class VehicleCheck:
@@ -34,6 +38,8 @@ class VehicleCheck:
         self.config = config
         self.log = logger
         self.wheelbases: list[float] = []
+        self.peaks: list[float] = []
+        self.confident: list[bool] = []
         self.hops: list[tuple[float, float]] = []
         self.mismatch = ""
         self._warned = False
@@ -69,11 +75,12 @@ class VehicleCheck:
         # road pieces, each detrended, separated by zeros longer than any lag (no cross terms)
         gap = np.zeros(round((cfg.wheelbase_range_m[1] + 3.0) / win.step_m))
         edges = np.flatnonzero(np.diff(np.concatenate([[0], road.astype(int), [0]])))
-        fp, rp = [], []
+        fp, rp, pieces = [], [], []
         for a, b in zip(edges[::2], edges[1::2]):
             if (b - a) * win.step_m >= 10.0:
                 fp += [f[a:b] - f[a:b].mean(), gap]
                 rp += [r[a:b] - r[a:b].mean(), gap]
+                pieces.append((a, b))
         if not fp:
             return
         cfg_lag = IdentifyConfig(wheelbase_range_m=(cfg.wheelbase_range_m[0] - w0, cfg.wheelbase_range_m[1] - w0))
@@ -81,6 +88,8 @@ class VehicleCheck:
         if not (math.isfinite(lag) and peak >= cfg.min_peak):
             return                        # too smooth (or no road) for a verdict
         self.wheelbases.append(w0 + lag)
+        self.peaks.append(float(peak))
+        self.confident.append(self._pieces_agree(f, r, pieces, lag, win.step_m, v, fs_grid, cfg, cfg_lag))
         # axle hops on a uniform time grid (the grid's stamps) when the road lasted >= 8 s
         ts = (t[road] - t[road][0]) * 1e-9
         keep = np.concatenate([[True], np.diff(ts) > 0])
@@ -90,6 +99,21 @@ class VehicleCheck:
             hr = fit_axle_hop(np.interp(tu, ts[keep], r[road][keep]), 200.0, cfg)[0]
             self.hops.append((hf, hr))
         self._verdict()
+
+    @staticmethod
+    def _pieces_agree(f, r, pieces, lag, step_m, v, fs_grid, cfg, cfg_lag) -> bool:
+        """A confident lag: the road before and after the bridge (pieces >= 15 m) each give it,
+        within CONFIDENT_TOL_M (a body transient on a smooth road correlates too, at a lag that
+        differs from piece to piece)."""
+        lags = []
+        for a, b in pieces:
+            if (b - a) * step_m < 15.0:
+                continue
+            lg, pk = _wheelbase(f[a:b] - f[a:b].mean(), r[a:b] - r[a:b].mean(), step_m, v, fs_grid, cfg_lag)
+            if not (math.isfinite(lg) and pk >= cfg.min_peak):
+                return False
+            lags.append(lg)
+        return len(lags) >= 2 and max(abs(lg - lag) for lg in lags) <= CONFIDENT_TOL_M
 
     def _verdict(self) -> None:
         why = []
@@ -110,17 +134,21 @@ class VehicleCheck:
                              "run vbi-ros vehicle identify)", self.mismatch)
 
     def wheelbase_mismatch_m(self) -> float:
-        """Median measured minus configured wheelbase when it is a mismatch, else 0."""
-        if not self.wheelbases:
+        """Median measured minus configured wheelbase over the confident windows (road before
+        and after the bridge agree) when it is a mismatch, else 0."""
+        sure = [w for w, ok in zip(self.wheelbases, self.confident) if ok]
+        if not sure:
             return 0.0
         w0 = float(self.config.wheelbase_m)
-        d = float(np.median(self.wheelbases)) - w0
+        d = float(np.median(sure)) - w0
         return d if abs(d) > WHEELBASE_TOL * w0 else 0.0
 
     def diagnostics(self) -> dict:
         meas = {}
         if self.wheelbases:
             meas["wheelbase_m"] = float(np.median(self.wheelbases))
+            meas["wheelbase_peak"] = float(np.median(self.peaks))
+            meas["wheelbase_confident_windows"] = int(sum(self.confident))
         if self.hops:
             hm = np.median(np.asarray(self.hops), axis=0)
             meas.update(hop_front_hz=float(hm[0]), hop_rear_hz=float(hm[1]))
