@@ -33,6 +33,7 @@ from vbi_ros.bootstrap.consensus import (
 )
 from vbi_ros.bootstrap.inventory import InventoryBridge
 from vbi_ros.bootstrap.passes import BootstrapConfig, PassMeasurement
+from vbi_ros.bootstrap.stack import stack_consensus
 
 CONFIRMED, NOT_CONFIRMED, TOO_FEW = "confirmed", "not confirmed", "too few passes"
 _ROAD_REJECTIONS = ("GPS track", "driven against", "does not cover")
@@ -84,6 +85,9 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
         return _not_confirmed(entry, TOO_FEW, f"a bridge response in {n_resp} passes of {on_road}; "
                                               f"needs {config.min_passes}")
     stretch: tuple = (math.nan, math.nan, {})
+    if prev_ref is not None and prev_entry.get("mode") == "stacked" and not responded:
+        # the stack's passes have no ends of their own to recount: nothing new, the result stands
+        return dict(prev_entry, note="no new passes: the stacked ends stand"), prev_ref
     if prev_ref is not None:
         seed_ref = prev_ref
         seed = next((r for r in stored if r.link == "seed"), None) or stored[0]
@@ -91,21 +95,10 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
         records += [link_pass(seed_ref, m, w, config, detector_config) for m, w in responded]
         ends = consensus_ends(records, seed, config)
     else:
-        seed_m, seed_win, prov, stretch, why = _seed_and_provisional(responded, config, detector_config)
-        if seed_m is None:
+        first = _first_consensus(responded, config, detector_config)
+        if first is None:
             return _no_ends(entry, responded, config)
-        seed = seed_record(seed_m)
-        others = [(m, w) for m, w in responded if m is not seed_m]
-        for _ in range(2):     # link to provisional ends, then once more to the consensus if it moved
-            seed_ref = dataclasses.replace(seed_win, entry_m=prov[0], exit_m=prov[1])
-            records = [dataclasses.replace(seed)] + [link_pass(seed_ref, m, w, config, detector_config,
-                                                                prior_shift_m=stretch[2].get(m.pass_key))
-                                                      for m, w in others]
-            ends = consensus_ends(records, records[0], config)
-            if ends.mode != "linked" or max(abs(ends.entry_m - prov[0]), abs(ends.exit_m - prov[1])) <= 0.03:
-                break
-            prov = (ends.entry_m, ends.exit_m)
-        seed_ref = seed_win
+        seed, seed_ref, records, ends, stretch = first
     used = [r for r in records if r.used]
     entry["passes"] = [r.to_dict() for r in records]
     entry["rejected"] += [{"pass_key": r.pass_key, "vehicle_id": r.vehicle_id, "reason": r.reason}
@@ -116,9 +109,10 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
     if ends.n_used < config.min_passes:
         return _not_confirmed(entry, TOO_FEW, f"{ends.n_used} consistent passes of {n_resp} with a response; "
                                               f"needs {config.min_passes}")
-    if ends.span_sigma_m > config.max_span_sigma_m:
+    if ends.mode != "stacked" and ends.span_sigma_m > config.max_span_sigma_m:   # (stacked: the jackknife's
+        # spread is the ends' uncertainty, checked below)
         return _not_confirmed(entry, NOT_CONFIRMED, f"passes disagree on the span (sigma {ends.span_sigma_m:.2f} m)")
-    if ends.mode == "linked" and abs(ends.entry_m - stretch[0]) > config.stretch_tolerance_m:
+    if ends.mode in ("linked", "stacked") and abs(ends.entry_m - stretch[0]) > config.stretch_tolerance_m:
         return _not_confirmed(entry, NOT_CONFIRMED, f"consensus entry {ends.entry_m - stretch[0]:+.2f} m from where the "
                                                     f"passes' bridge response starts")
     if max(ends.entry_u_m, ends.exit_u_m) > config.max_uncertainty_m:
@@ -139,11 +133,66 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
     return entry, ref
 
 
+def response_length_vs_speed(responded) -> tuple[float, float, int]:
+    """(length at 0 m/s, seconds per m/s, n) of the passes' discovered responses: Theil-Sen fit
+    of length = L0 + tau * speed. A deck responds over its span at any speed (L0 ~ span, plus
+    the vehicle's ringing after the exit, tau * v); the vehicle ringing after a road feature
+    (a culvert's joints, a pothole) lasts a time, not a distance: L0 ~ the feature's length."""
+    from scipy.stats import theilslopes
+
+    pts = [(m.speed_mps, m.candidate["end_m"] - m.candidate["start_m"]) for m, _ in responded
+           if m.candidate and math.isfinite(m.speed_mps)]
+    if len(pts) < 3:
+        return math.nan, math.nan, len(pts)
+    v, length = np.array(pts, float).T
+    if np.ptp(v) < 0.3 * float(np.median(v)):      # too narrow a speed range to tell time from distance
+        return math.nan, math.nan, len(pts)
+    tau, l0, _, _ = theilslopes(length, v)
+    return float(l0), float(tau), len(pts)
+
+
+def _first_consensus(responded, config: BootstrapConfig, detector_config):
+    """(seed record, seed window, records, ends, stretch) of a bridge's first bootstrap: the
+    passes linked to the seed and their consensus; the stack of the linked passes when fewer
+    than ``min_passes`` resolve ends (:mod:`vbi_ros.bootstrap.stack`); None: no ends at all."""
+    seed_m, seed_win, prov, stretch, why = _seed_and_provisional(responded, config, detector_config)
+    if seed_m is None:
+        return None
+    seed = seed_record(seed_m)
+    others = [(m, w) for m, w in responded if m is not seed_m]
+    records, ends = [], None
+    for _ in range(2 if prov is not None else 0):  # link to provisional ends, then to the consensus if it moved
+        seed_ref = dataclasses.replace(seed_win, entry_m=prov[0], exit_m=prov[1])
+        records = [dataclasses.replace(seed)] + [link_pass(seed_ref, m, w, config, detector_config,
+                                                            prior_shift_m=stretch[2].get(m.pass_key))
+                                                  for m, w in others]
+        ends = consensus_ends(records, records[0], config)
+        if ends.mode != "linked" or max(abs(ends.entry_m - prov[0]), abs(ends.exit_m - prov[1])) <= 0.03:
+            break
+        prov = (ends.entry_m, ends.exit_m)
+    if ends is None or ends.n_used < config.min_passes:
+        stacked = stack_consensus(seed_m, seed_win, others, records, stretch, config, detector_config)
+        if stacked is not None:
+            records, ends = stacked
+        elif ends is None:
+            return None
+    return seed, seed_win, records, ends, stretch
+
+
 def _no_ends(entry: dict, responded, config: BootstrapConfig) -> tuple[dict, None]:
     """Responses but no deck ends in any pass: a deck's response lasts its span (more passes may
-    resolve its ends), a few metres of response are road features (a culvert's joints)."""
+    resolve its ends); a response that lasts a time rather than a distance, or only a few
+    metres, is the vehicle ringing after a road feature (a culvert's joints), no deck."""
     lengths = [m.candidate["end_m"] - m.candidate["start_m"] for m, _ in responded if m.candidate]
     length = float(np.median(lengths)) if lengths else 0.0
+    l0, tau, n = response_length_vs_speed(responded)
+    entry.update(response_length_m=_r(length, 2), response_length_at_0_mps_m=_r(l0, 2),
+                 response_seconds_per_mps=_r(tau, 3))
+    if math.isfinite(l0) and l0 < config.min_deck_response_m:
+        return _not_confirmed(entry, NOT_CONFIRMED, f"no dynamic response of a deck: the ~{length:.0f} m responses of "
+                                                    f"{n} passes grow with speed ({tau:.2f} s per m/s) and extrapolate "
+                                                    f"to {l0:.1f} m at standstill (< {config.min_deck_response_m:g} m): "
+                                                    f"the vehicle ringing after a road feature such as a culvert's joints")
     if length >= config.min_deck_response_m:
         return _not_confirmed(entry, TOO_FEW, f"a bridge response over ~{length:.0f} m in {len(responded)} passes but "
                                               f"its ends resolved in none (no kink pair, no two passes agreeing): "
@@ -189,7 +238,7 @@ def _seed_and_provisional(responded, config: BootstrapConfig, detector_config):
     if len(links) >= 3 and min(ne, nx) >= 2 and x - e > 1.0:
         return seed_m, seed_win, (e, x), stretch, ""
     if not located:
-        return None, None, None, stretch, "no ends"
+        return seed_m, seed_win, None, stretch, "no ends"
     return seed_m, seed_win, prov, stretch, ""
 
 
