@@ -174,7 +174,9 @@ def wheel_input_lag_m(window: DistanceWindow, wheelbase_m: float, vehicle: Vehic
     ``exclude`` and the window edges. Unlike the front/rear correlation of the accelerations it
     is not biased by axles that differ (their transfer functions are inverted, not compared).
     An odometer reading (1 + e) x the true distance gives r = -e * wheelbase. Returns
-    (r in metres, peak correlation); (nan, peak) when no clear peak."""
+    (r in metres, peak correlation); (nan, peak) when no clear peak, (nan, 0) when the road
+    in that band is below ``lag_min_road_rms_m`` (a smooth road: the correlation there is the
+    body's motion through a half-car that is not this vehicle's, a lag of nothing)."""
     f, r, ts, _ = clean_window(window)
     x0, out = wheel_inputs_multi(window.x0_m, window.step_m, f, r, strictly_increasing(ts), wheelbase_m,
                                  vehicle, ((p.fp_highpass_hz, "zero"),))
@@ -191,6 +193,9 @@ def wheel_input_lag_m(window: DistanceWindow, wheelbase_m: float, vehicle: Vehic
     hi = min(40.0 / max(v, 0.5), 0.4 / window.step_m)
     b1 = bandpass(u1, window.step_m, 5.0 / max(v, 0.5), hi)
     b2 = bandpass(u2, window.step_m, 5.0 / max(v, 0.5), hi)
+    texture = min(float(np.sqrt(np.mean(b1[m] ** 2))), float(np.sqrt(np.mean(b2[m] ** 2))))
+    if texture < p.lag_min_road_rms_m:    # no road to see: a lag there is the body's, not the road's
+        return float("nan"), 0.0
     w = m.astype(float)
     k = int(round(p.lag_max_m / window.step_m))
     n = len(b1)

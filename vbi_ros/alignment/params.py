@@ -64,6 +64,8 @@ class AlignParams:
     co_hi_hz: float = 40.0               # band (the bridge's own band; 20-100 Hz misses most of it)
     lag_refine: bool = True              # re-measure the wheelbase lag on the WHEEL INPUTS (below)
     lag_min_peak: float = 0.9            # u_1/u_2 correlation needed to trust the lag
+    lag_min_road_rms_m: float = 5e-5     # road texture in the lag's band needed (ISO A ~5e-4 m,
+                                         # a smooth road ~1e-5 m: body motion would fake a lag)
     lag_max_m: float = 0.25              # lag search range
     lag_min_m: float = 0.002             # smaller lags are left alone
     cancel_margin_m: float = 5.0         # road cancellation measured |x - end| > this off the bridge
