@@ -21,7 +21,8 @@ MISMATCHED = dataclasses.replace(V, axle_mass_rear_kg=1.4 * V.axle_mass_rear_kg,
                                  tyre_stiffness_rear_npm=V.tyre_stiffness_rear_npm / 1.35)
 
 
-def _window(vehicle: VehicleParams, extra_wheelbase_m: float, speed=12.0, n=16000, seed=5):
+def _window(vehicle: VehicleParams, extra_wheelbase_m: float, speed=12.0, n=16000, seed=5,
+            road_rms_m=2e-3):
     """Half-car (Eqs. 1-4, FFT forward model) driven over one class-A-like road at constant
     speed, the rear wheel ``extra_wheelbase_m`` further back than the nominal wheelbase (as an
     odometer scale error or a wrong wheelbase makes it look); gridded like the detector does."""
@@ -36,7 +37,7 @@ def _window(vehicle: VehicleParams, extra_wheelbase_m: float, speed=12.0, n=1600
     spec = (rng.normal(size=n_cpm.size) + 1j * rng.normal(size=n_cpm.size)) / np.maximum(n_cpm, 0.05)
     spec[(n_cpm < 0.05) | (n_cpm > 10.0)] = 0.0
     road = np.fft.irfft(spec, nr)
-    road *= 2e-3 / road.std()
+    road *= road_rms_m / road.std()
     xr = (np.arange(m + 2000) - 1000) * STEP
     xf = np.arange(m) * STEP + 10.0
     u1 = np.interp(xf, xr, road)
@@ -69,6 +70,16 @@ def test_wheel_input_lag_is_unbiased_on_differing_axles():
     w = _window(V, 0.04)
     assert A.wheel_input_lag_m(w, 3.75, V, p)[0] == pytest.approx(-0.04, abs=1e-3)
     assert wheelbase_residual_m(w.front_mps2, w.rear_mps2, STEP)[0] == pytest.approx(-0.04, abs=3e-3)
+
+
+def test_no_lag_is_measured_on_a_road_without_texture():
+    """A lag needs a road to see: the same 4 cm defect on a road 1000x smoother than class A
+    (a smooth deck approach, where the correlation is the body's, not the road's) gives no lag,
+    so no odometer scale correction; on the class-A-like road it is measured."""
+    p = A.AlignParams()
+    assert A.wheel_input_lag_m(_window(V, 0.04, road_rms_m=2e-6), 3.75, V, p) == (
+        pytest.approx(float("nan"), nan_ok=True), 0.0)
+    assert A.wheel_input_lag_m(_window(V, 0.04), 3.75, V, p)[0] == pytest.approx(-0.04, abs=1e-3)
 
 
 def test_shift_rear_and_rescale_are_exact_inverses_of_the_defects():
