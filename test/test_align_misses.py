@@ -21,7 +21,8 @@ MISMATCHED = dataclasses.replace(V, axle_mass_rear_kg=1.4 * V.axle_mass_rear_kg,
                                  tyre_stiffness_rear_npm=V.tyre_stiffness_rear_npm / 1.35)
 
 
-def _window(vehicle: VehicleParams, extra_wheelbase_m: float, speed=12.0, n=16000, seed=5):
+def _window(vehicle: VehicleParams, extra_wheelbase_m: float, speed=12.0, n=16000, seed=5,
+            road_rms_m=2e-3):
     """Half-car (Eqs. 1-4, FFT forward model) driven over one class-A-like road at constant
     speed, the rear wheel ``extra_wheelbase_m`` further back than the nominal wheelbase (as an
     odometer scale error or a wrong wheelbase makes it look); gridded like the detector does."""
@@ -36,7 +37,7 @@ def _window(vehicle: VehicleParams, extra_wheelbase_m: float, speed=12.0, n=1600
     spec = (rng.normal(size=n_cpm.size) + 1j * rng.normal(size=n_cpm.size)) / np.maximum(n_cpm, 0.05)
     spec[(n_cpm < 0.05) | (n_cpm > 10.0)] = 0.0
     road = np.fft.irfft(spec, nr)
-    road *= 2e-3 / road.std()
+    road *= road_rms_m / road.std()
     xr = (np.arange(m + 2000) - 1000) * STEP
     xf = np.arange(m) * STEP + 10.0
     u1 = np.interp(xf, xr, road)
@@ -71,6 +72,16 @@ def test_wheel_input_lag_is_unbiased_on_differing_axles():
     assert wheelbase_residual_m(w.front_mps2, w.rear_mps2, STEP)[0] == pytest.approx(-0.04, abs=3e-3)
 
 
+def test_no_lag_is_measured_on_a_road_without_texture():
+    """A lag needs a road to see: the same 4 cm defect on a road 1000x smoother than class A
+    (a smooth deck approach, where the correlation is the body's, not the road's) gives no lag,
+    so no odometer scale correction; on the class-A-like road it is measured."""
+    p = A.AlignParams()
+    assert A.wheel_input_lag_m(_window(V, 0.04, road_rms_m=2e-6), 3.75, V, p) == (
+        pytest.approx(float("nan"), nan_ok=True), 0.0)
+    assert A.wheel_input_lag_m(_window(V, 0.04), 3.75, V, p)[0] == pytest.approx(-0.04, abs=1e-3)
+
+
 def test_shift_rear_and_rescale_are_exact_inverses_of_the_defects():
     """shift_rear(w, r) undoes S2(x) = S1(x + r); rescale_window(w, k) samples u = x0 + (w-x0) k."""
     w = _window(V, 0.04)
@@ -100,17 +111,12 @@ def _run(monkeypatch, name, seed):
     return rw.run_case(name, seed), seen
 
 
-# mismatched_axles 11: the issue-14 confidence abstains (end sigma 0.37 m > 0.25 m) although the
-# pass was detected within 0.5 m before it: the sigma is over-estimated on differing axles (open in
-# issue 14). strict: the day it is detected again this mark must go.
-_ABSTAINS = pytest.mark.xfail(strict=True, reason="issue 14: confidence over-estimates sigma on mismatched axles")
-
-
-@pytest.mark.parametrize("name,seed", [pytest.param("mismatched_axles", 11, marks=_ABSTAINS),
-                                       ("resurfaced", 4), ("patched", 19)])
+@pytest.mark.parametrize("name,seed", [("mismatched_axles", 11), ("resurfaced", 4), ("patched", 19)])
 def test_formerly_missed_passes_are_detected_within_half_a_metre(monkeypatch, name, seed):
     """Seeds the 19:37 suite missed (biased lag on differing axles; an envelope 8.5 m / 16 m
-    off on a new surface): both ends within 0.5 m of truth, no wrong event."""
+    off on a new surface): both ends within 0.5 m of truth, no wrong event. (mismatched_axles
+    11 was an issue-14 abstention: the fingerprint's shift and the reference span were compared
+    with the kinks across the odometer-scale resampling, 0.37 m of frame, not of evidence.)"""
     res, seen = _run(monkeypatch, name, seed)
     assert res.false_events == 0, res.false_detail
     (b,) = res.bridges

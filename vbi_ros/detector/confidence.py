@@ -16,6 +16,10 @@ Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live 
     (The bridge envelope's coarse shift is recorded in the parts but not used: on the envelope
     suite it was metres off on correct passes under braking, acceleration and soft bridges,
     while every wrong pass it flagged also had unresolved kinks, which the fit term catches);
+  - a vehicle mismatch the detector measured but was not told (:mod:`.vehicle_check`): a
+    wheelbase W measured where W0 is configured leaves the rear axle's grid |W - W0| off, and
+    the kinks of both axles take part in each end, so the end is biased by up to that much:
+    |W - W0| / sqrt(12) (uniform over the misregistration);
   - a floor ``floor_m``;
   multiplied by ``sigma_scale`` (fitted on the envelope suite: |error| / sigma ~ N(0, 1)).
 * ``score`` = P(|error| <= 0.3 m) = erf(0.3 / (sqrt(2) sigma)) x (1 - ``p_gross``), ``p_gross``
@@ -74,6 +78,19 @@ def _fp_clear(d: dict) -> bool:
     return peak >= 0.5 and (rival <= 0 or peak / rival >= 1.4)
 
 
+def _frame(d: dict, window) -> tuple[float, float]:
+    """(k, x0): the alignment resampled the window by k (odometer scale, ``scale_correction``)
+    and mapped its ends back by x0 + (w - x0) k; the fingerprint's shift and the reference's
+    span are in the resampled metres."""
+    k = _num(d, "scale_correction", 1.0)
+    k = k if math.isfinite(k) and k > 0 and abs(k - 1.0) > 2e-4 else 1.0
+    try:
+        x0 = float(window.x0_m)
+    except (AttributeError, TypeError, ValueError):
+        x0, k = 0.0, 1.0
+    return k, x0
+
+
 def _resolution_m(window, entry_m: float, exit_m: float) -> float:
     """Distance travelled between two IMU samples on the bridge, over sqrt(12)."""
     try:
@@ -90,8 +107,11 @@ def _resolution_m(window, entry_m: float, exit_m: float) -> float:
         return 0.0
 
 
-def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceConfig()) -> Confidence:
-    """Per-end sigma, score and the abstention verdict of an accepted alignment."""
+def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceConfig(),
+           wheelbase_mismatch_m: float = 0.0) -> Confidence:
+    """Per-end sigma, score and the abstention verdict of an accepted alignment
+    (``wheelbase_mismatch_m``: measured minus configured wheelbase, when the detector measured
+    one that does not match)."""
     c = config
     d = alignment.details if isinstance(alignment.details, dict) else {}
     method = str(alignment.method)
@@ -99,10 +119,11 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
     shift = float(alignment.shift_m)
     parts: dict = {}
     single = False
+    k, x0 = _frame(d, window)
     if "transient" in method:
         se, sx = _num(d, "tr_entry_sigma_m"), _num(d, "tr_exit_sigma_m")
         span_fit = float(alignment.exit_m - alignment.entry_m)
-        dspan = abs(span_fit - span_ref)
+        dspan = abs(span_fit - span_ref * k)             # the reference's span in the window's metres
         ok_e, ok_x = math.isfinite(se) and se < 1.0, math.isfinite(sx) and sx < 1.0
         if not (ok_e or ok_x):
             se = sx = 0.5
@@ -123,7 +144,10 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         parts.update(fit_entry_m=se, fit_exit_m=sx)
     dis = 0.0
     if d.get("fp_ok") and "transient" in method and math.isfinite(_num(d, "fp_shift_m")):
-        dis = abs(shift - _num(d, "fp_shift_m"))      # two independent fine estimates
+        # two independent fine estimates, the fingerprint's ends mapped to the window's metres
+        fp_sh = _num(d, "fp_shift_m")
+        fe, fx = (x0 + (reference.entry_m + fp_sh - x0) * k, x0 + (reference.exit_m + fp_sh - x0) * k)
+        dis = max(abs(float(alignment.entry_m) - fe), abs(float(alignment.exit_m) - fx))
         parts["fp_dev_m"] = dis
     elif "transient" in method and math.isfinite(_num(d, "tr_fp_dev_m")) and _fp_clear(d):
         # the kinks overruled a clear fingerprint: the two still disagree by that much
@@ -133,7 +157,10 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         parts["env_dev_m"] = abs(shift - _num(d, "env_shift_m"))   # recorded, not used (see above)
     res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m))
     parts["resolution_m"] = res
-    common = span_term ** 2 + dis ** 2 + res ** 2 + c.floor_m ** 2
+    veh = abs(float(wheelbase_mismatch_m)) / math.sqrt(12.0) if math.isfinite(wheelbase_mismatch_m) else 0.0
+    if veh > 0.0:
+        parts["vehicle_mismatch_m"] = veh
+    common = span_term ** 2 + dis ** 2 + res ** 2 + veh ** 2 + c.floor_m ** 2
     sig_e = c.sigma_scale * math.sqrt(se ** 2 + common)
     sig_x = c.sigma_scale * math.sqrt(sx ** 2 + common)
     if "fingerprint+" in method and "fp_dev_m" in parts:
@@ -141,7 +168,7 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         # how far the kinks moved from it (the better of the two bounds)
         fp_peak = float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0))
         s_fp = c.sigma_scale * math.hypot(c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - fp_peak),
-                                          parts["fp_dev_m"], res, c.floor_m)
+                                          parts["fp_dev_m"], res, veh, c.floor_m)
         parts["fp_bound_m"] = s_fp
         sig_e, sig_x = min(sig_e, s_fp), min(sig_x, s_fp)
         if s_fp <= max(sig_e, sig_x):
