@@ -9,8 +9,10 @@ signature window is complete (issue 12: latency) while every decision stays the 
   window data; otherwise it is computed again), with its counters and log lines replayed then,
   so events, scores and diagnostics are those of deciding everything at the decision point.
 * :class:`DeferredCheck` runs the vehicle check (:class:`~.vehicle_check.VehicleCheck`) of a
-  decided window after the pass's events have been handed out (at the next input, at
-  ``diagnostics()`` or ``flush()``): it only feeds the diagnostics, never an event.
+  decided window when its wheelbase mismatch is asked for (the confidence of the next attempt,
+  issue 14), else after the pass's events have been handed out (at the next input, at
+  ``diagnostics()`` or ``flush()``). An attempt computed ahead records the mismatch it used and
+  is computed again at the decision when the mismatch has changed since.
 """
 from __future__ import annotations
 
@@ -66,6 +68,7 @@ class _Ahead:
     record: _CallLog
     log: _CallLog
     indicator: tuple | None = None     # (live window, alignment, indicator dict, record, log)
+    mismatch_m: float = 0.0            # the vehicle check's wheelbase mismatch the attempt used
 
     def matches(self, p: Pass, win: DistanceWindow, pred: float, search_m: float, config) -> bool:
         w = self.window
@@ -117,6 +120,8 @@ class LookaheadDecider(PassDecider):
         search = c.search_narrow_m
         sub = win.slice_m(max(win.x0_m, pred - search - c.context_m),
                           min(win.x_end_m, pred + p.ref.span_m + search + c.context_m))
+        mismatch = self._mismatch_m()     # without this pass's window: the decision, with it,
+        # uses this attempt only when the mismatch is still the same (a told vehicle: 0 both times)
         record, log = _CallLog(StreamRecord()), _CallLog()
         real_record, real_log = self.record, self.log
         self.record, self.log = record, log  # type: ignore[assignment]  # (replayed at the decision)
@@ -126,7 +131,7 @@ class LookaheadDecider(PassDecider):
             return
         finally:
             self.record, self.log = real_record, real_log
-        ahead = _Ahead(key, pred, search, c, sub, result, record, log)
+        ahead = _Ahead(key, pred, search, c, sub, result, record, log, mismatch_m=mismatch)
         if isinstance(result, tuple) and not result[2].abstain_reason:   # the exit event's indicator too
             al, live = result[0], result[1]
             irec, ilog = _CallLog(StreamRecord()), _CallLog()
@@ -140,7 +145,8 @@ class LookaheadDecider(PassDecider):
 
     def _attempt(self, p: Pass, win: DistanceWindow, pred: float, search_m: float):
         got = self._ahead.pop(id(p), None)
-        if got is not None and got.matches(p, win, pred, search_m, self.config):
+        if (got is not None and got.matches(p, win, pred, search_m, self.config)
+                and got.mismatch_m == self._mismatch_m()):
             self.ahead_used += 1
             self.record.count("alignments_ahead_used")
             got.record.replay(self.record)
@@ -150,6 +156,9 @@ class LookaheadDecider(PassDecider):
             self.ahead_recomputed += 1
             self.record.count("alignments_ahead_redone")
         return super()._attempt(p, win, pred, search_m)
+
+    def _mismatch_m(self) -> float:
+        return float(self.vehicle_check.wheelbase_mismatch_m()) if self.vehicle_check is not None else 0.0
 
     def keep_only(self, passes: list[Pass]) -> None:
         """Drop what was computed ahead for passes no longer open (abandoned, dropped)."""
@@ -187,6 +196,13 @@ class DeferredCheck:
 
     def observe(self, win, bridge_m=None) -> None:
         self._pending.append((win, bridge_m))
+
+    def wheelbase_mismatch_m(self) -> float:
+        """The check's wheelbase mismatch over every window observed so far (the pending ones are
+        checked first: the confidence of a decision needs its own window's road, issue 14). Asked
+        by every decision, so the check is deferred only for what no decision needs."""
+        self.run_pending()
+        return float(self.check.wheelbase_mismatch_m())
 
     def run_pending(self) -> None:
         pending, self._pending = self._pending, []
