@@ -169,10 +169,13 @@ def test_lossless_input_holds_back_a_lagging_detector_without_losing_a_sample(ro
     res = subprocess.run(cmd, env=ros_session.env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     want = np.concatenate([b.stamp_ns for b in iter_batches(REF_DRIVE) if b.topic == "/vehicle/front_axle/imu"])
-    assert wait_until(lambda: sum(len(x) for x in fake.imu["front"][0]) >= want.size, 120.0), \
+    def arrived(axle: str) -> int:
+        return sum(len(x) for x in fake.imu[axle][0])
+    # both axles: each topic is held back on its own, so one may still be in the queue
+    assert wait_until(lambda: min(arrived("front"), arrived("rear")) >= want.size, 120.0), \
         ({k: m.as_dict() for k, m in node.monitors.items()}, node.held_back, fake.batch_sizes)
     np.testing.assert_array_equal(_cat(fake.imu["front"][0]).astype(np.int64), want)   # all, once, in order
-    assert sum(len(x) for x in fake.imu["rear"][0]) == want.size
+    assert arrived("rear") == want.size
     assert node.monitors["front"].dropped == node.monitors["rear"].dropped == node.overflow_dropped == 0
     assert node.held_back > 0, "the detector never lagged: the test proves nothing"
     assert max(fake.batch_sizes) <= max_pending + history, fake.batch_sizes
