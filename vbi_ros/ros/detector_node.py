@@ -53,6 +53,7 @@ from vbi_ros.ros.streams import StreamMonitor  # noqa: E402
 from vbi_ros.ros.topics import DIAGNOSTICS_TOPIC, EVENTS_TOPIC, FRONT_IMU, GPS, ODOM, REAR_IMU, msg_class  # noqa: E402
 
 _STREAMS = {"front": FRONT_IMU, "rear": REAR_IMU, "odom": ODOM, "gps": GPS}
+HOT_M = 10.0      # within this of a pass's decision point the worker runs at the poll period
 _SCALARS = (bool, int, float, str)
 
 
@@ -83,6 +84,44 @@ def config_fields(config_cls) -> list[dataclasses.Field]:
         if type(value) in _SCALARS:
             out.append(f)
     return out
+
+
+def warm_up(config) -> None:
+    """Pay the one-off costs of the first input at start-up, not on the first live samples: a
+    throw-away core without references (same configuration) is fed two seconds of a synthetic
+    2 x 1 kHz drive, which loads the compiled per-sample kernels (numba's cache) for the types the
+    live input has; the rosbags typestore (the decode's slow path) and the scipy modules the
+    alignment imports late are loaded too."""
+    import importlib
+
+    from vbi_ros.bag.typestore import get_typestore
+    core, _ = _core()
+    get_typestore()
+    # what the alignment and the indicator import on their first call (late imports keep one-shot
+    # commands fast): the first bridge's attempt ahead must not pay for them
+    for name in ("scipy.fft", "scipy.interpolate", "scipy.ndimage", "scipy.optimize", "scipy.signal"):
+        importlib.import_module(name)
+    det = core.Detector([], config, logger=_Quiet())
+    t_imu = np.arange(2000, dtype=np.int64) * 1_000_000
+    t_odom = t_imu[::10]
+    speed = 10.0
+    for lo, hi in ((0, 1000), (1000, 2000)):        # two batches: the kernels' carried state too
+        sel = slice(lo // 10, hi // 10)
+        det.feed_gps(t_odom[sel][::10], np.full(t_odom[sel][::10].size, np.nan),
+                     np.full(t_odom[sel][::10].size, np.nan))
+        det.feed_odom(t_odom[sel], t_odom[sel] * 1e-9 * speed, np.full(t_odom[sel].size, speed))
+        for axle in ("front", "rear"):
+            det.feed_imu(axle, t_imu[lo:hi], np.full(hi - lo, config.gravity_mps2))
+    det.flush()
+
+
+class _Quiet:
+    """A logger that says nothing (the warm-up's synthetic drive)."""
+
+    def info(self, *args) -> None:
+        pass
+
+    warning = warn = debug = error = info
 
 
 class _TakenByWorker(CallbackGroup):
@@ -122,6 +161,10 @@ class DetectorNode(Node):
         else:
             self.references_loaded = -1
         self._factory = detector_factory
+        if self.config is not None:
+            t_warm = time.monotonic()
+            warm_up(self.config)
+            self.get_logger().info(f"detection core warmed up in {time.monotonic() - t_warm:.2f} s")
         self.detector = detector_factory()
         t_prep = time.monotonic()
         n_prep = self.detector.prepare() if hasattr(self.detector, "prepare") else 0
@@ -178,6 +221,7 @@ class DetectorNode(Node):
         self.health = Health(silent_error_s=float(g("silent_error_s")))
         self._process_period = float(g("process_period_s"))
         self._lock = threading.Lock()
+        self._take_lock = threading.Lock()
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
         self._poller: threading.Thread | None = None
@@ -330,16 +374,17 @@ class DetectorNode(Node):
         whose pending list is full is not taken (back-pressure: its reliable keep-all queue fills and
         the publisher waits), so the backlog is bounded by max_pending_messages + the middleware's
         history, and nothing is dropped."""
-        for name, sub in self._subs.items():
-            if self.lossless:
-                with self._lock:
-                    full = len(self._pending[name]) >= self._max_pending
-                if full:
-                    self.held_back += 1
-                    continue
-            got_all = _drain(sub)
-            if got_all:
-                self._append(name, got_all)
+        with self._take_lock:          # the poller and (near a decision) the worker
+            for name, sub in self._subs.items():
+                if self.lossless:
+                    with self._lock:
+                        full = len(self._pending[name]) >= self._max_pending
+                    if full:
+                        self.held_back += 1
+                        continue
+                got_all = _drain(sub)
+                if got_all:
+                    self._append(name, got_all)
 
     def _poll_loop(self) -> None:
         while not self._stop.wait(self._poll_period):
@@ -359,11 +404,26 @@ class DetectorNode(Node):
             self._worker.join(timeout=10.0)
             self._worker = None
 
+    def _period_s(self) -> float:
+        """The worker's period: ``process_period_s``, or the poll period while a pass is within
+        ``HOT_M`` of its decision point (the event then leaves within ~10 ms of the data that
+        completes its window, not up to a whole period later)."""
+        due = getattr(self.detector, "next_decision_in_m", None)
+        try:
+            near = due is not None and (d := due()) is not None and d <= HOT_M
+        except Exception:  # noqa: BLE001 - a period hint must never stop the worker
+            near = False
+        return self._poll_period if near else self._process_period
+
     def _work(self) -> None:
         next_diag = time.monotonic() + self._diag_period
-        while not self._stop.wait(self._process_period):
+        period = self._process_period
+        while not self._stop.wait(period):
             try:
+                if period < self._process_period and self.input_group is not None:
+                    self.poll_inputs()        # take what arrived now rather than at the poller's next turn
                 self.process()
+                period = self._period_s()
                 if time.monotonic() >= next_diag:
                     next_diag += self._diag_period
                     self.publish_diagnostics()
@@ -435,6 +495,8 @@ class DetectorNode(Node):
         self.last_compute_s = time.monotonic() - t_compute
         for event in events:
             self._publish_event(event, arrival)
+        if events and hasattr(self.detector, "run_deferred"):
+            self.detector.run_deferred()      # off the decision path: after the events are out
 
     def _restart_detector(self, reason: str) -> None:
         self.detector_restarts += 1
