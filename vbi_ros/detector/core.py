@@ -180,6 +180,11 @@ class Detector:
             return None
         return min(cur.tracker.decision_m(p) for p in passes) - end_m
 
+    def wheelbase_mismatch_m(self) -> float:
+        """Measured minus configured wheelbase the confidence uses (the vehicle check, its pending
+        windows run first; 0 when the data match the configured vehicle)."""
+        return self._deferred_check.wheelbase_mismatch_m()
+
     def run_deferred(self) -> None:
         """Run the work kept off the decision path (the vehicle check of decided windows); the
         live node calls it after publishing a cycle's events, ``flush()`` and ``diagnostics()``

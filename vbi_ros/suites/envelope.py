@@ -365,7 +365,7 @@ def _recording_align(log: list, drive: Drive | None = None, detector_box: list |
     def wrapped(reference, window, config):
         al = align(reference, window, config)
         det = detector_box[0] if detector_box else None
-        dw = det.vehicle_check.wheelbase_mismatch_m() if det is not None else 0.0
+        dw = det.wheelbase_mismatch_m() if det is not None else 0.0   # as the decision asks it
         conf = assess(al, reference, window, wheelbase_mismatch_m=dw) if al.ok else None
         parts = dict(conf.parts or {}, sigma_entry_m=conf.entry_sigma_m, sigma_exit_m=conf.exit_sigma_m,
                      p_gross=conf.p_gross) if conf is not None else {}
@@ -377,11 +377,19 @@ def _recording_align(log: list, drive: Drive | None = None, detector_box: list |
                         parts[f"err_{end}_m"] = float(rw.true_chainage_at(drive, window.stamp_at(float(x)))) - true
                     except ValueError:        # an end outside the window
                         parts[f"err_{end}_m"] = float("nan")
-        log.append({"bridge_id": reference.bridge_id, "ok": bool(al.ok), "entry_m": float(al.entry_m),
-                    "exit_m": float(al.exit_m), "score": float(al.score), "method": al.method,
-                    "parts": {k: float(v) for k, v in (parts or {}).items()},
-                    "details": {k: v for k, v in (al.details or {}).items()
-                                if isinstance(v, (bool, int, float, str))}})
+        entry = {"bridge_id": reference.bridge_id, "ok": bool(al.ok), "entry_m": float(al.entry_m),
+                 "exit_m": float(al.exit_m), "score": float(al.score), "method": al.method,
+                 "window": [float(window.x0_m), len(window)],
+                 "parts": {k: float(v) for k, v in (parts or {}).items()},
+                 "details": {k: v for k, v in (al.details or {}).items()
+                             if isinstance(v, (bool, int, float, str))}}
+        # an attempt computed ahead (detector/lookahead.py) and redone at the decision on the same
+        # window (the vehicle check's mismatch changed meanwhile): the decision's counts
+        same = [i for i, a in enumerate(log) if a["bridge_id"] == entry["bridge_id"] and a["window"] == entry["window"]]
+        if same:
+            log[same[-1]] = entry
+        else:
+            log.append(entry)
         return al
     return wrapped
 
