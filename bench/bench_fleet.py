@@ -172,10 +172,8 @@ def main() -> int:
     return 0
 
 
-def short_bag_overhead(root: Path, spec: FleetSpec, n: int, repeat: int) -> None:
-    """Per-bag cost of a fleet of snippets (45 m, ~3 s, away from the bridges): process_bag
-    reading each bag once (default) vs the streaming reads of detect_bag + bag_info + the truth
-    (the previous per-bag path), and the whole run_fleet per bag (hashing, Dask, ledger)."""
+def write_snippets(root: Path, spec: FleetSpec, n: int) -> None:
+    """``n`` snippet bags (45 m, ~3 s, away from the bridges) under ``root/short`` (kept if present)."""
     import dataclasses
 
     from vbi_ros.bag.writer import write_drive_bag
@@ -190,6 +188,13 @@ def short_bag_overhead(root: Path, spec: FleetSpec, n: int, repeat: int) -> None
             write_drive_bag(simulate(scenario_from_dict(_scenario_dict(
                 short, speed=10.0 + 0.5 * (i % 20), seed=500 + i, noise_pct=1.0, gps_offset_m=0.0,
                 t0_ns=spec.t0_ns + (i + 1) * 3600 * 10**9, name=f"snip{i}"))), p)
+
+
+def short_bag_overhead(root: Path, spec: FleetSpec, n: int, repeat: int) -> None:
+    """Per-bag cost of a fleet of snippets (45 m, ~3 s, away from the bridges): process_bag
+    reading each bag once (default) vs the streaming reads of detect_bag + bag_info + the truth
+    (the previous per-bag path), and the whole run_fleet per bag (hashing, Dask, ledger)."""
+    write_snippets(root, spec, n)
     bags = discover_bags([str(root / "short")])
     options = {"references": [str(root / "references")]}
     process_bag(bags[0].path, options)

@@ -20,7 +20,6 @@ Target: run_fleet per-bag <= 0.1 s. ``--profile``: cProfile of this tree's run_f
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import subprocess
@@ -78,22 +77,15 @@ print("RESULT " + json.dumps(res))
 
 
 def make_snippets(root: Path, n: int) -> None:
-    from vbi_ros.bag.writer import write_drive_bag
-    from vbi_ros.fleet.simfleet import FleetSpec, _scenario_dict, make_fleet
-    from vbi_ros.scenario import scenario_from_dict
-    from vbi_ros.simulate import simulate
+    from bench_fleet import write_snippets   # the same snippets as bench_fleet's short-bag figure
+
+    from vbi_ros.fleet.simfleet import FleetSpec, make_fleet
 
     spec = FleetSpec(n_bags=1)
     if not (root / "references").is_dir():
         make_fleet(root / "fleet", spec)
         os.symlink(root / "fleet" / "references", root / "references")
-    short = dataclasses.replace(spec, start_m=260.0, end_m=305.0)
-    for i in range(n):
-        p = root / "short" / f"bus-{i % 4:02d}" / f"snip{i:03d}"
-        if not p.exists():
-            write_drive_bag(simulate(scenario_from_dict(_scenario_dict(
-                short, speed=10.0 + 0.5 * (i % 20), seed=500 + i, noise_pct=1.0, gps_offset_m=0.0,
-                t0_ns=spec.t0_ns + (i + 1) * 3600 * 10**9, name=f"snip{i}"))), p)
+    write_snippets(root, spec, n)
 
 
 def measure(src: Path, root: Path, repeat: int, profile: bool) -> dict:
