@@ -70,10 +70,12 @@ class _Ahead:
     indicator: tuple | None = None     # (live window, alignment, indicator dict, record, log)
     mismatch_m: float = 0.0            # the vehicle check's wheelbase mismatch the attempt used
 
-    def matches(self, p: Pass, win: DistanceWindow, pred: float, search_m: float, config) -> bool:
+    def matches(self, p: Pass, win: DistanceWindow, pred: float, search_m: float, config,
+                mismatch_m: float) -> bool:
         w = self.window
         return (self.pass_id == id(p) and self.pred_m == pred and self.search_m == search_m
-                and self.config is config and w.x0_m == win.x0_m and w.step_m == win.step_m
+                and self.config is config and self.mismatch_m == mismatch_m
+                and w.x0_m == win.x0_m and w.step_m == win.step_m
                 and len(w) == len(win)
                 and all(np.array_equal(a, b, equal_nan=True) for a, b in (
                     (w.front_mps2, win.front_mps2), (w.rear_mps2, win.rear_mps2),
@@ -145,8 +147,7 @@ class LookaheadDecider(PassDecider):
 
     def _attempt(self, p: Pass, win: DistanceWindow, pred: float, search_m: float):
         got = self._ahead.pop(id(p), None)
-        if (got is not None and got.matches(p, win, pred, search_m, self.config)
-                and got.mismatch_m == self._mismatch_m()):
+        if got is not None and got.matches(p, win, pred, search_m, self.config, self._mismatch_m()):
             self.ahead_used += 1
             self.record.count("alignments_ahead_used")
             got.record.replay(self.record)
