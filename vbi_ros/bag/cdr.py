@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any, cast
 
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
@@ -175,7 +176,7 @@ def navsatfix_message(stamp_ns: int, frame_id: str, lat_deg: float = 0.0, lon_de
     """A NavSatFix with STATUS_FIX, SERVICE_GPS and a diagonal known covariance (E, N, U)."""
     store = get_typestore()
     t = store.types
-    status_cls = t["sensor_msgs/msg/NavSatStatus"]
+    status_cls: Any = t["sensor_msgs/msg/NavSatStatus"]   # generated classes: constants as attributes
     cov = np.zeros(9)
     cov[[0, 4, 8]] = sigma_m**2
     return t[NAVSATFIX](
@@ -183,7 +184,7 @@ def navsatfix_message(stamp_ns: int, frame_id: str, lat_deg: float = 0.0, lon_de
         status=status_cls(status=status_cls.STATUS_FIX, service=status_cls.SERVICE_GPS),
         latitude=float(lat_deg), longitude=float(lon_deg), altitude=float(alt_m),
         position_covariance=cov,
-        position_covariance_type=t[NAVSATFIX].COVARIANCE_TYPE_DIAGONAL_KNOWN)
+        position_covariance_type=cast(Any, t[NAVSATFIX]).COVARIANCE_TYPE_DIAGONAL_KNOWN)
 
 
 def _serialize(msg, msgtype: str) -> bytes:
@@ -299,7 +300,7 @@ def decode_fixed(msgtype: str, buf: np.ndarray, data_off: np.ndarray, data_len: 
         if uniform is not None:
             return uniform
     stamp = np.zeros(n, dtype=np.int64)
-    values = empty_values(msgtype, n)
+    values: dict[str, Any] = empty_values(msgtype, n)   # frame_id may become a str
     ok = np.zeros(n, dtype=bool)
     if n == 0:
         return stamp, values, ok
@@ -416,7 +417,7 @@ _CDR_HEAD = np.dtype([("encapsulation", ">u2"), ("options", "<u2"), ("sec", "<i4
 
 def decode_with_rosbags(msgtype: str, raw: bytes) -> tuple[int, dict[str, object]]:
     """Slow path for one message: rosbags' deserialiser, same keys as :func:`decode_fixed`."""
-    msg = get_typestore().deserialize_cdr(raw, msgtype)
+    msg: Any = get_typestore().deserialize_cdr(raw, msgtype)   # a generated message class
     stamp = int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
     frame = msg.header.frame_id
     if msgtype == IMU:

@@ -22,6 +22,7 @@ import zlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -626,10 +627,10 @@ def select_topics(bag: Path, present: dict[str, str], topics: Iterable[str] | No
 class _Piece:
     log: np.ndarray
     stamp: np.ndarray
-    values: dict[str, object]
+    values: dict[str, Any]
 
 
-def _to_contract(kind: str, v: dict[str, object]) -> dict[str, object]:
+def _to_contract(kind: str, v: Mapping[str, Any]) -> dict[str, object]:
     if kind == "imu":
         return {"acc_z_mps2": v["acc_z"], "acc_x_mps2": v["acc_x"], "acc_y_mps2": v["acc_y"],
                 "frame_id": v["frame_id"]}

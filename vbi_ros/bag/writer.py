@@ -24,7 +24,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from io import BytesIO
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -340,7 +340,7 @@ def write_encoded_bag(path: Path, topics: dict[str, tuple[str, np.ndarray, np.nd
             raise BagError(f"{name}: stamps must be a non-decreasing 1-D array")
     rows = [_as_rows(topics[name][2]) for name in names]
     sizes = [int(r(0, 1).shape[1]) if len(t) else 0 for r, t in zip(rows, stamps)]
-    cls = (_BulkWriter if crc else _BulkWriterNoCrc) if bulk else Writer
+    cls: type[Writer] = (_BulkWriter if crc else _BulkWriterNoCrc) if bulk else Writer
     writer = cls(path, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP)
     if compression == "zstd":
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
@@ -350,7 +350,7 @@ def write_encoded_bag(path: Path, topics: dict[str, tuple[str, np.ndarray, np.nd
     try:
         conns = [writer.add_connection(name, topics[name][0], typestore=store) for name in names]
         if bulk:
-            writer.write_bulk(conns, stamps, rows, sizes)
+            cast(_BulkWriter, writer).write_bulk(conns, stamps, rows, sizes)
         else:
             all_t = np.concatenate(stamps)
             all_topic = np.concatenate([np.full(len(s), i) for i, s in enumerate(stamps)])

@@ -570,7 +570,7 @@ def _candidates(window: DistanceWindow, r: np.ndarray, sq: float, masked: np.nda
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     runs: list[list[int]] = []
     gap = int(round(config.merge_m / sq))
-    for a, b in zip(starts, stops):
+    for a, b in zip(starts.tolist(), stops.tolist()):
         if runs and a - runs[-1][1] <= gap:
             runs[-1][1] = b
         else:

@@ -235,7 +235,7 @@ def bridge_indicators(window: DistanceWindow, entry_m: float, exit_m: float,
     band = energy[mask]
     band_energy = float(2.0 * band.sum() * df)  # one-sided: both signs of f
     f_peak, k = refine_peak(f, energy, mask, config.first_peak_rel, lobe_hz=1.0 / duration)
-    out = dict(base)
+    out: dict[str, object] = dict(base)
     out.update({
         "raw_band_energy": raw_band_energy,
         "off_bridge_segments": int(n_off),

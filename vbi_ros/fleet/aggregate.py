@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Iterable
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -50,8 +50,7 @@ class AggregateConfig:
         cfg = cls(**d)
         if isinstance(ind, dict):
             cfg = cls(trend_bin_s=cfg.trend_bin_s, min_passes_for_trend=cfg.min_passes_for_trend,
-                      indicator=IndicatorConfig(**{k: tuple(map(tuple, v)) if k == "exclude_hz" else v
-                                                   for k, v in ind.items()}))
+                      indicator=IndicatorConfig(**_indicator_options(ind)))
         return cfg
 
 
@@ -75,6 +74,11 @@ class Pass:
             if e and isinstance(e.get("indicator"), dict):
                 return e["indicator"]
         return None
+
+
+def _indicator_options(d: dict) -> dict[str, Any]:
+    """An ``indicator:`` mapping as IndicatorConfig keywords (``exclude_hz``: pairs as tuples)."""
+    return {k: tuple(map(tuple, v)) if k == "exclude_hz" else v for k, v in d.items()}
 
 
 def pair_passes(events: Iterable[dict]) -> list[Pass]:
@@ -156,7 +160,7 @@ def aggregate_bridge(bridge_id: str, passes: list[Pass], config: AggregateConfig
             for e, si in zip(evs, s):
                 e["_along_m"] = si
             stats = robust(s)
-            end = {"along_m": stats}
+            end: dict[str, object] = {"along_m": stats}
             if stats["median"] is not None:
                 east = stats["median"] * u[0]
                 north = stats["median"] * u[1]
@@ -194,8 +198,8 @@ def aggregate_bridge(bridge_id: str, passes: list[Pass], config: AggregateConfig
         if np.ptp(t_days) > 0:
             indicator.update(trend_with_error(t_days, f))
     bins: dict[int, list] = {}
-    for s, i in inds:
-        bins.setdefault(int(s * 1e-9 // config.trend_bin_s), []).append(i)
+    for stamp_ns, i in inds:
+        bins.setdefault(int(stamp_ns * 1e-9 // config.trend_bin_s), []).append(i)
     indicator["bins"] = []
     for b, items in sorted(bins.items()):
         c = combine_spectra(items, config.indicator)

@@ -145,7 +145,8 @@ class SpoolingPublisher:
             if config.tls_insecure:
                 self.client.tls_insecure_set(True)
         self.client.max_queued_messages_set(0)
-        self.client.reconnect_delay_set(config.reconnect_min_s, config.reconnect_max_s)
+        # paho's stub says int; its back-off takes seconds as any number (0.2 s is meant)
+        self.client.reconnect_delay_set(config.reconnect_min_s, config.reconnect_max_s)  # type: ignore[arg-type]
         self.client.on_connect = lambda c, u, f, rc, p: self._q.put(("connect", rc))
         self.client.on_disconnect = lambda c, u, f, rc, p: self._q.put(("disconnect", rc))
         self.client.on_publish = lambda c, u, mid, rc, p: self._q.put(("ack", mid, rc))

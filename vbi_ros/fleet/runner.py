@@ -147,7 +147,7 @@ def local_cluster(workers: int, processes: bool, dashboard: str | None = None):
     import dask
     from dask.distributed import LocalCluster
 
-    routes = {} if dashboard else {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
+    routes: dict[str, list] = {} if dashboard else {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
     with dask.config.set(routes):
         # tcp on loopback also for in-process workers: an inproc:// address names the host's IP,
         # where their HTTP servers would then listen
