@@ -79,12 +79,13 @@ def test_an_untold_vehicle_mismatch_widens_the_uncertainty():
 
 
 def test_a_smooth_roads_body_transient_does_not_widen_a_told_vehicles_uncertainty():
-    """On a smooth road the axles' body transients correlate at some lag (the check warns of a
-    2.1 m wheelbase): the road before and after the bridge do not agree on it, so it is no
-    confident measurement and the sweep's smooth cell keeps its events within 0.1 m."""
+    """On a smooth road the axles' body transients correlate at some lag (about 2.1 m here): the
+    road before and after the bridge do not agree on it, so it is no confident measurement: no
+    vehicle-mismatch warning, and the sweep's smooth cell keeps its events within 0.1 m."""
     from vbi_ros.commands import sweep
 
     r = sweep.run_cell(sweep.Cell("smooth", 0, 10.0, 0.0))
     assert r.detected, r
     assert abs(r.entry_err_m) <= 0.10 and abs(r.exit_err_m) <= 0.10
     assert r.false_events == 0
+    assert r.vehicle_mismatch == "", r.vehicle_mismatch

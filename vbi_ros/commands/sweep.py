@@ -64,6 +64,7 @@ class CellResult:
     method: str = ""
     score: float = float("nan")
     seconds: float = 0.0
+    vehicle_mismatch: str = ""      # the detector's vehicle check ("" when the vehicle matches)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -195,6 +196,7 @@ def run_cell(cell: Cell, span: float = 30.0, gps_offset: float = 8.0, method: st
     res.exit_err_m = got.get("exit", float("nan"))
     res.detected = ("entry" in got and "exit" in got and abs(got["entry"]) <= WRONG_EVENT_M
                     and abs(got["exit"]) <= WRONG_EVENT_M)
+    res.vehicle_mismatch = str(det.diagnostics().get("vehicle_mismatch", ""))
     res.seconds = time.perf_counter() - t0
     return res
 

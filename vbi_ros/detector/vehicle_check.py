@@ -6,12 +6,15 @@ frequencies) are measured as ``vbi-ros vehicle identify`` does
 (:mod:`vbi_ros.identify`) and compared with the configured ``wheelbase_m`` and the half-car's
 axle-hop eigenfrequencies. The rear grid is already shifted by the configured wheelbase W0, so
 the lag found is W - W0. Windows whose road is too smooth (correlation peak < ``min_peak``) give
-no verdict. A mismatch beyond the tolerances (the median over the windows so far) is logged once
-as a warning and kept in the diagnostics: ``vehicle_mismatch`` (the reason, "" when none) and
-``vehicle_measured`` (median measured wheelbase / axle hops over the windows so far).
-A window's wheelbase is *confident* when the road before and the road after the bridge each
-give it (within 3 cm): only confident windows enter :meth:`VehicleCheck.wheelbase_mismatch_m`,
-which the confidence turns into uncertainty (a smooth road's body transients correlate too).
+no verdict. A window's wheelbase is *confident* when the road before and the road after the
+bridge each give it (within 3 cm): a smooth road's body transients correlate too, at a lag that
+differs from piece to piece (on the sweep's smooth cells they "showed" 1.9-6.8 m for the
+half-car's 3.75 m). Only confident windows judge the wheelbase: a mismatch beyond the tolerances
+(the median over the confident windows so far) is logged once as a warning and kept in the
+diagnostics, ``vehicle_mismatch`` (the reason, "" when none), and enters
+:meth:`VehicleCheck.wheelbase_mismatch_m`, which the confidence turns into uncertainty.
+``vehicle_measured`` holds the median over all windows with a verdict and how many were
+confident.
 """
 from __future__ import annotations
 
@@ -118,8 +121,9 @@ class VehicleCheck:
     def _verdict(self) -> None:
         why = []
         w0 = float(self.config.wheelbase_m)
-        if len(self.wheelbases) >= MIN_WINDOWS:
-            wm = float(np.median(self.wheelbases))
+        sure = self._confident_wheelbases()
+        if len(sure) >= MIN_WINDOWS:
+            wm = float(np.median(sure))
             if abs(wm - w0) > WHEELBASE_TOL * w0:
                 why.append(f"the axles show a wheelbase of {wm:.2f} m, configured {w0:.2f} m")
         if len(self.hops) >= MIN_WINDOWS:
@@ -133,10 +137,13 @@ class VehicleCheck:
             self.log.warning("vehicle mismatch: %s (set the detector up with --vehicle / vehicle_file, or "
                              "run vbi-ros vehicle identify)", self.mismatch)
 
+    def _confident_wheelbases(self) -> list[float]:
+        return [w for w, ok in zip(self.wheelbases, self.confident) if ok]
+
     def wheelbase_mismatch_m(self) -> float:
         """Median measured minus configured wheelbase over the confident windows (road before
         and after the bridge agree) when it is a mismatch, else 0."""
-        sure = [w for w, ok in zip(self.wheelbases, self.confident) if ok]
+        sure = self._confident_wheelbases()
         if not sure:
             return 0.0
         w0 = float(self.config.wheelbase_m)
