@@ -286,7 +286,7 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
         if len(value) != len(args):
             _fail(where, f"must be a list of {len(args)} values, got {value!r}")
         return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return _build(tp, value, where)
     if tp is bool:
         if not isinstance(value, bool):
@@ -566,12 +566,12 @@ def validate_scenario(s: Scenario) -> None:
             _fail(f"bridges[{j}].bridge_id", f"{b.bridge_id!r} is used twice")
         ids.add(b.bridge_id)
     order = sorted(range(len(s.bridges)), key=lambda j: s.bridges[j].start_chainage_m)
-    for a, b in zip(order[:-1], order[1:]):
-        ba, bb = s.bridges[a], s.bridges[b]
+    for ia, ib in zip(order[:-1], order[1:]):
+        ba, bb = s.bridges[ia], s.bridges[ib]
         if bb.start_chainage_m < ba.end_chainage_m - 1e-9:
-            _fail(f"bridges[{b}].start_chainage_m",
+            _fail(f"bridges[{ib}].start_chainage_m",
                   f"= {bb.start_chainage_m:g}: bridge {bb.bridge_id!r} overlaps bridge {ba.bridge_id!r} "
-                  f"(bridges[{a}], {ba.start_chainage_m:g}..{ba.end_chainage_m:g} m)")
+                  f"(bridges[{ia}], {ba.start_chainage_m:g}..{ba.end_chainage_m:g} m)")
     for where, seed in [("seed", s.seed), ("road.seed", s.road.seed)] + [
             (f"road.features[{i}].seed", f.seed) for i, f in enumerate(s.road.features)]:
         if seed is not None and not 0 <= seed < 2**63:

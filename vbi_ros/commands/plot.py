@@ -15,12 +15,16 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vbi_ros.errors import UserError
 from vbi_ros.outputs import atomic_output, check_output_path
 from vbi_ros.vehicle_file import add_vehicle_argument, vehicle_settings
+
+if TYPE_CHECKING:   # the detector is imported only when a reference is drawn
+    from vbi_ros.detector.events import BridgeEvent
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,7 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_vehicle_argument(p)
 
 
-def matched_reference(bag, ref, cfg) -> tuple[float, object] | None:
+def matched_reference(bag, ref, cfg) -> tuple[float, BridgeEvent] | None:
     """``(shift_m, entry event)`` of the detector's own match of ``ref`` in ``bag``: live odometer
     minus reference odometer (the reference's entry lands on the event's ``odom_m``); None when
     the detector finds no entry of that bridge."""

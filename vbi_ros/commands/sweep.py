@@ -33,6 +33,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -216,7 +217,7 @@ def summarise(results: list[CellResult]) -> dict[str, dict]:
         rs = [r for r in results if r.cell.case == case]
         if not rs:
             continue
-        s = {"n": len(rs), "detected": sum(r.detected for r in rs),
+        s: dict[str, object] = {"n": len(rs), "detected": sum(r.detected for r in rs),
              "false_events": sum(r.false_events for r in rs)}
         for end in ("entry", "exit"):
             e = np.array([abs(getattr(r, f"{end}_err_m")) if r.detected else np.inf for r in rs])
@@ -231,7 +232,7 @@ def summarise(results: list[CellResult]) -> dict[str, dict]:
             s["pass"] = s["false_events"] == 0
             s["target"] = "no event"
         else:
-            s["pass"] = bool(s[f"entry_{stat}"] <= lim and s[f"exit_{stat}"] <= lim)
+            s["pass"] = bool(cast(float, s[f"entry_{stat}"]) <= lim and cast(float, s[f"exit_{stat}"]) <= lim)
             s["target"] = f"{stat.upper()} <= {lim:.2f} m"
         out[case] = s
     return out
