@@ -109,6 +109,15 @@ def _baseline_tree(rev: str, tmp: Path) -> Path | None:
     return out
 
 
+def _wait_for_lines(sim, logs: list[Path], text: str, timeout_s: float = 300.0) -> None:
+    """Until every log holds ``text`` (or sim_node ended, or the timeout passed)."""
+    end = time.monotonic() + timeout_s
+    while sim.poll() is None and time.monotonic() < end:
+        if all(log.exists() and text in log.read_text() for log in logs):
+            return
+        time.sleep(0.02)
+
+
 def _node_latencies(log: Path) -> list[tuple[float, float]]:
     """(arrival -> publication, detection compute) of every event the node logged."""
     import re
@@ -184,14 +193,17 @@ def main() -> int:
                                                                "bridge_events_typed:=bare_events_typed"]),
                                     env, tmp / "bare.log")
     base_cwd = os.readlink(f"/proc/{nodes['base'].pid}/cwd") if "base" in nodes else None
-    time.sleep(3.0)   # all up (they subscribe after their start-up work; sim_node waits for them)
+    time.sleep(3.0)   # sim_node waits for the subscribers anyway; this only staggers the start-up
     sim = procs.start(procs.node_command("sim_node", params={"scenario": str(scenario), "mode": "realtime",
                                                              "wait_for_subscribers": len(nodes),
                                                              "stats_file": str(tmp / "sim.json")}),
                       env, tmp / "sim.log")
-    # CPU is integrated from the first to the last published sample (sim_node's log tells when)
-    while "drive ready" not in (tmp / "sim.log").read_text() and sim.poll() is None:
-        time.sleep(0.02)
+    # CPU is integrated from the first to the last published sample: sim_node's drive is ready AND
+    # every node has finished its start-up (warm-up, reference preparation) and subscribed, which it
+    # logs as "listening on"; sim_node plays only then. (Starting at "drive ready" alone charged the
+    # rest of a node's start-up to the drive: 1-2 s of CPU, 5-10 points of a 21 s drive.)
+    _wait_for_lines(sim, [tmp / "sim.log"], "drive ready")
+    _wait_for_lines(sim, [tmp / f"{k}.log" for k in nodes if k != "naive"], "listening on")
     c0 = {k: _cpu_s(p.pid) for k, p in nodes.items()}
     w0 = time.monotonic()
     sim.wait(timeout=300)
