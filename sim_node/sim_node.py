@@ -325,6 +325,8 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    from vbi_ros._scipy_startup import skip_docstring_notes
+    skip_docstring_notes()      # SciPy's import-time docstring rewrite (vbi_ros/_scipy_startup.py)
     rclpy.init(args=args)
     node = None
     executor = None

@@ -632,6 +632,8 @@ def main(args: list[str] | None = None) -> int:
 
     from rclpy.signals import SignalHandlerOptions
 
+    from vbi_ros._scipy_startup import skip_docstring_notes
+    skip_docstring_notes()      # before the warm-up imports scipy.signal: ~0.3 s of the start-up
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}

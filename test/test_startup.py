@@ -1,0 +1,60 @@
+"""Start-up work of the entry points (issue 12): SciPy's import-time docstring rewrite is skipped
+by the CLI and the nodes, never by ``import vbi_ros``, and changes no result."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+NOTE = "Array API Standard Support"
+
+PROBE = """
+import json, sys
+import numpy as np
+{pre}
+import scipy.signal
+from scipy._lib._array_api import xp_capabilities_table
+sos = scipy.signal.butter(4, [0.05, 0.3], btype="band", output="sos")
+y = scipy.signal.sosfiltfilt(sos, np.sin(np.arange(500) * 0.3))
+print(json.dumps({{"note": "{note}" in (scipy.signal.butter.__doc__ or ""),
+                  "doc": "Butterworth digital and analog filter design" in (scipy.signal.butter.__doc__ or ""),
+                  "table": len(xp_capabilities_table), "y": y.tolist()}}))
+"""
+
+
+def _probe(pre: str, **env: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", PROBE.format(pre=pre, note=NOTE)], cwd=REPO, check=True,
+                         capture_output=True, text=True, env={**os.environ, **env})
+    return json.loads(out.stdout)
+
+
+def test_the_entry_points_skip_scipys_docstring_rewrite_and_change_no_result():
+    plain = _probe("import vbi_ros, vbi_ros.detector.core")        # the library alone: SciPy untouched
+    quick = _probe("from vbi_ros.cli import main; from vbi_ros._scipy_startup import skip_docstring_notes; "
+                   "assert skip_docstring_notes()")
+    kept = _probe("from vbi_ros._scipy_startup import skip_docstring_notes; assert not skip_docstring_notes()",
+                  VBI_ROS_SCIPY_DOC_NOTES="1")
+    if not plain["note"]:
+        import pytest
+        pytest.skip("this SciPy adds no array-API notes to its docstrings (nothing to skip)")
+    assert not quick["note"] and quick["doc"]            # the note is not built, the docstring stays
+    assert kept["note"]
+    assert quick["table"] == plain["table"] > 100        # every function's capabilities still registered
+    assert quick["y"] == plain["y"]                      # bit for bit
+
+
+def test_the_cli_applies_it_before_any_command_imports_scipy():
+    code = ("import sys; from vbi_ros import cli; cli.main(['--version']); "
+            "from scipy._lib import _array_api; print(_array_api.FunctionDoc.__name__)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
+    assert out.stdout.split()[-1] == "_KeepDoc"
+
+
+def test_too_late_is_a_no_op():
+    code = ("import scipy.signal; from vbi_ros._scipy_startup import skip_docstring_notes; "
+            "print(skip_docstring_notes())")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
+    assert out.stdout.strip() == "False"

@@ -1,0 +1,53 @@
+"""Start-up cost of SciPy >= 1.16 in the command-line tools and the nodes.
+
+SciPy 1.16/1.17 tags its public functions with ``scipy._lib._array_api.xp_capabilities``, a
+decorator that, at import time, parses each tagged function's numpydoc docstring
+(``scipy._lib._docscrape.FunctionDoc``) to append a table of supported array backends to it.
+``import scipy.signal`` (which imports scipy.stats, scipy.optimize and scipy.linalg too) parses
+about 650 docstrings that way, a third to a half of its import CPU, paid by every
+``vbi-ros detect`` and every node start. Only docstrings change that way, never a result.
+
+:func:`skip_docstring_notes` swaps the parser the decorator calls for :class:`_KeepDoc`, which
+leaves the docstring as it is: the decorator still registers every function's capabilities
+(SciPy's tests read that table). It is applied by the entry points (the CLI and the nodes), never
+on ``import vbi_ros``: a library must not change another library behind its users' back. It does
+nothing when SciPy is missing or has no such decorator, when a SciPy submodule is already
+imported (too late to matter), or when ``VBI_ROS_SCIPY_DOC_NOTES=1`` (keeps SciPy's notes).
+"""
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+
+class _KeepDoc:
+    """Stands in for numpydoc's ``FunctionDoc`` inside ``xp_capabilities``: the decorator calls
+    ``doc['Notes'].append(note)`` and then takes ``str(doc)`` minus its first (signature) line as
+    the new docstring; this gives back the function's own docstring, unparsed."""
+
+    def __init__(self, func: Any) -> None:
+        self._doc = getattr(func, "__doc__", None) or ""
+
+    def __getitem__(self, section: str) -> list[str]:
+        return []
+
+    def __str__(self) -> str:
+        return "\n" + self._doc
+
+
+def skip_docstring_notes() -> bool:
+    """Make SciPy's import-time docstring rewrite a no-op; True when applied."""
+    if os.environ.get("VBI_ROS_SCIPY_DOC_NOTES") == "1":
+        return False
+    if any(name.startswith(("scipy.signal", "scipy.stats", "scipy.linalg", "scipy.optimize"))
+           for name in sys.modules):
+        return False
+    try:
+        from scipy._lib import _array_api
+    except ImportError:            # no SciPy, or a SciPy without the module: nothing to do
+        return False
+    if not hasattr(_array_api, "xp_capabilities") or not hasattr(_array_api, "FunctionDoc"):
+        return False
+    _array_api.FunctionDoc = _KeepDoc     # type: ignore[attr-defined]
+    return True
