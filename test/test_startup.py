@@ -58,3 +58,10 @@ def test_too_late_is_a_no_op():
             "print(skip_docstring_notes())")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
     assert out.stdout.strip() == "False"
+
+
+def test_a_command_that_needs_no_scipy_does_not_import_it():
+    code = ("import sys; from vbi_ros import cli; cli.main(['--version']); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'numba')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
+    assert out.stdout.split("\n")[-2] == "[]"

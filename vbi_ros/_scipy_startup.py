@@ -9,13 +9,16 @@ about 650 docstrings that way, a third to a half of its import CPU, paid by ever
 
 :func:`skip_docstring_notes` swaps the parser the decorator calls for :class:`_KeepDoc`, which
 leaves the docstring as it is: the decorator still registers every function's capabilities
-(SciPy's tests read that table). It is applied by the entry points (the CLI and the nodes), never
+(SciPy's tests read that table). The swap happens when ``scipy._lib._array_api`` is first imported
+(an import hook), so a command that never needs SciPy does not import it. It is applied by the entry points (the CLI and the nodes), never
 on ``import vbi_ros``: a library must not change another library behind its users' back. It does
 nothing when SciPy is missing or has no such decorator, when a SciPy submodule is already
 imported (too late to matter), or when ``VBI_ROS_SCIPY_DOC_NOTES=1`` (keeps SciPy's notes).
 """
 from __future__ import annotations
 
+import importlib.abc
+import importlib.util
 import os
 import sys
 from typing import Any
@@ -36,18 +39,47 @@ class _KeepDoc:
         return "\n" + self._doc
 
 
+_MODULE = "scipy._lib._array_api"
+
+
+class _PatchOnImport(importlib.abc.MetaPathFinder):
+    """Finds nothing itself: when ``scipy._lib._array_api`` is first imported it wraps that
+    module's loader so the stand-in is in place before any SciPy function is decorated, and
+    SciPy is never imported by a command that does not need it."""
+
+    def find_spec(self, fullname, path, target=None):
+        if fullname != _MODULE:
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(fullname)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        loader = spec.loader
+        run = loader.exec_module
+
+        def exec_module(module):
+            run(module)
+            _patch(module)
+        loader.exec_module = exec_module      # type: ignore[method-assign]
+        return spec
+
+
+def _patch(module: Any) -> bool:
+    if not hasattr(module, "xp_capabilities") or not hasattr(module, "FunctionDoc"):
+        return False               # a SciPy without the decorator: nothing to do
+    module.FunctionDoc = _KeepDoc
+    return True
+
+
 def skip_docstring_notes() -> bool:
-    """Make SciPy's import-time docstring rewrite a no-op; True when applied."""
+    """Make SciPy's import-time docstring rewrite a no-op from now on; True when it will be."""
     if os.environ.get("VBI_ROS_SCIPY_DOC_NOTES") == "1":
         return False
     if any(name.startswith(("scipy.signal", "scipy.stats", "scipy.linalg", "scipy.optimize"))
            for name in sys.modules):
-        return False
-    try:
-        from scipy._lib import _array_api
-    except ImportError:            # no SciPy, or a SciPy without the module: nothing to do
-        return False
-    if not hasattr(_array_api, "xp_capabilities") or not hasattr(_array_api, "FunctionDoc"):
-        return False
-    _array_api.FunctionDoc = _KeepDoc     # type: ignore[attr-defined]
+        return False               # too late to matter
+    if _MODULE in sys.modules:
+        return _patch(sys.modules[_MODULE])
+    if not any(isinstance(f, _PatchOnImport) for f in sys.meta_path):
+        sys.meta_path.insert(0, _PatchOnImport())
     return True
