@@ -111,3 +111,21 @@ def test_next_decision_in_m_counts_down_to_each_decision(refs):
     assert len(at_events) == 2 and all(x is not None and 0.0 < x <= 15.0 for x in at_events)  # < one slice
     open_runs = [x for x in seen if x is not None]
     assert open_runs and min(open_runs) >= 0.0
+
+
+def test_the_vehicle_checks_cached_band_pass_is_the_filter_designed_afresh():
+    """The check's lag search reuses one Butterworth design per band (vbi_ros.identify._band_sos):
+    bit-equal to designing it for every call, and a caller cannot alter the shared design."""
+    import numpy as np
+    from scipy.signal import butter, sosfiltfilt
+
+    from vbi_ros import identify
+    sig = np.random.default_rng(7).normal(size=4000)
+    for step_m, lo, hi in ((0.01, 0.2, 3.0), (0.01, 0.5, 60.0), (0.05, 0.1, 1.0)):
+        nyq = 0.5 / step_m
+        fresh = sosfiltfilt(butter(4, [lo / nyq, min(hi, 0.9 * nyq) / nyq], btype="band", output="sos"), sig)
+        for _ in range(2):                                   # designed, then from the cache
+            assert np.array_equal(identify._bandpass_m(sig, step_m, lo, hi), fresh)
+    assert identify._band_sos.cache_info().hits >= 3
+    with pytest.raises(ValueError):
+        identify._band_sos(0.1, 0.2)[0, 0] = 0.0

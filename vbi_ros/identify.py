@@ -20,6 +20,7 @@ A drive shorter than ``min_distance_m`` of moving road, or whose road response i
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -133,8 +134,17 @@ def _on_distance(t_s, acc, odom_t, odom_m, step_m, x0, n):
 def _bandpass_m(sig, step_m, lo_cpm, hi_cpm):
     nyq = 0.5 / step_m
     hi = min(hi_cpm, 0.9 * nyq)
-    sos = butter(4, [lo_cpm / nyq, hi / nyq], btype="band", output="sos")
-    return sosfiltfilt(sos, sig)
+    return sosfiltfilt(_band_sos(lo_cpm / nyq, hi / nyq).copy(), sig)   # (sosfilt wants it writable)
+
+
+@functools.lru_cache(maxsize=32)
+def _band_sos(lo: float, hi: float) -> np.ndarray:
+    """4th-order Butterworth band-pass (sections), cached: a window's lag search filters both
+    axles, the whole road and each piece with the same two bands (the design cost two thirds of
+    the vehicle check on a decision's path). Read-only, as it is shared: callers copy it."""
+    sos = butter(4, [lo, hi], btype="band", output="sos")
+    sos.setflags(write=False)
+    return sos
 
 
 def _xcorr_peak(a, b, step_m, lo_m, hi_m):
