@@ -10,8 +10,9 @@ figure that counts on a shared machine; wall beside it):
 each beside the baseline of the same run: the same command on the code of ``--baseline-rev``
 (default 7772ef1, main before the issue-12 performance work; ``git archive`` into a temporary
 directory, run from there with the same venv), interleaved so both see the same machine load.
-Also printed: the import time of ``vbi_ros.cli`` + the detector core (``python -X importtime``)
-and the CPU split of one detect (imports / reference preparation / detection).
+Also printed: the import CPU of ``vbi_ros.cli`` + the detector core, scipy.signal and numba (each
+in a fresh interpreter) and the CPU split of one detect (imports / reference preparation /
+detection; this code with the CLI's :func:`vbi_ros._scipy_startup.skip_docstring_notes`).
 Targets (issue 12): each command <= 1.0 s.
 """
 from __future__ import annotations
@@ -41,15 +42,11 @@ def _run(code: str, cwd: Path) -> tuple[float, float]:
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def _import_s(module: str) -> float:
-    res = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"], capture_output=True,
-                         text=True, cwd=REPO, check=False)
-    total = 0
-    for line in res.stderr.splitlines():
-        parts = line.split("|")
-        if len(parts) == 3 and not parts[2].startswith("  ") and parts[1].strip().isdigit():
-            total += int(parts[1])
-    return total / 1e6
+def _import_s(module: str, quick: bool = False) -> float:
+    """CPU s (user + sys) of a fresh interpreter importing ``module`` (``quick``: after the CLI's
+    skip_docstring_notes), minus that of an interpreter importing nothing."""
+    pre = "from vbi_ros._scipy_startup import skip_docstring_notes; skip_docstring_notes(); " if quick else ""
+    return _run(f"{pre}import {module}", REPO)[1] - _run("pass", REPO)[1]
 
 
 def _baseline_tree(rev: str) -> Path:
@@ -64,6 +61,11 @@ def _baseline_tree(rev: str) -> Path:
 SPLIT = """
 import sys, time
 t0 = time.process_time()
+try:                     # as the CLI does (this code; the baseline tree has no such module)
+    from vbi_ros._scipy_startup import skip_docstring_notes
+    skip_docstring_notes()
+except ImportError:
+    pass
 from pathlib import Path
 from vbi_ros.detector.core import Detector
 from vbi_ros.detector.offline import detect_bag
@@ -112,9 +114,11 @@ def main() -> int:
         imp, prep, det, n = _split(cwd)
         print(f"detect CPU split, {label:<10}: imports {imp:.2f} s, references + prepare {prep:.2f} s, "
               f"detection {det:.2f} s ({n:.0f} events)")
-    print(f"import vbi_ros.cli + vbi_ros.detector.core: {_import_s('vbi_ros.cli, vbi_ros.detector.core'):.2f} s; "
-          f"numba + scipy.signal alone: {_import_s('numba, scipy.signal'):.2f} s "
-          f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+    print(f"import CPU (fresh interpreter, minus an empty one): vbi_ros.cli + vbi_ros.detector.core "
+          f"{_import_s('vbi_ros.cli, vbi_ros.detector.core', quick=True):.2f} s as the CLI imports them "
+          f"({_import_s('vbi_ros.cli, vbi_ros.detector.core'):.2f} s with SciPy's docstring notes); "
+          f"scipy.signal {_import_s('scipy.signal', quick=True):.2f} s ({_import_s('scipy.signal'):.2f} s); "
+          f"numba {_import_s('numba'):.2f} s (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     return 0
 
 
