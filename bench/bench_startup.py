@@ -46,7 +46,7 @@ def _import_s(module: str, quick: bool = False) -> float:
     """CPU s (user + sys) of a fresh interpreter importing ``module`` (``quick``: after the CLI's
     skip_docstring_notes), minus that of an interpreter importing nothing."""
     pre = "from vbi_ros._scipy_startup import skip_docstring_notes; skip_docstring_notes(); " if quick else ""
-    return _run(f"{pre}import {module}", REPO)[1] - _run("pass", REPO)[1]
+    return statistics.median(_run(f"{pre}import {module}", REPO)[1] - _run("pass", REPO)[1] for _ in range(3))
 
 
 def _baseline_tree(rev: str) -> Path:
@@ -114,7 +114,7 @@ def main() -> int:
         imp, prep, det, n = _split(cwd)
         print(f"detect CPU split, {label:<10}: imports {imp:.2f} s, references + prepare {prep:.2f} s, "
               f"detection {det:.2f} s ({n:.0f} events)")
-    print(f"import CPU (fresh interpreter, minus an empty one): vbi_ros.cli + vbi_ros.detector.core "
+    print(f"import CPU (fresh interpreter minus an empty one, median of 3): vbi_ros.cli + vbi_ros.detector.core "
           f"{_import_s('vbi_ros.cli, vbi_ros.detector.core', quick=True):.2f} s as the CLI imports them "
           f"({_import_s('vbi_ros.cli, vbi_ros.detector.core'):.2f} s with SciPy's docstring notes); "
           f"scipy.signal {_import_s('scipy.signal', quick=True):.2f} s ({_import_s('scipy.signal'):.2f} s); "
