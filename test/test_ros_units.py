@@ -123,3 +123,18 @@ def test_demo_references_are_built_once_into_a_cache(tmp_path, monkeypatch):
     mtime = Path(first[0], "B1.npz").stat().st_mtime_ns
     assert sample.demo_references() == first and Path(first[0], "B1.npz").stat().st_mtime_ns == mtime
     assert sample.demo_references(["x/y"]) == [Path("x/y")]
+
+
+def test_the_warm_up_compiles_the_slow_decode_path_before_the_first_sample():
+    """rosbags generates a type's (de)serialisers on its first message; detector_node's warm-up
+    pays that at start-up for every input type (not the live stream's first odd message)."""
+    pytest.importorskip("rclpy")
+    from vbi_ros.bag.typestore import IMU, NAVSATFIX, ODOMETRY, get_typestore
+    from vbi_ros.detector.config import DetectorConfig
+    from vbi_ros.ros.detector_node import warm_up
+
+    store = get_typestore()
+    for msgtype in (IMU, ODOMETRY, NAVSATFIX):
+        store.cache.pop(msgtype, None)
+    warm_up(DetectorConfig())
+    assert {IMU, ODOMETRY, NAVSATFIX} <= set(store.cache)

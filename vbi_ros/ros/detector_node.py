@@ -90,13 +90,16 @@ def warm_up(config) -> None:
     """Pay the one-off costs of the first input at start-up, not on the first live samples: a
     throw-away core without references (same configuration) is fed two seconds of a synthetic
     2 x 1 kHz drive, which loads the compiled per-sample kernels (numba's cache) for the types the
-    live input has; the rosbags typestore (the decode's slow path) and the scipy modules the
-    alignment imports late are loaded too."""
+    live input has; the rosbags typestore with the decode's slow path for each input type (its
+    (de)serialisers are generated on first use) and the scipy modules the alignment imports late
+    are loaded too."""
     import importlib
 
-    from vbi_ros.bag.typestore import get_typestore
+    from vbi_ros.bag.typestore import IMU, NAVSATFIX, ODOMETRY, get_typestore
     core, _ = _core()
-    get_typestore()
+    store = get_typestore()
+    for msgtype in (IMU, ODOMETRY, NAVSATFIX):   # the decode's slow path compiles its (de)serialisers
+        store.get_msgdef(msgtype)                 # on first use: ~0.1 s, once, not in the live stream
     # what the alignment and the indicator import on their first call (late imports keep one-shot
     # commands fast): the first bridge's attempt ahead must not pay for them
     for name in ("scipy.fft", "scipy.interpolate", "scipy.ndimage", "scipy.optimize", "scipy.signal"):
