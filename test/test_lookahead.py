@@ -113,19 +113,26 @@ def test_next_decision_in_m_counts_down_to_each_decision(refs):
     assert open_runs and min(open_runs) >= 0.0
 
 
-def test_the_vehicle_checks_cached_band_pass_is_the_filter_designed_afresh():
-    """The check's lag search reuses one Butterworth design per band (vbi_ros.identify._band_sos):
-    bit-equal to designing it for every call, and a caller cannot alter the shared design."""
+def test_the_vehicle_checks_cached_band_pass_is_scipys_sosfiltfilt():
+    """The check's lag search reuses one Butterworth design and initial state per band
+    (vbi_ros.identify._band) in its own 1-D zero-phase filter: bit-equal to SciPy's sosfiltfilt
+    with the filter designed afresh, and a caller cannot alter the shared design."""
     import numpy as np
     from scipy.signal import butter, sosfiltfilt
 
     from vbi_ros import identify
-    sig = np.random.default_rng(7).normal(size=4000)
-    for step_m, lo, hi in ((0.01, 0.2, 3.0), (0.01, 0.5, 60.0), (0.05, 0.1, 1.0)):
+    rng = np.random.default_rng(7)
+    for n, step_m, lo, hi in ((4000, 0.01, 0.2, 3.0), (4000, 0.01, 0.5, 60.0), (300, 0.05, 0.1, 1.0),
+                              (28, 0.01, 0.2, 3.0)):
+        sig = rng.normal(size=n) + 5.0                       # an offset: the initial state matters
         nyq = 0.5 / step_m
         fresh = sosfiltfilt(butter(4, [lo / nyq, min(hi, 0.9 * nyq) / nyq], btype="band", output="sos"), sig)
         for _ in range(2):                                   # designed, then from the cache
             assert np.array_equal(identify._bandpass_m(sig, step_m, lo, hi), fresh)
-    assert identify._band_sos.cache_info().hits >= 3
+    assert identify._band.cache_info().hits >= 4
+    with pytest.raises(ValueError):                          # too short for the padding, as SciPy
+        identify._bandpass_m(np.ones(27), 0.01, 0.2, 3.0)
     with pytest.raises(ValueError):
-        identify._band_sos(0.1, 0.2)[0, 0] = 0.0
+        sosfiltfilt(identify._band(0.2 / 50.0, 3.0 / 50.0).sos, np.ones(27))
+    with pytest.raises(ValueError):
+        identify._band(0.1, 0.2).sos[0, 0] = 0.0

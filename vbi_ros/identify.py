@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import butter, sosfiltfilt, welch
+from scipy.signal import butter, sosfilt, sosfilt_zi, welch
 
 from vbi_ros.errors import UserError
 from vbi_ros.params import VehicleParams
@@ -134,17 +134,42 @@ def _on_distance(t_s, acc, odom_t, odom_m, step_m, x0, n):
 def _bandpass_m(sig, step_m, lo_cpm, hi_cpm):
     nyq = 0.5 / step_m
     hi = min(hi_cpm, 0.9 * nyq)
-    return sosfiltfilt(_band_sos(lo_cpm / nyq, hi / nyq).copy(), sig)   # (sosfilt wants it writable)
+    return _filtfilt(_band(lo_cpm / nyq, hi / nyq), sig)
+
+
+@dataclass(frozen=True)
+class _Band:
+    sos: np.ndarray        # sections of the 4th-order Butterworth band-pass (read-only)
+    zi: np.ndarray         # sosfilt_zi(sos): the steady state of a unit step (read-only)
+    edge: int              # odd-extension length, 3 x the filter's taps (as sosfiltfilt)
 
 
 @functools.lru_cache(maxsize=32)
-def _band_sos(lo: float, hi: float) -> np.ndarray:
-    """4th-order Butterworth band-pass (sections), cached: a window's lag search filters both
-    axles, the whole road and each piece with the same two bands (the design cost two thirds of
-    the vehicle check on a decision's path). Read-only, as it is shared: callers copy it."""
+def _band(lo: float, hi: float) -> _Band:
+    """The band-pass and its initial state, cached: a window's lag search filters both axles,
+    the whole road and each piece with the same two bands, and designing the filter and its
+    initial state (``butter``, ``sosfilt_zi``) for each of those 12 filterings was 80 % of the
+    vehicle check on a decision's path."""
     sos = butter(4, [lo, hi], btype="band", output="sos")
+    ntaps = 2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+    zi = sosfilt_zi(sos)
     sos.setflags(write=False)
-    return sos
+    zi.setflags(write=False)
+    return _Band(sos, zi, 3 * ntaps)
+
+
+def _filtfilt(band: _Band, sig) -> np.ndarray:
+    """``scipy.signal.sosfiltfilt(band.sos, sig)`` of a 1-D signal (odd padding, default length),
+    bit for bit, with the band's cached initial state (test_lookahead checks it against SciPy)."""
+    x = np.asarray(sig)
+    n = band.edge
+    if x.ndim != 1 or x.shape[0] <= n:
+        raise ValueError(f"the length of the input vector x must be greater than padlen, which is {n}")
+    ext = np.concatenate((2 * x[:1] - x[n:0:-1], x, 2 * x[-1:] - x[-2:-(n + 2):-1]))
+    sos = band.sos.copy()                         # (sosfilt wants a writable buffer)
+    y, _ = sosfilt(sos, ext, zi=band.zi * ext[:1])
+    y, _ = sosfilt(sos, y[::-1], zi=band.zi * y[-1:])
+    return y[::-1][n:-n]
 
 
 def _xcorr_peak(a, b, step_m, lo_m, hi_m):
