@@ -3,7 +3,9 @@
 
 Evidence (road fingerprint, bridge envelope) gives coarse guesses of the shift; kinks are
 sought around every guess and the accepted candidates compared (:mod:`.decision`). Kinks when
-accepted (the bridge itself overrules a non-clear fingerprint more than 0.3 m away); otherwise
+accepted (resolved kinks overrule a fingerprint that is not strong more than 0.3 m away; a
+strong fingerprint stands against kinks more than 0.2 m away, and any fingerprint against
+unresolved kinks more than 0.3 m away: :func:`_fingerprint_stands`); otherwise
 the accepted fingerprint alone (when not strong, only with bridge energy on the predicted span,
 du rms ratio >= 1.25); otherwise ``ok=False`` with the reason. ``method``:
 "fingerprint+transient", "transient", "fingerprint"; ``score`` 0.5-1 from the deciding evidence;
@@ -30,7 +32,7 @@ from vbi_ros.alignment.fingerprint import (
     road_texture_rms,
     snippet_edge_m,
 )
-from vbi_ros.alignment.kinks import joint_kinks, transient_score
+from vbi_ros.alignment.kinks import joint_kinks, min_sharpness, transient_score
 from vbi_ros.alignment.odometer import refine_lag
 from vbi_ros.alignment.params import AlignParams
 from vbi_ros.alignment.types import AlignConfig, Alignment
@@ -196,6 +198,10 @@ def align_signals(reference, test: WindowSignals, ref: WindowSignals, ref_fits: 
             dev = max(abs(fits["entry"].position_m - (reference.entry_m + fp.shift_m)),
                       abs(fits["exit"].position_m - (reference.exit_m + fp.shift_m)))
             details["tr_fp_dev_m"] = dev
+            kept = _fingerprint_stands(ev, fits, dev, p)
+            if kept:
+                details["tr_ok"] = False
+                return _without_kinks(reference, test, ev, method, kept, p, details)
             if dev > p.fp_transient_tol_m:
                 # the bridge itself contradicts the road fingerprint: the road has changed
                 ev.fp_ok = False
@@ -224,6 +230,23 @@ def _transient_result(reference, fits: dict, ref_fits: dict, span: float, ev: Ev
         score = max(score, fingerprint_score(ev.fp, p))
         name = "fingerprint+transient"
     return accepted(reference, shift, e, x, score, name, details)
+
+
+def _fingerprint_stands(ev: Evidence, fits: dict, dev: float, p: AlignParams) -> str:
+    """Why an accepted fingerprint stands against kinks ``dev`` metres from its ends ("" when
+    it does not). Kinks refine a fingerprint, they overrule it only as evidence of the bridge:
+    a STRONG fingerprint (same road, same path) is never overruled, kinks more than
+    ``fp_strong_kink_tol_m`` from it are biased (a vehicle accelerating over the deck, a second
+    vehicle's load on it); kinks further than ``fp_transient_tol_m`` that are not resolved
+    (``tr_resolved_sharpness``: hardly a minimum of their own residual) are no evidence at all.
+    Either way the fingerprint decides as when no kink is found (span-energy test unless strong)."""
+    sharp = min_sharpness(fits)
+    if ev.fp_strong and dev > p.fp_strong_kink_tol_m:
+        return f"kinks {dev:.2f} m from a strong fingerprint's ends (> {p.fp_strong_kink_tol_m} m)"
+    if dev > p.fp_transient_tol_m and not (sharp >= p.tr_resolved_sharpness):
+        return (f"kinks {dev:.2f} m from the fingerprint's ends not resolved (sharpness {sharp:.3f} "
+                f"< {p.tr_resolved_sharpness})")
+    return ""
 
 
 def _without_kinks(reference, test: WindowSignals, ev: Evidence, method: str, reason: str, p: AlignParams,

@@ -55,6 +55,9 @@ class AlignParams:
     tr_slope_ratio_max: float = 4.0      # ... to
     span_tol_m: float = 0.08             # |fitted span - reference span| (plus 0.3 % of span)
     fp_transient_tol_m: float = 0.3      # transient must agree with an accepted fingerprint
+    fp_strong_kink_tol_m: float = 0.2    # kinks further than this from a STRONG fingerprint's ends
+                                         # (about twice its own 1-sigma at fp_strong_peak: 0.02 +
+                                         # 0.25 x 0.35 m) are biased: the fingerprint alone decides
     env_lo_hz: float = 20.0              # coarse alignment: log-energy envelope of du in this band
     env_hi_hz: float = 100.0             # (temporal: the bridge and axle responses scale with speed)
     env_smooth_m: float = 1.0
