@@ -64,3 +64,27 @@ def test_passes_the_kinks_contradicted_are_found_by_the_fingerprint(cond, seed, 
         assert abs(e.error_m) <= 0.05, e
         assert math.isfinite(e.uncertainty_m) and e.uncertainty_m >= abs(e.error_m), e
     assert any(why in str(a["details"].get("transient_rejected", "")) for a in o.alignments)
+
+
+def test_a_narrow_search_answer_at_its_edge_is_widened():
+    """detector/decision.py: ends found within the kink search's reach (5 m) of the narrow
+    range's edge are not trusted; the wide search decides."""
+    from types import SimpleNamespace
+
+    from vbi_ros.detector.config import DetectorConfig
+    from vbi_ros.detector.decision import _inside_search
+    c = DetectorConfig()
+    inside = (SimpleNamespace(entry_m=100.0 + 24.0), None, None)
+    assert _inside_search(inside, 100.0, 30.0, c) is inside
+    edge = (SimpleNamespace(entry_m=100.0 - 31.6), None, None)
+    assert "widened" in _inside_search(edge, 100.0, 30.0, c)
+    assert "widened" in _inside_search((SimpleNamespace(entry_m=100.0 + 25.5), None, None), 100.0, 30.0, c)
+
+
+def test_a_gps_error_beyond_the_narrow_search_is_found_by_the_wide_one():
+    """gps_40 seed 10 (GPS 32.8 m off): the +-30 m search held only the edge of the bridge
+    signal, and unresolved kinks there gave both ends 1.16 / 1.13 m off at score 0.99."""
+    o = ev.run_case("gps_40", 10)
+    assert o.found == 1, (o.label, o.reasons)
+    for e in o.events:
+        assert abs(e.error_m) <= 0.05, e

@@ -1,6 +1,7 @@
 """Deciding one pass: the window around the bridge taken from the ring, checked, aligned
-(:mod:`vbi_ros.alignment`) within ``search_narrow_m`` then ``search_m``, and turned into an entry
-and an exit :class:`~vbi_ros.detector.events.BridgeEvent` (or a counted, logged reason)."""
+(:mod:`vbi_ros.alignment`) within ``search_narrow_m`` then ``search_m`` (also when the narrow
+search's ends lie within the kink search's reach of its edge), and turned into an entry and an
+exit :class:`~vbi_ros.detector.events.BridgeEvent` (or a counted, logged reason)."""
 from __future__ import annotations
 
 import math
@@ -106,6 +107,8 @@ class PassDecider:
             hi = pred + p.ref.span_m + search_m + c.context_m
             sub = win if search_m == c.search_m else win.slice_m(max(win.x0_m, lo), min(win.x_end_m, hi))
             got = self._attempt(p, sub, pred, search_m)
+            if not isinstance(got, str) and search_m != searches[-1]:
+                got = _inside_search(got, pred, search_m, c)
             if not isinstance(got, str):
                 return got, len(searches) > 1 and search_m != searches[0]
             reasons.append(got if len(searches) == 1 else f"within +-{search_m:g} m: {got}")
@@ -188,6 +191,20 @@ class PassDecider:
             self.record.count("indicator_errors")
             self.log.error("indicator of bridge %s failed: %s", bridge_id, traceback.format_exc(limit=4))
             return {"ok": False, "reason": f"indicator failed: {type(exc).__name__}: {exc}"}
+
+
+def _inside_search(got: tuple, pred: float, search_m: float, c: DetectorConfig):
+    """A narrow search's alignment, or why it is not trusted: ends found within the reach of the
+    kink search of the range's edge ((``tr_coarse_steps_weak`` + 1) x ``tr_search_coarse_m``
+    beyond the envelope's shift, which the range bounds) may belong to a bridge signal cut by the
+    edge (a GPS error beyond ``search_narrow_m``): the wider search decides, with the whole of it."""
+    al = got[0]
+    reach = (c.align.tr_coarse_steps_weak + 1) * c.align.tr_search_coarse_m
+    off = float(al.entry_m) - pred
+    if abs(off) > search_m - reach:
+        return (f"ends {off:+.2f} m from the GPS prediction, within {reach:g} m of the search's "
+                f"edge: widened")
+    return got
 
 
 def _cancellation(al: Alignment) -> dict:
