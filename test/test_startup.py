@@ -53,6 +53,14 @@ def test_the_cli_applies_it_before_any_command_imports_scipy():
     assert out.stdout.split()[-1] == "_KeepDoc"
 
 
+def test_only_a_checked_scipy_release_is_patched():
+    from vbi_ros._scipy_startup import tested_release
+
+    assert tested_release("1.17.1") and tested_release("1.16.0")
+    assert not tested_release("1.18.0") and not tested_release("2.0.0") and not tested_release("1.15.3")
+    assert not tested_release("") and not tested_release("dev")
+
+
 def test_too_late_is_a_no_op():
     code = ("import scipy.signal; from vbi_ros._scipy_startup import skip_docstring_notes; "
             "print(skip_docstring_notes())")

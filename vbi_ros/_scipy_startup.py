@@ -12,12 +12,15 @@ leaves the docstring as it is: the decorator still registers every function's ca
 (SciPy's tests read that table). The swap happens when ``scipy._lib._array_api`` is first imported
 (an import hook), so a command that never needs SciPy does not import it. It is applied by the entry points (the CLI and the nodes), never
 on ``import vbi_ros``: a library must not change another library behind its users' back. It does
-nothing when SciPy is missing or has no such decorator, when a SciPy submodule is already
-imported (too late to matter), or when ``VBI_ROS_SCIPY_DOC_NOTES=1`` (keeps SciPy's notes).
+nothing when SciPy is missing or has no such decorator, when its release is not one the stand-in
+was checked against (``TESTED_SCIPY``: a later decorator may ask more of the parser), when a SciPy
+submodule is already imported (too late to matter), or when ``VBI_ROS_SCIPY_DOC_NOTES=1`` (keeps
+SciPy's notes).
 """
 from __future__ import annotations
 
 import importlib.abc
+import importlib.metadata
 import importlib.util
 import os
 import sys
@@ -40,6 +43,23 @@ class _KeepDoc:
 
 
 _MODULE = "scipy._lib._array_api"
+TESTED_SCIPY = ((1, 16), (1, 17))   # releases whose xp_capabilities calls the parser as _KeepDoc expects
+
+
+def tested_release(version: str) -> bool:
+    """``version`` (e.g. "1.17.1") is a SciPy release the stand-in was checked against."""
+    try:
+        major, minor = (int(p) for p in version.split(".")[:2])
+    except ValueError:
+        return False
+    return (major, minor) in TESTED_SCIPY
+
+
+def _installed_scipy() -> str:
+    try:
+        return importlib.metadata.version("scipy")
+    except importlib.metadata.PackageNotFoundError:
+        return ""
 
 
 class _PatchOnImport(importlib.abc.MetaPathFinder):
@@ -73,7 +93,7 @@ def _patch(module: Any) -> bool:
 
 def skip_docstring_notes() -> bool:
     """Make SciPy's import-time docstring rewrite a no-op from now on; True when it will be."""
-    if os.environ.get("VBI_ROS_SCIPY_DOC_NOTES") == "1":
+    if os.environ.get("VBI_ROS_SCIPY_DOC_NOTES") == "1" or not tested_release(_installed_scipy()):
         return False
     if any(name.startswith(("scipy.signal", "scipy.stats", "scipy.linalg", "scipy.optimize"))
            for name in sys.modules):
