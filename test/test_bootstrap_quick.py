@@ -114,3 +114,29 @@ def test_fleet_with_inventory_bootstraps_then_detects_resumably(case, tmp_path):
     from vbi_ros.bootstrap.report import html_section
     assert "BR1" in html_section(out) and "confirmed" in html_section(out)
     assert Path(res["report"]).is_file()
+
+
+def test_cli_fleet_with_inventory_bootstraps_detects_and_reports(case, tmp_path):
+    """`vbi-ros fleet BAGS --inventory BRIDGES.geojson -o OUT` in one command: references made
+    from the inventory, events against them (checked against the truth), and `vbi-ros report OUT`
+    shows the bootstrap section."""
+    root, truth, _ = case
+    from vbi_ros.cli import main as cli_main
+
+    out = tmp_path / "out"
+    assert cli_main(["fleet", str(root / "bags"), "--inventory", str(root / "inventory.geojson"),
+                     "-o", str(out), "--quiet"]) == 0
+    doc = json.loads((out / "references" / "bootstrap.json").read_text())
+    status = {b["bridge_id"]: b["status"] for b in doc["bridges"]}
+    assert status["BR1"] == "confirmed" and sorted(p.name for p in (out / "references").glob("*.npz")) == ["BR1.npz"]
+    assert all(s == "not confirmed" for k, s in status.items() if k != "BR1"), status
+    events = [json.loads(ln) for f in (out / "bags").glob("*.jsonl") for ln in f.read_text().splitlines()]
+    evs = [e for e in events if e.get("kind") == "event"]
+    tb = truth["bridges"]["BR1"]
+    errs = [e["truth_chainage_m"] - tb[f"{e['event']}_chainage_m"] for e in evs]
+    n_bags = len(truth["passes"]) + 1                      # the held-out pass is in root/bags too
+    assert len(errs) >= 2 * n_bags - 2 and max(map(abs, errs)) <= 0.10, errs
+    assert cli_main(["report", str(out)]) == 0
+    page = (out / "report.html").read_text()
+    assert "References bootstrapped from the inventory" in page
+    assert "BR1</td><td>confirmed" in page and "OVERPASS</td><td>not confirmed" in page
