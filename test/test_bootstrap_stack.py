@@ -96,3 +96,32 @@ def test_a_response_over_a_span_is_a_deck_whose_ends_need_more_passes():
     entry, ref = _no_ends({}, resp, BootstrapConfig())
     assert ref is None and entry["status"] == TOO_FEW
     assert entry["response_length_at_0_mps_m"] == pytest.approx(30.0, abs=3.0)
+
+
+def _ends(mode: str, entry_u: float, exit_u: float, entry_m: float = 100.0):
+    from vbi_ros.bootstrap.consensus import Ends
+    return Ends(entry_m, entry_m + 35.5, entry_u, exit_u, mode, 10, 35.5, 0.01)
+
+
+def test_an_unstable_stack_is_too_few_passes_naming_the_loose_end_not_a_rejected_deck():
+    """Class B's 35.5 m deck (bench seed 0): stacked entry +-0.04 m, exit +-6 m; class A's 42.5 m
+    deck: the stack's entry 2.35 m from the responses' start with a +-2.6 m jackknife. Both are
+    decks whose ends need more passes ("too few passes"), not "not confirmed"."""
+    from types import SimpleNamespace
+
+    from vbi_ros.bootstrap.bridge import _ends_verdict
+
+    cfg = BootstrapConfig()
+    seed_ref = SimpleNamespace(window=SimpleNamespace(x0_m=0.0, x_end_m=500.0))
+    status, why = _ends_verdict(_ends("stacked", 0.04, 6.0), (100.0, 135.0, {}), seed_ref, 10, cfg)
+    assert status == TOO_FEW and "exit +-6.00 m" in why and "(entry +-0.04 m)" in why
+    status, why = _ends_verdict(_ends("stacked", 2.6, 0.12, entry_m=97.65), (100.0, 135.0, {}), seed_ref, 10, cfg)
+    assert status == TOO_FEW and "entry +-2.60 m" in why
+    # the same entry from linked passes' own kinks, each resolved: a kink metres off where the
+    # responses start is not this deck's end
+    status, why = _ends_verdict(_ends("linked", 0.03, 0.03, entry_m=97.65), (100.0, 135.0, {}), seed_ref, 10, cfg)
+    assert status == NOT_CONFIRMED and "from where the passes' bridge response starts" in why
+    # a NaN uncertainty is no uncertainty: never a reference
+    status, _ = _ends_verdict(_ends("linked", math.nan, 0.03), (100.0, 135.0, {}), seed_ref, 10, cfg)
+    assert status == TOO_FEW
+    assert _ends_verdict(_ends("stacked", 0.04, 0.13), (100.0, 135.0, {}), seed_ref, 10, cfg) is None

@@ -106,20 +106,9 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
     entry.update(mode=ends.mode, span_m=_r(ends.span_m), span_sigma_m=_r(ends.span_sigma_m),
                  n_used=ends.n_used, n_linked_only=sum(r.ends_from == '' for r in used), seed_pass=seed.pass_key, notes=ends.notes,
                  links={k: sum(r.link == k for r in used) for k in ("seed", "fingerprint", "none")})
-    if ends.n_used < config.min_passes:
-        return _not_confirmed(entry, TOO_FEW, f"{ends.n_used} consistent passes of {n_resp} with a response; "
-                                              f"needs {config.min_passes}")
-    if ends.mode != "stacked" and ends.span_sigma_m > config.max_span_sigma_m:   # (stacked: the jackknife's
-        # spread is the ends' uncertainty, checked below)
-        return _not_confirmed(entry, NOT_CONFIRMED, f"passes disagree on the span (sigma {ends.span_sigma_m:.2f} m)")
-    if ends.mode in ("linked", "stacked") and abs(ends.entry_m - stretch[0]) > config.stretch_tolerance_m:
-        return _not_confirmed(entry, NOT_CONFIRMED, f"consensus entry {ends.entry_m - stretch[0]:+.2f} m from where the "
-                                                    f"passes' bridge response starts")
-    if max(ends.entry_u_m, ends.exit_u_m) > config.max_uncertainty_m:
-        return _not_confirmed(entry, TOO_FEW, f"ends only within +-{max(ends.entry_u_m, ends.exit_u_m):.2f} m "
-                                              f"(needs {config.max_uncertainty_m:g}): more passes needed")
-    if not (seed_ref.window.x0_m <= ends.entry_m < ends.exit_m <= seed_ref.window.x_end_m):
-        return _not_confirmed(entry, NOT_CONFIRMED, "consensus ends outside the seed pass's window")
+    verdict = _ends_verdict(ends, stretch, seed_ref, n_resp, config)
+    if verdict is not None:
+        return _not_confirmed(entry, *verdict)
     geo = consensus_geo(records, ends, config)
     ref = _reference(seed_ref, bridge, ends, geo, ends.n_used)
     entry.update(status=CONFIRMED, confirmed=True, reason="",
@@ -131,6 +120,39 @@ def bootstrap_bridge(bridge: InventoryBridge, evidence: list[tuple[PassMeasureme
     if prev_ref is not None:
         entry["refinement"] = _movement(prev_entry, ends)
     return entry, ref
+
+
+def _unsure(ends, config: BootstrapConfig) -> str:
+    """Why ends less certain than ``max_uncertainty_m`` give no reference (each end's figure)."""
+    loose = [f"{side} +-{u:.2f} m" for side, u in (("entry", ends.entry_u_m), ("exit", ends.exit_u_m))
+             if not u <= config.max_uncertainty_m]
+    tight = [f"{side} +-{u:.2f} m" for side, u in (("entry", ends.entry_u_m), ("exit", ends.exit_u_m))
+             if u <= config.max_uncertainty_m]
+    return (f"ends only within {', '.join(loose)}" + (f" ({', '.join(tight)})" if tight else "")
+            + f"; needs {config.max_uncertainty_m:g} m: more passes needed")
+
+
+def _ends_verdict(ends, stretch: tuple, seed_ref, n_resp: int, config: BootstrapConfig) -> tuple[str, str] | None:
+    """(status, reason) when the consensus ends give no reference, else None.
+
+    A stack whose jackknife leaves an end uncertain is "too few passes" before anything else:
+    its ends (an entry metres off the responses' start included) are the stack's instability,
+    not evidence against a deck. On rough roads the exit is the end that stays loose: the deck
+    has vibrated through the whole crossing when the axles leave it (README, bootstrap bench)."""
+    if ends.n_used < config.min_passes:
+        return TOO_FEW, f"{ends.n_used} consistent passes of {n_resp} with a response; needs {config.min_passes}"
+    unsure = not max(ends.entry_u_m, ends.exit_u_m) <= config.max_uncertainty_m
+    if ends.mode == "stacked" and unsure:
+        return TOO_FEW, "stack of aligned passes: " + _unsure(ends, config)
+    if ends.mode != "stacked" and ends.span_sigma_m > config.max_span_sigma_m:
+        return NOT_CONFIRMED, f"passes disagree on the span (sigma {ends.span_sigma_m:.2f} m)"
+    if ends.mode in ("linked", "stacked") and abs(ends.entry_m - stretch[0]) > config.stretch_tolerance_m:
+        return NOT_CONFIRMED, f"consensus entry {ends.entry_m - stretch[0]:+.2f} m from where the passes' bridge response starts"
+    if unsure:
+        return TOO_FEW, _unsure(ends, config)
+    if not (seed_ref.window.x0_m <= ends.entry_m < ends.exit_m <= seed_ref.window.x_end_m):
+        return NOT_CONFIRMED, "consensus ends outside the seed pass's window"
+    return None
 
 
 def response_length_vs_speed(responded) -> tuple[float, float, int]:
