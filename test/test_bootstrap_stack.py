@@ -125,3 +125,39 @@ def test_an_unstable_stack_is_too_few_passes_naming_the_loose_end_not_a_rejected
     status, _ = _ends_verdict(_ends("linked", math.nan, 0.03), (100.0, 135.0, {}), seed_ref, 10, cfg)
     assert status == TOO_FEW
     assert _ends_verdict(_ends("stacked", 0.04, 0.13), (100.0, 135.0, {}), seed_ref, 10, cfg) is None
+
+
+def _exit_under_vibration(amp: float, lam_m: float, exit_m: float = 50.0, theta: float = 1.5e-4) -> WindowSignals:
+    """du near a deck's exit on a rough road: the support's kink (-theta x distance to it) under
+    the deck's own vibration, zero at the support and growing into the span (amp x s x
+    sin(2 pi s / lam)), sensor noise; filtered as :func:`window_signals` filters (6 Hz at 10 m/s)."""
+    from vbi_ros.dsp.fingerprint import highpass_gain
+
+    x = np.arange(0.0, 80.0, STEP)
+    s = exit_m - x
+    du = np.where((s > 0) & (s < 30.0), -theta * s + amp * s * np.sin(2 * np.pi * s / lam_m), 0.0)
+    du = du + 2e-6 * np.random.default_rng(1).standard_normal(x.size)
+    cpm = 0.6
+    f = np.fft.rfftfreq(2 * x.size, STEP)
+    filt = {k: np.fft.irfft(np.fft.rfft(du, 2 * x.size) * highpass_gain(f, cpm, k), 2 * x.size)[:x.size]
+            for k in ("zero", "causal", "anticausal")}
+    return WindowSignals(0.0, STEP, np.zeros_like(x), filt["zero"], filt["zero"], filt["causal"], filt["anticausal"],
+                         np.full(x.size, 10.0), 10.0, cpm)
+
+
+@pytest.mark.parametrize("amp, lam_m", [(5e-4, 1.2), (1e-3, 2.0), (2e-3, 1.5)])
+def test_scan_finds_the_exit_support_under_the_decks_vibration(amp, lam_m):
+    """One kink fit over metres of candidates takes a lobe of the vibration 1.5-2 m inside the
+    deck for the exit (as the stacks of class A's 42.5 m and class B's 35.5 m decks did); fitted
+    on each candidate's own interval, the only sharp kink with a quiet road side is the support."""
+    from vbi_ros.alignment import AlignConfig
+    from vbi_ros.alignment.kinks import kink_fit
+    from vbi_ros.bootstrap.stack import scan_end
+
+    sig, acfg = _exit_under_vibration(amp, lam_m), AlignConfig()
+    assert kink_fit(sig, "exit", 49.2, 2.0, acfg.params).position_m < 49.0      # the failure scanned away
+    f = scan_end(sig, "exit", 49.2, acfg, 3.0, 2.0)
+    assert f is not None and f.position_m == pytest.approx(50.0, abs=0.03)
+    assert f.slope_jump < 0
+    # a rival kink of nearly the same sharpness makes the end ambiguous: none
+    assert scan_end(sig, "exit", 49.2, acfg, 3.0, 1e6) is None

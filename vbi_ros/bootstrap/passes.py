@@ -66,6 +66,8 @@ class BootstrapConfig:
     max_uncertainty_m: float = 0.15   # ends less certain than this: no reference ("too few passes")
     stretch_tolerance_m: float = 2.0  # consensus entry vs the passes' discovered stretch start
     min_deck_response_m: float = 10.0  # responses without ends shorter than this: joints, not a deck
+    stack_scan_m: float = 3.0         # stack: an unresolved end is scanned +- this around its estimate ...
+    stack_scan_ratio: float = 2.0     # ... and taken when no other kink there is within this of its sharpness
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):

@@ -10,9 +10,18 @@ fingerprint link (:func:`vbi_ros.bootstrap.consensus.link_pass`) and averaged wi
 found with the single-pass estimate's own rules (:func:`vbi_ros.alignment.ends.ends_from_signals`:
 activity stretch, kink fit, bridge side active, road side quiet).
 
-A kink whose road side is not quiet lies inside the deck (deck energy on its road side): the
-end is further out, so that side is searched outwards (:func:`_outward`) for the nearest kink of
-the bridge's sign whose road side is quiet.
+Where the estimate's kink at an end is not accepted (blunt, or its road side busy), that end is
+scanned (:func:`scan_end`): every candidate within +-``stack_scan_m`` of the estimate is fitted on
+its OWN short interval (one fixed interval over metres of candidates lets the deck's vibration
+inside the span outweigh the kink), and the end is the locally sharpest kink of the bridge's
+sign with a quiet road side and an active bridge side, if no other is nearly as sharp. Why: on
+rough roads the deck vibrates through the crossing (driven by the axles' dynamic loads), so du
+on the span near the EXIT carries an oscillation several times the entry's (the deck is at rest
+when the front axle enters) and the stacked exit kink is a third of the entry's; a kink fit on
+one interval reaching metres into the span then prefers a lobe of that oscillation 0.5-2 m inside
+the deck, while the only point with a quiet road side, an active span and a local kink is the
+support (README, bootstrap bench). The activity estimate can also put an end on the road before
+the deck; the old outward-only search then went further onto the road.
 
 Uncertainty: leave-one-pass-out jackknife of the stacked ends (the same procedure on each
 stack of n-1 passes), se^2 = (n-1)/n sum (e_i - mean)^2; floored at the full stack's kink-fit
@@ -33,14 +42,14 @@ from vbi_ros.alignment.checks import activity_ratio, road_side_uniformity
 from vbi_ros.alignment.ends import ends_from_signals
 from vbi_ros.alignment.kinks import kink_fit
 from vbi_ros.alignment.wheel_inputs import WindowSignals, window_signals
-from vbi_ros.dsp.transient import fit_from_profile
 from vbi_ros.dsp.window import DistanceWindow
 
 if TYPE_CHECKING:
     from vbi_ros.bootstrap.consensus import PassInFrame
 
 _FIELDS = ("profile", "du_env", "u1_env", "du_entry", "du_exit")
-OUTWARD_M = (0.3, 3.0)          # outward search of an end whose road side is busy
+SCAN_STEP_M = 0.02              # candidates of the two-sided scan of an unresolved end
+SCAN_FIT_M = 0.1                # each candidate's own kink fit: +- this
 _log = logging.getLogger(__name__)
 
 
@@ -104,46 +113,59 @@ def _quiet_side_ok(sig: WindowSignals, side: str, pos: float, acfg: AlignConfig)
             and activity_ratio(sig, pos, side, p) >= acfg.ends.rough_min_activity)
 
 
-def _outward(sig: WindowSignals, side: str, pos: float, acfg: AlignConfig):
-    """The kink of the bridge's sign nearest outward of ``pos`` (OUTWARD_M) with a quiet road
-    side and an active bridge side; None when there is none."""
-    p = acfg.params
-    out = -1.0 if side == "entry" else 1.0
-    lo, hi = OUTWARD_M
-    pr = kink_fit(sig, side, pos + out * 0.5 * (lo + hi), 0.5 * (hi - lo), p, profile=True)
-    if pr is None:
-        return None
+def scan_end(sig: WindowSignals, side: str, guess_m: float, acfg: AlignConfig, half_m: float,
+             min_ratio: float):
+    """The end within ``guess_m`` +- ``half_m``: the kink of the bridge's sign that is sharpest on
+    its own interval (:func:`kink_fit` +- ``SCAN_FIT_M`` around every candidate ``SCAN_STEP_M``
+    apart, kept where that fit has its optimum inside its range; an optimum found from several
+    candidates counts with its sharpest fit) with a quiet road side and an active bridge side.
+    None when there is none, or when another one (> 0.1 m away) is within ``min_ratio`` of its
+    sharpness (two ends alike: ambiguous)."""
     sign = 1.0 if side == "entry" else -1.0
-    r = pr.rss
-    minima = [j for j in range(1, len(r) - 1) if r[j] <= r[j - 1] and r[j] <= r[j + 1] and pr.slope[j] * sign > 0]
-    for j in sorted(minima, key=lambda j: abs(pr.x_m[j] - pos)):
-        f = fit_from_profile(pr, j)
-        if f.sharpness > 0 and _quiet_side_ok(sig, side, f.position_m, acfg):
-            return f
-    return None
+    found = []
+    for c in np.arange(guess_m - half_m, guess_m + half_m + 1e-9, SCAN_STEP_M):
+        f = kink_fit(sig, side, float(c), SCAN_FIT_M, acfg.params)
+        if f is None or abs(f.position_m - c) > SCAN_FIT_M - 0.015:       # at its fit's edge: no optimum
+            continue
+        if f.slope_jump * sign > 0 and f.sharpness > 0 and _quiet_side_ok(sig, side, f.position_m, acfg):
+            found.append(f)
+    if not found:
+        return None
+    found.sort(key=lambda f: -f.sharpness)
+    best = found[0]
+    rival = next((f for f in found[1:] if abs(f.position_m - best.position_m) > 0.1), None)
+    if rival is not None and best.sharpness < min_ratio * rival.sharpness:
+        return None
+    return best
 
 
-def ends_of_stack(sig: WindowSignals, acfg: AlignConfig) -> tuple[float, float, float, float, str]:
-    """(entry, exit, entry sigma, exit sigma, reason) of a stacked signal."""
+def ends_of_stack(sig: WindowSignals, acfg: AlignConfig, scan_m: float = 3.0,
+                  scan_ratio: float = 2.0) -> tuple[float, float, float, float, str]:
+    """(entry, exit, entry sigma, exit sigma, reason) of a stacked signal: each end scanned
+    (:func:`scan_end`, ``scan_m``, ``scan_ratio``) around the single-pass rules' estimate
+    (:func:`~vbi_ros.alignment.ends.ends_from_signals`: its kinks and activity stretch say where
+    to look). A unique scanned kink wins over the estimate's own verdict (on a stack the estimate
+    has accepted a quiet-sided kink 1.2 m before a deck whose entry kink is 16 times sharper);
+    where the scan finds none or two alike, the estimate's kink stands if the single-pass rules
+    accept it (the whole estimate, or that end sharp with a quiet road side)."""
     est = ends_from_signals(sig, acfg)
-    if est.ok:
-        fe = kink_fit(sig, "entry", est.entry_m, 0.05, acfg.params)
-        fx = kink_fit(sig, "exit", est.exit_m, 0.05, acfg.params)
-        return (est.entry_m, est.exit_m, getattr(fe, "sigma_m", math.nan), getattr(fx, "sigma_m", math.nan), "")
     if not (math.isfinite(est.entry_m) and math.isfinite(est.exit_m)):
         return math.nan, math.nan, math.nan, math.nan, est.reason
     ends = {}
     for side, pos in (("entry", est.entry_m), ("exit", est.exit_m)):
-        f = kink_fit(sig, side, pos, 0.05, acfg.params)
-        if f is not None and f.sharpness >= acfg.params.tr_min_sharpness and _quiet_side_ok(sig, side, pos, acfg):
-            ends[side] = f
+        g = scan_end(sig, side, pos, acfg, scan_m, scan_ratio)
+        if g is not None:
+            ends[side] = (g.position_m, g.sigma_m)
             continue
-        g = _outward(sig, side, pos, acfg)
-        if g is None:
-            return math.nan, math.nan, math.nan, math.nan, f"{side}: {est.reason} (no quiet-sided kink outward)"
-        ends[side] = g
-    fe, fx = ends["entry"], ends["exit"]
-    return fe.position_m, fx.position_m, fe.sigma_m, fx.sigma_m, ""
+        f = kink_fit(sig, side, pos, 0.05, acfg.params)
+        if f is not None and (est.ok or (f.sharpness >= acfg.params.tr_min_sharpness
+                                         and _quiet_side_ok(sig, side, pos, acfg))):
+            ends[side] = (pos, f.sigma_m)
+            continue
+        why = f" ({est.reason})" if est.reason else ""
+        return math.nan, math.nan, math.nan, math.nan, f"{side}: no unique quiet-sided kink within +-{scan_m:g} m{why}"
+    (e, se), (x, sx) = ends["entry"], ends["exit"]
+    return e, x, se, sx, ""
 
 
 def _jackknife_se(values: list[float]) -> float:
@@ -155,7 +177,8 @@ def _jackknife_se(values: list[float]) -> float:
 
 
 def stacked_ends(seed_window: DistanceWindow, linked: list[tuple[DistanceWindow, PassInFrame]],
-                 exclude_m: tuple[float, float], detector_config, acfg: AlignConfig) -> StackedEnds:
+                 exclude_m: tuple[float, float], detector_config, acfg: AlignConfig,
+                 scan: tuple[float, float] = (3.0, 2.0)) -> StackedEnds:
     """Ends in the seed's metres from the stack of the seed and ``linked`` = [(window, rec)]
     (rec: a fingerprint-linked :class:`~vbi_ros.bootstrap.consensus.PassInFrame`)."""
     wb, veh, p = float(detector_config.wheelbase_m), detector_config.vehicle, acfg.params
@@ -175,12 +198,12 @@ def stacked_ends(seed_window: DistanceWindow, linked: list[tuple[DistanceWindow,
     full = stack.signals()
     if full is None:
         return StackedEnds(False, n_passes=n, reason="the passes share no common stretch")
-    e, x, se, sx, why = ends_of_stack(full, acfg)
+    e, x, se, sx, why = ends_of_stack(full, acfg, *scan)
     if why:
         return StackedEnds(False, n_passes=n, reason=f"stack of {n} passes: {why}")
     # the same procedure on each leave-one-out stack (a consistent jackknife); one that finds
     # another kink counts as it is: it widens the error, as it should
-    jk = [ends_of_stack(sj, acfg) if sj is not None else (math.nan,) * 4 + ("",)
+    jk = [ends_of_stack(sj, acfg, *scan) if sj is not None else (math.nan,) * 4 + ("",)
           for sj in (stack.signals(leave_out=i) for i in range(n))]
     je = _jackknife_se([v[0] for v in jk])
     jx = _jackknife_se([v[1] for v in jk])
@@ -213,7 +236,7 @@ def stack_consensus(seed_m, seed_win, others, records, stretch, config, detector
     acfg = AlignConfig(search_m=config.window_search_m, context_m=config.window_context_m,
                        wheelbase_m=detector_config.wheelbase_m, vehicle=detector_config.vehicle)
     st = stacked_ends(seed_win.window, [(windows[r.pass_key].window, r) for r in linked],
-                      (lo - 8.0, hi + 8.0), detector_config, acfg)
+                      (lo - 8.0, hi + 8.0), detector_config, acfg, (config.stack_scan_m, config.stack_scan_ratio))
     if not st.ok:
         _log.info("bootstrap %s: %s", seed_m.bridge_id, st.reason)
         return None
