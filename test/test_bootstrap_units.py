@@ -157,3 +157,46 @@ def test_pass_geometry_predicts_the_entry_and_sees_another_road():
     back.gps_odom_m = np.arange(c.size, dtype=float)
     assert pass_geometry(back, inv.bridges[0], cfg).direction == -1
     assert pass_geometry(_gp(np.arange(500.0, 800.0)), inv.bridges[0], cfg) is None     # never near
+
+
+def test_fleet_with_inventory_passes_the_vehicle_and_topics_to_measurement_and_detection(tmp_path, monkeypatch):
+    """`vbi-ros fleet --inventory ... --vehicle V.yaml --topic ...`: the bootstrap's measurement
+    (the bags gridded with that topic map, the consensus with that half-car) and the detection
+    get the same options as a plain fleet run (they were dropped with --inventory)."""
+    import dataclasses
+
+    import yaml
+
+    import vbi_ros.bootstrap.fleet as bfleet
+    import vbi_ros.bootstrap.run as brun
+    from vbi_ros.cli import main
+    from vbi_ros.suites.envelope import VEHICLES
+
+    truck = VEHICLES["light_truck"]
+    vf = tmp_path / "truck.yaml"
+    vf.write_text(yaml.safe_dump(dataclasses.asdict(truck)), encoding="utf-8")
+    inv = tmp_path / "inv.geojson"
+    inv.write_text(json.dumps({"type": "FeatureCollection", "features": [{
+        "type": "Feature", "properties": {"bridge_id": "B1"},
+        "geometry": {"type": "LineString", "coordinates": [[140.11, 36.08], [140.1103, 36.08]]}}]}))
+    seen: dict = {}
+
+    def fake(bags, out_dir, options, inventory_path, **kw):
+        seen["options"] = options
+        return {"bootstrap": {}, "report": "", "measure": SimpleNamespace(n_processed=0, n_failed=0, failures=[]),
+                "detect": None, "references": []}
+    monkeypatch.setattr(bfleet, "run_fleet_with_inventory", fake)
+    assert main(["fleet", "bags/sample_drive", "--inventory", str(inv), "--vehicle", str(vf),
+                 "--topic", "front_imu=/imu_front/data", "-o", str(tmp_path / "out"), "--quiet"]) == 0
+    opts = seen["options"]
+    assert opts["vehicle"] == dataclasses.asdict(truck) and opts["detector"]["wheelbase_m"] == truck.wheelbase_m
+    assert opts["topics"]["front_imu"] == "/imu_front/data"
+
+    def fake_measure(bag, inventory, config, dcfg, vehicle_id="", window_dir=None, topic_map=None):
+        seen.update(vehicle=dcfg.vehicle, wheelbase=dcfg.wheelbase_m, topics=dict(topic_map.topics))
+        return []
+    monkeypatch.setattr(brun, "measure_bag", fake_measure)
+    bfleet.bootstrap_task("bag", {**opts, "inventory": str(inv), "window_dir": str(tmp_path / "w"),
+                                  "vehicle_id": "bus-1"})
+    assert seen["vehicle"] == truck and seen["wheelbase"] == truck.wheelbase_m
+    assert seen["topics"]["front_imu"] == "/imu_front/data"

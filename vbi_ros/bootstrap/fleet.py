@@ -35,14 +35,15 @@ def bootstrap_task(bag_path: str, options: dict) -> dict:
     """Dask worker: the bootstrap measurements of one bag (no events)."""
     from vbi_ros.bootstrap.passes import BootstrapConfig
     from vbi_ros.bootstrap.run import measure_bag
-    from vbi_ros.detector.config import DetectorConfig
+    from vbi_ros.contract import TopicMap
+    from vbi_ros.fleet.process import detector_config
 
     inv_path = options["inventory"]
     inv = _inventory(inv_path, os.stat(inv_path).st_mtime_ns)
     cfg = BootstrapConfig(**(options.get("bootstrap") or {}))
-    dcfg = DetectorConfig.from_dict(dict(options.get("detector") or {}))
+    dcfg = detector_config({k: v for k, v in options.items() if k != "vehicle_id"})
     out = measure_bag(bag_path, inv, cfg, dcfg, vehicle_id=str(options.get("vehicle_id") or ""),
-                      window_dir=options["window_dir"])
+                      window_dir=options["window_dir"], topic_map=TopicMap(options.get("topics") or {}))
     return {"events": [], "passes": [m.to_dict() for m, _ in out],
             "info": {"bridges_near": len(out), "responded": sum(m.responded for m, _ in out)}}
 
@@ -85,7 +86,7 @@ def run_fleet_with_inventory(bags, out_dir: str, options: dict, inventory_path: 
     from vbi_ros.bootstrap.inventory import load_inventory
     from vbi_ros.bootstrap.passes import BootstrapConfig
     from vbi_ros.bootstrap.run import bootstrap_library
-    from vbi_ros.detector.config import DetectorConfig
+    from vbi_ros.fleet.process import detector_config
     from vbi_ros.fleet.runner import run_fleet
 
     inv = load_inventory(inventory_path)
@@ -96,12 +97,13 @@ def run_fleet_with_inventory(bags, out_dir: str, options: dict, inventory_path: 
         raise UserError(f"bootstrap settings: {exc}") from None
     boot_dir = inventory_dir(out_dir, inventory_path)
     boot_opts = {"inventory": str(Path(inventory_path).resolve()), "bootstrap": bootstrap or {},
-                 "detector": options.get("detector") or {}, "window_dir": str((boot_dir / "windows").resolve())}
+                 "detector": options.get("detector") or {}, "vehicle": options.get("vehicle"),
+                 "topics": options.get("topics") or {}, "window_dir": str((boot_dir / "windows").resolve())}
     measured = run_fleet(bags, str(boot_dir), boot_opts, task=bootstrap_task, merge=False,
                          progress_stream=progress_stream, **fleet_kw)
     evidence = collect_evidence(boot_dir)
     refdir = Path(out_dir) / "references"
-    dcfg = DetectorConfig.from_dict(dict(options.get("detector") or {}))
+    dcfg = detector_config({k: v for k, v in options.items() if k != "vehicle_id"})
     doc = bootstrap_library(inv, evidence, refdir, cfg, dcfg, n_bags=len(bags))
     refs = [str(refdir)] if any(refdir.glob("*.npz")) else []
     refs += [str(p) for p in options.get("references") or []]

@@ -37,13 +37,14 @@ def pass_key_for(bag_path: str) -> str:
 
 
 def measure_bag(bag_path: str, inventory: Inventory, config: BootstrapConfig, detector_config=None,
-                vehicle_id: str = "", window_dir: str | None = None) -> list[tuple[PassMeasurement, object]]:
+                vehicle_id: str = "", window_dir: str | None = None,
+                topic_map=None) -> list[tuple[PassMeasurement, object]]:
     """Grid one bag and measure every inventory bridge it comes near. With ``window_dir`` the
     located passes' windows are saved there (``<bridge_id>/<key>.npz``) and named in
     ``window_file``: the fleet's workers hand them to the consensus by file."""
     from vbi_ros.detector.offline import gridded_pass
 
-    gp = gridded_pass(bag_path, detector_config)
+    gp = gridded_pass(bag_path, detector_config, topic_map=topic_map)
     key = pass_key_for(bag_path)
     out = measure_pass(gp, inventory.bridges, config, pass_key=key, vehicle_id=vehicle_id,
                        detector_config=detector_config)

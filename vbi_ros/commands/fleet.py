@@ -84,11 +84,11 @@ def run(args: argparse.Namespace) -> int:
     from vbi_ros.detector.reference import load_library
     refs = load_library(args.references) if args.references else []
     bags = discover_bags(args.bags)
-    if args.inventory:
-        return _with_inventory(args, bags, detector)
     options = {"references": [str(p) for p in args.references or []], "detector": detector,
                "vehicle": dataclasses.asdict(veh) if args.vehicle else None,
                "with_truth": not args.no_truth, "topics": dict(topic_map.topics)}
+    if args.inventory:
+        return _with_inventory(args, bags, options)
     summary = run_fleet(bags, args.output, options, scheduler=args.scheduler, workers=args.workers,
                         processes=args.processes, vehicle_id_from=args.vehicle_id_from, dashboard=args.dashboard,
                         progress_stream=None if args.quiet else sys.stderr)
@@ -102,12 +102,11 @@ def run(args: argparse.Namespace) -> int:
     return 0 if summary.n_failed == 0 else 1
 
 
-def _with_inventory(args: argparse.Namespace, bags, detector: dict) -> int:
-    """``--inventory``: bootstrap (Dask), consensus, then detection with the new references."""
+def _with_inventory(args: argparse.Namespace, bags, options: dict) -> int:
+    """``--inventory``: bootstrap (Dask), consensus, then detection with the new references,
+    with the same ``options`` (vehicle, topics, detector settings) as a plain fleet run."""
     from vbi_ros.bootstrap.fleet import run_fleet_with_inventory
 
-    options = {"references": [str(p) for p in args.references or []], "detector": detector,
-               "with_truth": not args.no_truth}
     res = run_fleet_with_inventory(bags, args.output, options, args.inventory, scheduler=args.scheduler,
                                    workers=args.workers, processes=args.processes,
                                    vehicle_id_from=args.vehicle_id_from,

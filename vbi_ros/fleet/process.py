@@ -81,20 +81,28 @@ def _read_once(bag_path: str):
     return data
 
 
-def process_bag(bag_path: str, options: dict) -> dict:
+def detector_config(options: dict):
+    """The DetectorConfig of a fleet task: ``options["detector"]`` overrides, the bag's
+    ``vehicle_id`` and the ``--vehicle`` half-car (``options["vehicle"]``, already validated)."""
     from vbi_ros.detector.config import DetectorConfig
-    from vbi_ros.detector.core import Detector
-    from vbi_ros.detector.offline import DETECTOR_TOPICS, detect_bag, detect_batches
 
-    refs = _library(tuple(str(p) for p in options["references"]))
     det_opts = dict(options.get("detector") or {})
     if options.get("vehicle_id"):
         det_opts.setdefault("vehicle_id", str(options["vehicle_id"]))
     config = DetectorConfig.from_dict(det_opts)
-    if options.get("vehicle"):          # --vehicle FILE.yaml (already validated by the command)
+    if options.get("vehicle"):
         import dataclasses
         from vbi_ros.params import VehicleParams
         config = dataclasses.replace(config, vehicle=VehicleParams(**options["vehicle"]))
+    return config
+
+
+def process_bag(bag_path: str, options: dict) -> dict:
+    from vbi_ros.detector.core import Detector
+    from vbi_ros.detector.offline import DETECTOR_TOPICS, detect_bag, detect_batches
+
+    refs = _library(tuple(str(p) for p in options["references"]))
+    config = detector_config(options)
     icfg = indicator_config(options, config.vehicle)
     det = Detector(refs, config, indicator=icfg)
 
