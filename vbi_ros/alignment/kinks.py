@@ -129,6 +129,14 @@ def _refine_ends(test: WindowSignals, fe: OnsetFit, fx: OnsetFit, p: AlignParams
     return fe, fx
 
 
+def _describe_ends(details: dict, fe: OnsetFit, fx: OnsetFit) -> None:
+    """``details`` of the ends actually emitted (the confidence reads their sigma and sharpness)."""
+    for side, f in (("entry", fe), ("exit", fx)):
+        details.update({f"tr_{side}_m": f.position_m, f"tr_{side}_slope": f.slope_jump,
+                        f"tr_{side}_sharpness": f.sharpness, f"tr_{side}_sigma_m": f.sigma_m})
+    details["tr_span_m"] = fx.position_m - fe.position_m
+
+
 def joint_kinks(test: WindowSignals, reference, ref_fits: dict, guess: float, search: float,
                 span: float, p: AlignParams, details: dict):
     """Entry and exit kinks chosen together: each side's residual profile (chi-square scaled)
@@ -165,21 +173,16 @@ def joint_kinks(test: WindowSignals, reference, ref_fits: dict, guess: float, se
     # chi-square units overstate independence (du is coloured): scale by the samples per metre
     margin = (rival - joint[i]) / max(pe.dof, 1) * 100.0
     fe, fx = fit_from_profile(pe, i), fit_from_profile(px, j)
-    for side, f in (("entry", fe), ("exit", fx)):
-        details.update({f"tr_{side}_m": f.position_m, f"tr_{side}_slope": f.slope_jump,
-                        f"tr_{side}_sharpness": f.sharpness, f"tr_{side}_sigma_m": f.sigma_m})
-    details["tr_span_m"] = fx.position_m - fe.position_m
+    _describe_ends(details, fe, fx)
     details["tr_margin"] = margin
     if i in (0, len(joint) - 1) or j in (0, len(cx) - 1):
         return None, "best kink pair at the edge of the search range"
     fe0, fx0 = fe, fx
     fe, fx = _refine_ends(test, fe, fx, p)
-    details.update({"tr_entry_m": fe.position_m, "tr_exit_m": fx.position_m,
-                    "tr_span_m": fx.position_m - fe.position_m})
     if abs((fx.position_m - fe.position_m) - span) > tol:
         fe, fx = fe0, fx0            # the refinement broke the span: keep the pair as found
-        details.update({"tr_entry_m": fe.position_m, "tr_exit_m": fx.position_m,
-                        "tr_span_m": fx.position_m - fe.position_m, "tr_refine": "span broken, not used"})
+        details["tr_refine"] = "span broken, not used"
+    _describe_ends(details, fe, fx)
     if not (min(fe.sharpness, fx.sharpness) >= p.tr_pair_min_sharpness):
         # a kink forced by the pairing, not a minimum of its own residual: not the bridge's
         return None, f"kink pair not resolved (sharpness {fe.sharpness:.3f} / {fx.sharpness:.3f})"
