@@ -49,6 +49,8 @@ class ConfidenceConfig:
     p_gross_base: float = 0.01
     p_gross_single_end: float = 0.05     # one kink vanished: the other end from the span
     max_uncertainty_m: float = 0.25
+    min_kink_sharpness: float = 0.02     # textured road, kinks alone: a resolved kink (the single end's rule)
+    textured_road_rms_m: float = 5e-5    # road texture above this (AlignParams.fp_min_road_rms_m)
     min_event_score: float = 0.5
 
 
@@ -70,6 +72,21 @@ def _num(d: dict, key: str, default: float = float("nan")) -> float:
     except (TypeError, ValueError):
         return default
     return v
+
+
+def _resolved(d: dict, end: str, sigma_m: float, method: str, c: ConfidenceConfig) -> bool:
+    """Whether an end's kink places it. The curvature sigma is local: it says how well a minimum
+    is placed, not whether it is the bridge's kink. On a road with texture the road cancellation
+    leaves a residual in du whose wiggles make weak kinks anywhere (envelope suite, seeds 10-14:
+    four false pairs on bridge-free road and two pairs 1.1 m off, every kink sharpness <= 0.017),
+    so there, with kinks alone (no fingerprint), a kink must be as sharp as a single end needs
+    (``min_kink_sharpness``); a weaker one is carried by the other end and the span. On a smooth
+    road du is sensor noise only and a weak kink still places its end."""
+    if not (math.isfinite(sigma_m) and sigma_m < 1.0):
+        return False
+    sharp = _num(d, f"tr_{end}_sharpness")
+    textured = _num(d, "road_rms_m", 0.0) >= c.textured_road_rms_m
+    return not (method == "transient" and textured and math.isfinite(sharp) and sharp < c.min_kink_sharpness)
 
 
 def _fp_clear(d: dict) -> bool:
@@ -124,7 +141,7 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         se, sx = _num(d, "tr_entry_sigma_m"), _num(d, "tr_exit_sigma_m")
         span_fit = float(alignment.exit_m - alignment.entry_m)
         dspan = abs(span_fit - span_ref * k)             # the reference's span in the window's metres
-        ok_e, ok_x = math.isfinite(se) and se < 1.0, math.isfinite(sx) and sx < 1.0
+        ok_e, ok_x = _resolved(d, "entry", se, method, c), _resolved(d, "exit", sx, method, c)
         if not (ok_e or ok_x):
             se = sx = 0.5
         elif not ok_e:
