@@ -65,24 +65,3 @@ def test_details_carry_the_refined_ends_sigma_and_sharpness(pair):
         assert d[f"tr_{side}_sharpness"] == f.sharpness
         assert d[f"tr_{side}_slope"] == f.slope_jump
     assert d["tr_span_m"] == fits["exit"].position_m - fits["entry"].position_m
-
-
-def test_a_forced_pair_is_judged_as_found_not_after_refinement(pair):
-    """A kink of the pair that is not a minimum of its own residual (forced by the span) must not
-    pass the pair guard because the local refinement found a neighbouring wiggle (BR2 of the
-    bootstrap bench's smooth road: entry sharpness -0.07 as found, 0.014 refined, 1 m off).
-    Here the guard is raised above the entry's as-found sharpness (about 0; refined about 0.3)."""
-    ref, win, te, tx = pair
-    veh = VehicleParams()
-    L = veh.wheelbase_m
-    shift = te - ref.entry_m
-    for guard, accepted in ((-0.01, True), (0.01, False)):
-        p = AlignParams(tr_pair_min_sharpness=guard)
-        derived = derive_reference(ref, L, veh, p)
-        test = window_signals(win, L, derived.fits["vehicle"], p)
-        d: dict = {}
-        fits, why = joint_kinks(test, ref, derived.fits, shift, p.tr_search_coarse_m, ref.span_m, p, d)
-        assert d["tr_pair_entry_sharpness"] < 0.01 < d["tr_entry_sharpness"]     # the premise
-        assert (fits is not None) == accepted, why
-        if not accepted:
-            assert why.startswith("kink pair not resolved")

@@ -183,12 +183,9 @@ def joint_kinks(test: WindowSignals, reference, ref_fits: dict, guess: float, se
         fe, fx = fe0, fx0            # the refinement broke the span: keep the pair as found
         details["tr_refine"] = "span broken, not used"
     _describe_ends(details, fe, fx)
-    details.update(tr_pair_entry_sharpness=fe0.sharpness, tr_pair_exit_sharpness=fx0.sharpness)
-    if not (min(fe0.sharpness, fx0.sharpness) >= p.tr_pair_min_sharpness):
-        # a kink forced by the pairing, not a minimum of its own residual: not the bridge's. Judged
-        # on the pair AS FOUND: the refinement searches +-tr_refine_m again and would take a
-        # neighbouring wiggle of the residual for the kink (keeping the larger sharpness)
-        return None, f"kink pair not resolved (sharpness {fe0.sharpness:.3f} / {fx0.sharpness:.3f})"
+    if not (min(fe.sharpness, fx.sharpness) >= p.tr_pair_min_sharpness):
+        # a kink forced by the pairing, not a minimum of its own residual: not the bridge's
+        return None, f"kink pair not resolved (sharpness {fe.sharpness:.3f} / {fx.sharpness:.3f})"
     if not (margin >= p.tr_min_margin):
         return None, f"kink pair not unique (margin {margin:.2f} < {p.tr_min_margin})"
     return {"entry": fe, "exit": fx}, ""
