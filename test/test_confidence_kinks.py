@@ -1,4 +1,5 @@
-"""detector/confidence.py: a weak kink on a textured road does not place its end (issue 14).
+"""detector/confidence.py: a kink that does not place its end (issue 14): weak on a textured road,
+not of the bridge's size, or the one end left of a pair but weaker than a single end.
 
 Measured figures of the envelope suite (seeds 10-14): bridge_free 10 (a false pair on an ISO A
 road, kink sharpness 0.0029 / 0.0015) and rough_wander 13 (1.1 m off, 0.0031 / 0.0027) scored 0.99;
@@ -44,3 +45,23 @@ def test_an_accepted_fingerprint_still_bounds_weak_kinks():
     c = _case(0.001, 0.002, road_rms_m=5e-4, method="fingerprint+transient", fp_ok=True,
               fp_shift_m=1.0, fp_peak=0.8, fp_rival=0.3)
     assert not c.abstain_reason and max(c.entry_sigma_m, c.exit_sigma_m) < 0.15
+
+
+def test_a_kink_not_of_the_bridges_size_leaves_the_other_end_alone():
+    """The bootstrap bench's smooth-road BR2 (held-out pass at 9.8 m/s, both ends ~1 m off at
+    score 0.90-0.99): its refined exit kink has 0.034 x the reference's slope jump, its entry a
+    sharpness of 0.014 -- one end left, not as sharp as a single end needs: no event."""
+    br2 = _case(0.0139, 0.0076, road_rms_m=1.8e-6, tr_entry_slope_ratio=1.48, tr_exit_slope_ratio=0.034)
+    assert br2.abstain_reason.startswith("end uncertainty")
+    sharp = _case(0.05, 0.0076, road_rms_m=1.8e-6, tr_entry_slope_ratio=1.48, tr_exit_slope_ratio=0.034)
+    assert not sharp.abstain_reason
+    assert sharp.exit_sigma_m == pytest.approx(sharp.entry_sigma_m) and sharp.p_gross > 0.01
+    sized = _case(0.0139, 0.0076, road_rms_m=1.8e-6, tr_entry_slope_ratio=1.48, tr_exit_slope_ratio=0.8)
+    assert not sized.abstain_reason                      # a smooth road: weak kinks of the right size
+
+
+def test_one_end_unresolved_needs_a_single_ends_sharpness():
+    d = {"tr_exit_sigma_m": float("inf")}
+    weak = _case(0.0105, 0.01, road_rms_m=1e-6, **d)
+    sharp = _case(0.03, 0.01, road_rms_m=1e-6, **d)
+    assert weak.abstain_reason and not sharp.abstain_reason

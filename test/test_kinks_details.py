@@ -64,4 +64,8 @@ def test_details_carry_the_refined_ends_sigma_and_sharpness(pair):
         assert math.isfinite(f.sigma_m) and d[f"tr_{side}_sigma_m"] == f.sigma_m
         assert d[f"tr_{side}_sharpness"] == f.sharpness
         assert d[f"tr_{side}_slope"] == f.slope_jump
+        sign = 1.0 if side == "entry" else -1.0
+        ref_c1 = abs(derived.fits[side].slope_jump)
+        assert d[f"tr_{side}_slope_ratio"] == pytest.approx(f.slope_jump * sign / ref_c1)
+        assert 0.2 <= d[f"tr_{side}_slope_ratio"] <= 4.0      # the bridge's kink: the reference's size
     assert d["tr_span_m"] == fits["exit"].position_m - fits["entry"].position_m

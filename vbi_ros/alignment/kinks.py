@@ -129,11 +129,17 @@ def _refine_ends(test: WindowSignals, fe: OnsetFit, fx: OnsetFit, p: AlignParams
     return fe, fx
 
 
-def _describe_ends(details: dict, fe: OnsetFit, fx: OnsetFit) -> None:
-    """``details`` of the ends actually emitted (the confidence reads their sigma and sharpness)."""
+def _describe_ends(details: dict, fe: OnsetFit, fx: OnsetFit, ref_fits: dict | None = None,
+                   p: AlignParams | None = None) -> None:
+    """``details`` of the ends actually emitted (the confidence reads their sigma, sharpness and
+    the slope jump over the reference's, ``tr_<end>_slope_ratio``, when the reference has one)."""
     for side, f in (("entry", fe), ("exit", fx)):
         details.update({f"tr_{side}_m": f.position_m, f"tr_{side}_slope": f.slope_jump,
                         f"tr_{side}_sharpness": f.sharpness, f"tr_{side}_sigma_m": f.sigma_m})
+        if ref_fits is not None and p is not None:
+            sign, mag = expected_sign(side, ref_fits.get(side), p)
+            if mag > 0 and math.isfinite(f.slope_jump):
+                details[f"tr_{side}_slope_ratio"] = f.slope_jump * sign / mag
     details["tr_span_m"] = fx.position_m - fe.position_m
 
 
@@ -182,7 +188,7 @@ def joint_kinks(test: WindowSignals, reference, ref_fits: dict, guess: float, se
     if abs((fx.position_m - fe.position_m) - span) > tol:
         fe, fx = fe0, fx0            # the refinement broke the span: keep the pair as found
         details["tr_refine"] = "span broken, not used"
-    _describe_ends(details, fe, fx)
+    _describe_ends(details, fe, fx, ref_fits, p)
     if not (min(fe.sharpness, fx.sharpness) >= p.tr_pair_min_sharpness):
         # a kink forced by the pairing, not a minimum of its own residual: not the bridge's
         return None, f"kink pair not resolved (sharpness {fe.sharpness:.3f} / {fx.sharpness:.3f})"

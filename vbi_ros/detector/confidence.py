@@ -4,7 +4,11 @@ Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live 
 
 * ``uncertainty_m`` (1-sigma of that end's position, metres) adds in quadrature
   - the end's own fit: the kink fit's curvature sigma (``tr_<end>_sigma_m``) when the kink was
-    resolved; the other end's plus the span's when that end came from the reference span;
+    resolved; the other end's plus the span's when that end came from the reference span or its
+    kink does not place it (:func:`_resolved`: no finite sigma, a slope jump outside
+    ``min/max_slope_ratio`` x the reference's, or -- kinks alone on a textured road -- weaker than
+    ``min_kink_sharpness``); the one end left must then be as sharp as a single end
+    (``min_kink_sharpness``, :func:`vbi_ros.alignment.kinks.single_end`), else 0.5 m (no event);
     the signature correlation's (``sig_sigma_m``) when it decided;
     the fingerprint's (``fp_sigma_base_m`` + ``fp_sigma_slope_m`` (1 - peak correlation)) when
     the fingerprint alone decided;
@@ -51,6 +55,8 @@ class ConfidenceConfig:
     max_uncertainty_m: float = 0.25
     min_kink_sharpness: float = 0.02     # textured road, kinks alone: a resolved kink (the single end's rule)
     textured_road_rms_m: float = 5e-5    # road texture above this (AlignParams.fp_min_road_rms_m)
+    min_slope_ratio: float = 0.2         # a kink's slope jump over the reference's (AlignParams.tr_slope_ratio_min/max)
+    max_slope_ratio: float = 4.0
     min_event_score: float = 0.5
 
 
@@ -84,6 +90,9 @@ def _resolved(d: dict, end: str, sigma_m: float, method: str, c: ConfidenceConfi
     road du is sensor noise only and a weak kink still places its end."""
     if not (math.isfinite(sigma_m) and sigma_m < 1.0):
         return False
+    ratio = _num(d, f"tr_{end}_slope_ratio")
+    if math.isfinite(ratio) and not (c.min_slope_ratio <= ratio <= c.max_slope_ratio):
+        return False        # the refined kink is not of the bridge's sign and size (the reference's)
     sharp = _num(d, f"tr_{end}_sharpness")
     textured = _num(d, "road_rms_m", 0.0) >= c.textured_road_rms_m
     return not (method == "transient" and textured and math.isfinite(sharp) and sharp < c.min_kink_sharpness)
@@ -148,6 +157,8 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
             se, single = sx, True
         elif not ok_x:
             sx, single = se, True
+        if single and not _num(d, f"tr_{'exit' if not ok_e else 'entry'}_sharpness", 1.0) >= c.min_kink_sharpness:
+            se = sx = 0.5           # one end left: it must be as sharp as a single end (kinks.single_end)
         span_term = c.span_weight * dspan / 2.0
         parts.update(fit_entry_m=se, fit_exit_m=sx, span_dev_m=dspan)
     elif method == "signature":             # vbi_ros.detector.signature: the paper's xcorr of D
