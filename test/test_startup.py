@@ -73,3 +73,13 @@ def test_a_command_that_needs_no_scipy_does_not_import_it():
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'numba')))")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
     assert out.stdout.split("\n")[-2] == "[]"
+
+
+def test_reading_an_mcap_bag_does_not_import_the_bag_writer():
+    """``detect`` reads bags with the project's MCAP reader: rosbags' rosbag2 Writer (and its
+    sqlite3 storage, ~50 ms) is the writer's, not the reader's, and must not come with it."""
+    code = ("import sys; from vbi_ros.bag.reader import read_bag; "
+            "b = read_bag('bags/sample_drive'); assert b.info.vbi_ros and b.topics; "
+            "print(sorted(m for m in sys.modules if m.startswith('rosbags.rosbag2') or m == 'vbi_ros.bag.writer'))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
+    assert out.stdout.split("\n")[-2] == "[]"

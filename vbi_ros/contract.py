@@ -30,6 +30,7 @@ from vbi_ros.errors import UserError
 IMU = "sensor_msgs/msg/Imu"
 NAVSATFIX = "sensor_msgs/msg/NavSatFix"
 ODOMETRY = "nav_msgs/msg/Odometry"
+CUSTOM_DATA_KEY = "vbi_ros"   # rosbag2 metadata custom_data key of the drive's truth and parameters (JSON)
 
 
 @dataclass(frozen=True)

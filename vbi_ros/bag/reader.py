@@ -29,8 +29,7 @@ import yaml
 
 from vbi_ros.bag import cdr
 from vbi_ros.bag.typestore import IMU, NAVSATFIX, ODOMETRY
-from vbi_ros.bag.writer import CUSTOM_DATA_KEY
-from vbi_ros.contract import CONTRACT_TOPICS, DETECTOR_TOPICS, TRUTH_TOPIC, Batch  # noqa: F401
+from vbi_ros.contract import CONTRACT_TOPICS, CUSTOM_DATA_KEY, DETECTOR_TOPICS, TRUTH_TOPIC, Batch  # noqa: F401
 from vbi_ros.errors import BagError
 
 log = logging.getLogger(__name__)

@@ -48,6 +48,7 @@ from vbi_ros.bag import cdr
 from vbi_ros.bag.typestore import get_typestore
 from vbi_ros.contract import (
     CONTRACT_TOPICS,
+    CUSTOM_DATA_KEY,
     FRONT_IMU_TOPIC,
     GPS_TOPIC,
     ODOM_TOPIC,
@@ -58,7 +59,6 @@ from vbi_ros.drive import Drive
 from vbi_ros.errors import BagError
 from vbi_ros.params import GRAVITY_MPS2
 
-CUSTOM_DATA_KEY = "vbi_ros"
 CUSTOM_DATA_VERSION = 1
 COMPRESSIONS = (None, "none", "zstd")
 
