@@ -115,8 +115,9 @@ def test_next_decision_in_m_counts_down_to_each_decision(refs):
 
 def test_the_vehicle_checks_cached_band_pass_is_scipys_sosfiltfilt():
     """The check's lag search reuses one Butterworth design and initial state per band
-    (vbi_ros.identify._band) in its own 1-D zero-phase filter: bit-equal to SciPy's sosfiltfilt
-    with the filter designed afresh, and a caller cannot alter the shared design."""
+    (vbi_ros.identify._band) in its own 1-D zero-phase filter: SciPy's sosfiltfilt with the
+    filter designed afresh (to 1e-12 of the output: vbi_ros.dsp.iir filters by a banded solve,
+    test_iir), the design bit-equal, and a caller cannot alter the shared design."""
     import numpy as np
     from scipy.signal import butter, sosfiltfilt
 
@@ -127,8 +128,11 @@ def test_the_vehicle_checks_cached_band_pass_is_scipys_sosfiltfilt():
         sig = rng.normal(size=n) + 5.0                       # an offset: the initial state matters
         nyq = 0.5 / step_m
         fresh = sosfiltfilt(butter(4, [lo / nyq, min(hi, 0.9 * nyq) / nyq], btype="band", output="sos"), sig)
+        sos = butter(4, [lo / nyq, min(hi, 0.9 * nyq) / nyq], btype="band", output="sos")
         for _ in range(2):                                   # designed, then from the cache
-            assert np.array_equal(identify._bandpass_m(sig, step_m, lo, hi), fresh)
+            got = identify._bandpass_m(sig, step_m, lo, hi)
+            assert np.max(np.abs(got - fresh)) <= 1e-12 * np.max(np.abs(fresh))
+            assert np.array_equal(identify._band(lo / nyq, min(hi, 0.9 * nyq) / nyq).sos, sos)
     assert identify._band.cache_info().hits >= 4
     with pytest.raises(ValueError):                          # too short for the padding, as SciPy
         identify._bandpass_m(np.ones(27), 0.01, 0.2, 3.0)

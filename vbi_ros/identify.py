@@ -25,9 +25,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.signal import butter, sosfilt, sosfilt_zi, welch
 
+from vbi_ros.dsp.iir import butter_band_sos, sos_filter, sos_initial_state
 from vbi_ros.errors import UserError
 from vbi_ros.params import VehicleParams
 
@@ -150,25 +149,25 @@ def _band(lo: float, hi: float) -> _Band:
     the whole road and each piece with the same two bands, and designing the filter and its
     initial state (``butter``, ``sosfilt_zi``) for each of those 12 filterings was 80 % of the
     vehicle check on a decision's path."""
-    sos = butter(4, [lo, hi], btype="band", output="sos")
+    sos = butter_band_sos(4, lo, hi)
     ntaps = 2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
-    zi = sosfilt_zi(sos)
+    zi = sos_initial_state(sos)
     sos.setflags(write=False)
     zi.setflags(write=False)
     return _Band(sos, zi, 3 * ntaps)
 
 
 def _filtfilt(band: _Band, sig) -> np.ndarray:
-    """``scipy.signal.sosfiltfilt(band.sos, sig)`` of a 1-D signal (odd padding, default length),
-    bit for bit, with the band's cached initial state (test_lookahead checks it against SciPy)."""
+    """``scipy.signal.sosfiltfilt(band.sos, sig)`` of a 1-D signal (odd padding, default length)
+    with the band's cached initial state, filtered by :func:`vbi_ros.dsp.iir.sos_filter` (SciPy's
+    to rounding, without importing scipy.signal; test_lookahead checks it against SciPy)."""
     x = np.asarray(sig)
     n = band.edge
     if x.ndim != 1 or x.shape[0] <= n:
         raise ValueError(f"the length of the input vector x must be greater than padlen, which is {n}")
     ext = np.concatenate((2 * x[:1] - x[n:0:-1], x, 2 * x[-1:] - x[-2:-(n + 2):-1]))
-    sos = band.sos.copy()                         # (sosfilt wants a writable buffer)
-    y, _ = sosfilt(sos, ext, zi=band.zi * ext[:1])
-    y, _ = sosfilt(sos, y[::-1], zi=band.zi * y[-1:])
+    y = sos_filter(band.sos, ext, band.zi * ext[:1])
+    y = sos_filter(band.sos, y[::-1], band.zi * y[-1:])
     return y[::-1][n:-n]
 
 
@@ -236,6 +235,9 @@ def _hop_model(p, f):
 
 def fit_axle_hop(acc: np.ndarray, fs_hz: float, cfg: IdentifyConfig = IdentifyConfig()) -> tuple[float, float]:
     """(f_hop in Hz, zeta) from the Welch PSD of one axle's acceleration."""
+    from scipy.optimize import least_squares
+    from scipy.signal import welch
+
     nper = int(min(len(acc), round(cfg.welch_s * fs_hz)))
     f, pxx = welch(acc - np.mean(acc), fs=fs_hz, nperseg=nper)
     band = (f >= cfg.hop_band_hz[0]) & (f <= min(cfg.hop_band_hz[1], 0.35 * fs_hz)) & (pxx > 0)

@@ -119,7 +119,7 @@ def normalised_xcorr(test: np.ndarray, ref: np.ndarray, test_w: np.ndarray, ref_
     transient signature). Lags with less than ``min_overlap``
     weighted samples get rho = 0.
     """
-    from scipy.signal import fftconvolve
+    from vbi_ros.dsp.fftconv import fft_convolve as fftconvolve   # (no scipy.signal import)
 
     t = test * test_w
     r = ref * ref_w

@@ -189,8 +189,8 @@ def spectrum_of_series(t_s: np.ndarray, d: np.ndarray, config: IndicatorConfig
     f_hi = min(config.f_max_hz + config.spectrum_df_hz, 0.5 / dt)
     m = int(np.floor((f_hi - f_lo) / config.fine_df_hz)) + 1
     f = f_lo + config.fine_df_hz * np.arange(m)
-    from scipy.signal import zoom_fft   # late: scipy.signal costs ~1 s of start-up
-    X = zoom_fft(du, [f_lo, f_lo + config.fine_df_hz * m], m=m, fs=1.0 / dt, endpoint=False) * dt
+    from vbi_ros.dsp.fftconv import zoom_dft   # (scipy.signal's zoom_fft, without its import)
+    X = zoom_dft(du, f_lo, f_lo + config.fine_df_hz * m, m, 1.0 / dt) * dt
     return f, np.abs(X) ** 2, dt
 
 
