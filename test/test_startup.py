@@ -87,11 +87,13 @@ def test_reading_an_mcap_bag_does_not_import_the_bag_writer():
 
 def test_detect_needs_no_scipy_signal():
     """``vbi-ros detect`` on the sample drive runs without importing scipy.signal (and with it
-    scipy.stats): its band-pass, FFT convolution and zoom DFT come from vbi_ros.dsp.iir/fftconv."""
+    scipy.stats), scipy.interpolate or scipy.ndimage: its band-pass, FFT convolution, zoom DFT,
+    cubic spline and running maximum come from vbi_ros.dsp.iir / fftconv / spline / indicators."""
     code = ("import sys, io, contextlib; from vbi_ros.cli import main\n"
             "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
             "    rc = main(['detect', 'bags/sample_drive', '--references', 'bags/references'])\n"
             "assert rc in (0, None) and out.getvalue().count('\"event\"') == 4, out.getvalue()[:300]\n"
-            "print(sorted(m for m in sys.modules if m in ('scipy.signal', 'scipy.stats')))")
+            "print(sorted(m for m in sys.modules if m in ('scipy.signal', 'scipy.stats', 'scipy.interpolate', "
+            "'scipy.ndimage', 'scipy.optimize')))")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
     assert out.stdout.split("\n")[-2] == "[]"

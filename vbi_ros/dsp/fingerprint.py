@@ -227,9 +227,9 @@ def wheel_inputs_multi(x0_m: float, step_m: float, front_mps2: np.ndarray,
         raise ValueError("wheel_inputs_multi: window too long in time (vehicle nearly stopped)")
     t = t_lo + dt * np.arange(nt)
     xf = np.interp(t, ts, x)                       # front position at each instant
-    from scipy.interpolate import CubicSpline
-    a1 = CubicSpline(x, s1)(xf)
-    a2 = CubicSpline(x, s2)(xf - wheelbase_m)      # rear was at xf - L at time t
+    from vbi_ros.dsp.spline import cubic_spline     # (scipy's CubicSpline, without its import)
+    a1 = cubic_spline(x, s1)(xf)
+    a2 = cubic_spline(x, s2)(xf - wheelbase_m)     # rear was at xf - L at time t
     xo = x[k:n - k]                                 # common own-position grid
     out = []
     for u1t, u2t in deconvolve_time(a1, a2, dt, vehicle, filters):

@@ -107,6 +107,13 @@ def _band_mask(f_hz: np.ndarray, config: IndicatorConfig) -> np.ndarray:
     return mask
 
 
+def _running_max(a: np.ndarray, w: int) -> np.ndarray:
+    """max(a[i - w .. i + w]), zero outside ``a``: ``scipy.ndimage.maximum_filter1d(a, 2 w + 1,
+    mode="constant")`` without importing scipy.ndimage."""
+    padded = np.concatenate((np.zeros(w), a, np.zeros(w)))
+    return np.lib.stride_tricks.sliding_window_view(padded, 2 * w + 1).max(axis=1)
+
+
 def refine_peak(f_hz: np.ndarray, power: np.ndarray, mask: np.ndarray | None = None,
                 first_rel: float = 1.0, lobe_hz: float = 0.0) -> tuple[float, int]:
     """Frequency of the peak of ``power`` (within ``mask``), refined by a parabola through the
@@ -133,8 +140,7 @@ def refine_peak(f_hz: np.ndarray, power: np.ndarray, mask: np.ndarray | None = N
         local &= ~edge
         w = int(round(lobe_hz / (f_hz[1] - f_hz[0]))) if lobe_hz > 0 and len(f_hz) > 1 else 0
         if w > 0:
-            from scipy.ndimage import maximum_filter1d
-            local &= p >= maximum_filter1d(np.where(inside, p, 0.0), 2 * w + 1, mode="constant")
+            local &= p >= _running_max(np.where(inside, p, 0.0), w)
         if np.any(local):
             k = int(np.flatnonzero(local)[0])
     if 0 < k < len(p) - 1 and p[k - 1] > 0 and p[k + 1] > 0:
