@@ -4,8 +4,10 @@ SciPy 1.16/1.17 tags its public functions with ``scipy._lib._array_api.xp_capabi
 decorator that, at import time, parses each tagged function's numpydoc docstring
 (``scipy._lib._docscrape.FunctionDoc``) to append a table of supported array backends to it.
 ``import scipy.signal`` (which imports scipy.stats, scipy.optimize and scipy.linalg too) parses
-about 650 docstrings that way, a third to a half of its import CPU, paid by every
-``vbi-ros detect`` and every node start. Only docstrings change that way, never a result.
+about 650 docstrings that way, a third to a half of its import CPU, paid by every node start and
+every command that needs SciPy's signal or optimisation code (``vbi-ros detect`` itself needs
+neither: :mod:`vbi_ros.dsp.iir`, :mod:`vbi_ros.dsp.fftconv`, :mod:`vbi_ros.dsp.spline`; the axle-hop fit of
+a long road imports them lazily). Only docstrings change that way, never a result.
 
 :func:`skip_docstring_notes` swaps the parser the decorator calls for :class:`_KeepDoc`, which
 leaves the docstring as it is: the decorator still registers every function's capabilities
