@@ -6,6 +6,7 @@ road, kink sharpness 0.0029 / 0.0015) and rough_wander 13 (1.1 m off, 0.0031 / 0
 the correct smooth-road pair of the bootstrap bench's BR3 has 0.004 / 0.011."""
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import pytest
@@ -37,7 +38,8 @@ def test_one_resolved_kink_carries_the_other_end_like_a_single_end():
     one = _case(0.05, 0.005, road_rms_m=5e-4)
     assert not both.abstain_reason and not one.abstain_reason
     assert one.p_gross > both.p_gross                        # the span assumed: gross-mismatch risk
-    assert one.exit_sigma_m == pytest.approx(one.entry_sigma_m)   # the exit from the entry + span
+    # the exit from the entry + span: the entry's sigma plus the span's (30 m x 0.3 %, 5 mm)
+    assert one.exit_sigma_m ** 2 == pytest.approx(one.entry_sigma_m ** 2 + 0.09 ** 2 + 0.005 ** 2)
     assert one.exit_score < both.exit_score
 
 
@@ -55,7 +57,7 @@ def test_a_kink_not_of_the_bridges_size_leaves_the_other_end_alone():
     assert br2.abstain_reason.startswith("end uncertainty")
     sharp = _case(0.05, 0.0076, road_rms_m=1.8e-6, tr_entry_slope_ratio=1.48, tr_exit_slope_ratio=0.034)
     assert not sharp.abstain_reason
-    assert sharp.exit_sigma_m == pytest.approx(sharp.entry_sigma_m) and sharp.p_gross > 0.01
+    assert sharp.exit_sigma_m > sharp.entry_sigma_m and sharp.p_gross > 0.01
     sized = _case(0.0139, 0.0076, road_rms_m=1.8e-6, tr_entry_slope_ratio=1.48, tr_exit_slope_ratio=0.8)
     assert not sized.abstain_reason                      # a smooth road: weak kinks of the right size
 
@@ -65,3 +67,47 @@ def test_one_end_unresolved_needs_a_single_ends_sharpness():
     weak = _case(0.0105, 0.01, road_rms_m=1e-6, **d)
     sharp = _case(0.03, 0.01, road_rms_m=1e-6, **d)
     assert weak.abstain_reason and not sharp.abstain_reason
+
+
+def _single(side: str, sharpness: float, span_m: float = 30.0, sigma_m: float = 0.03, ratio: float = 1.0,
+            road_rms_m: float = 5e-4, meta: dict | None = None):
+    """The ``details`` kinks.single_end writes: one end's kink, the other end from the span."""
+    d = {f"tr_{side}_m": 101.0, f"tr_{side}_sharpness": sharpness, f"tr_{side}_sigma_m": sigma_m,
+         f"tr_{side}_slope_ratio": ratio, "tr_single_end": side, "road_rms_m": road_rms_m}
+    al = SimpleNamespace(details=d, method="transient", shift_m=1.0, entry_m=101.0, exit_m=101.0 + span_m)
+    ref = SimpleNamespace(entry_m=100.0, exit_m=100.0 + span_m, meta=meta or {})
+    return assess(al, ref, SimpleNamespace(x0_m=50.0))
+
+
+@pytest.mark.parametrize("side", ["entry", "exit"])
+@pytest.mark.parametrize("span_m", [10.0, 30.0, 60.0])
+def test_a_single_sharp_kink_and_the_span_place_both_ends(side, span_m):
+    """Its own end: the kink's curvature sigma; the carried end: that plus the span's
+    (span x odometer-scale sigma, the reference span's 5 mm) in quadrature; the floor
+    (15 mm) on both. Analytical values, not 0.5 m."""
+    c = _single(side, 0.05, span_m)
+    common = 0.015 ** 2
+    own = math.sqrt(0.03 ** 2 + common)
+    carried = math.sqrt(0.03 ** 2 + (span_m * 0.003) ** 2 + 0.005 ** 2 + common)
+    got_own, got_carried = ((c.entry_sigma_m, c.exit_sigma_m) if side == "entry"
+                            else (c.exit_sigma_m, c.entry_sigma_m))
+    assert got_own == pytest.approx(own) and got_carried == pytest.approx(carried)
+    assert not c.abstain_reason and c.p_gross == pytest.approx(0.06)
+    assert min(c.entry_score, c.exit_score) == pytest.approx(
+        math.erf(0.3 / (math.sqrt(2) * carried)) * 0.94)
+
+
+def test_a_single_end_takes_the_references_own_span_sigma():
+    c = _single("entry", 0.05, 30.0, meta={"span_sigma_m": 0.3})
+    assert c.exit_sigma_m == pytest.approx(math.sqrt(0.03 ** 2 + 0.09 ** 2 + 0.3 ** 2 + 0.015 ** 2))
+    assert c.abstain_reason.startswith("end uncertainty")     # > 0.25 m: a bootstrap span too loose
+
+
+@pytest.mark.parametrize("case", [dict(sharpness=0.015),                 # below a single end's 0.02
+                                  dict(sharpness=0.015, road_rms_m=1e-6),  # ... on a smooth road too
+                                  dict(sharpness=0.05, ratio=0.1),        # not the bridge's size
+                                  dict(sharpness=0.05, ratio=5.0),
+                                  dict(sharpness=0.05, sigma_m=float("nan"))])
+def test_a_weak_or_wrong_single_kink_still_abstains(case):
+    c = _single("exit", **case)
+    assert c.abstain_reason.startswith("end uncertainty")

@@ -69,3 +69,40 @@ def test_details_carry_the_refined_ends_sigma_and_sharpness(pair):
         assert d[f"tr_{side}_slope_ratio"] == pytest.approx(f.slope_jump * sign / ref_c1)
         assert 0.2 <= d[f"tr_{side}_slope_ratio"] <= 4.0      # the bridge's kink: the reference's size
     assert d["tr_span_m"] == fits["exit"].position_m - fits["entry"].position_m
+
+
+def test_a_single_end_carries_its_kinks_sigma_and_size(pair):
+    """One end's kink only (the other vanished): ``details`` carry that kink's curvature sigma and
+    slope ratio (before, no sigma: the confidence gave every single end 0.5 m and abstained),
+    and the confidence then places both ends, the carried one with the span's sigma added. This
+    pass's entry kink alone is too weak (sharpness < 0, 0.29 x the reference's slope jump): refused."""
+    from types import SimpleNamespace
+
+    from vbi_ros.alignment.kinks import admissible_kinks, single_end
+    from vbi_ros.detector.confidence import assess
+
+    ref, win, te, tx = pair
+    p, veh = AlignParams(), VehicleParams()
+    L = veh.wheelbase_m
+    derived = derive_reference(ref, L, veh, p)
+    test = window_signals(win, L, derived.fits["vehicle"], p)
+    profs, adm, _ = admissible_kinks(test, ref, derived.fits, te - ref.entry_m, p.tr_search_coarse_m, p)
+    weak, why = single_end({"entry": profs["entry"]}, {"entry": adm["entry"]}, ref.span_m, p, {}, derived.fits)
+    assert weak is None and "single kink not resolved" in why
+    side, other = "exit", "entry"
+    d: dict = {}
+    fits, why = single_end({side: profs[side]}, {side: adm[side]}, ref.span_m, p, d, derived.fits)
+    assert fits is not None, why
+    f = fits[side]
+    assert d["tr_single_end"] == side and math.isfinite(f.sigma_m) and d[f"tr_{side}_sigma_m"] == f.sigma_m
+    sign = 1.0 if side == "entry" else -1.0
+    assert d[f"tr_{side}_slope_ratio"] == pytest.approx(f.slope_jump * sign / abs(derived.fits[side].slope_jump))
+    assert f"tr_{other}_sigma_m" not in d                   # the carried end has no kink of its own
+    assert abs(fits["entry"].position_m - te) < 0.1 and abs(fits["exit"].position_m - tx) < 0.1
+    al = SimpleNamespace(details=dict(d, road_rms_m=0.0), method="transient", shift_m=0.0,
+                         entry_m=fits["entry"].position_m, exit_m=fits["exit"].position_m)
+    c = assess(al, ref, win)
+    own, carried = ((c.entry_sigma_m, c.exit_sigma_m) if side == "entry" else (c.exit_sigma_m, c.entry_sigma_m))
+    assert not c.abstain_reason, c.abstain_reason
+    assert carried ** 2 == pytest.approx(own ** 2 + c.parts["span_sigma_m"] ** 2)
+    assert carried < 0.15 and c.parts["span_sigma_m"] == pytest.approx(math.hypot(ref.span_m * 0.003, 0.005))

@@ -45,8 +45,12 @@ def expected_sign(side: str, ref_fit: OnsetFit | None, p: AlignParams) -> tuple[
     return sign, 0.0
 
 
-def single_end(profs: dict, adm: dict, span: float, p: AlignParams, details: dict):
-    """Best-resolved single kink; the other end from the reference span."""
+def single_end(profs: dict, adm: dict, span: float, p: AlignParams, details: dict,
+               ref_fits: dict | None = None):
+    """Best-resolved single kink; the other end from the reference span. ``details`` carry the
+    kink's curvature sigma (``tr_<side>_sigma_m``) and its slope jump over the reference's
+    (``tr_<side>_slope_ratio``), which :mod:`vbi_ros.detector.confidence` needs to place the
+    end; the carried end has no sigma of its own (the confidence adds the span's)."""
     best = None
     for side, prof in profs.items():
         j = prof.best(adm[side])
@@ -59,7 +63,12 @@ def single_end(profs: dict, adm: dict, span: float, p: AlignParams, details: dic
         return None, "best kink at the edge of the search range"
     side, f = best
     details.update({f"tr_{side}_m": f.position_m, f"tr_{side}_slope": f.slope_jump,
-                    f"tr_{side}_sharpness": f.sharpness, "tr_single_end": side})
+                    f"tr_{side}_sharpness": f.sharpness, f"tr_{side}_sigma_m": f.sigma_m,
+                    "tr_single_end": side})
+    if ref_fits is not None:
+        sign, mag = expected_sign(side, ref_fits.get(side), p)
+        if mag > 0 and math.isfinite(f.slope_jump):
+            details[f"tr_{side}_slope_ratio"] = f.slope_jump * sign / mag
     if not (f.sharpness >= p.tr_single_min_sharpness):
         return None, f"{side}: single kink not resolved (sharpness {f.sharpness:.3f})"
     other = "exit" if side == "entry" else "entry"
@@ -154,7 +163,7 @@ def joint_kinks(test: WindowSignals, reference, ref_fits: dict, guess: float, se
         # the other end follows from the reference span
         if not profs:
             return None, "; ".join(f"{k}: {v}" for k, v in why.items())
-        return single_end(profs, adm, span, p, details)
+        return single_end(profs, adm, span, p, details, ref_fits)
     pe, px = profs["entry"], profs["exit"]
     ce = pe.rss / (np.min(pe.rss) / pe.dof)
     cx = px.rss / (np.min(px.rss) / px.dof)
@@ -171,7 +180,7 @@ def joint_kinks(test: WindowSignals, reference, ref_fits: dict, guess: float, se
         joint, pair = _span_pairing(pe, px, ce, cx, span, tol)
     if not np.any(np.isfinite(joint)):
         details["tr_pair"] = "none spaced like the reference span"
-        return single_end(profs, adm, span, p, details)
+        return single_end(profs, adm, span, p, details, ref_fits)
     i = int(np.argmin(joint))
     j = int(pair[i])
     far = np.abs(pe.x_m - pe.x_m[i]) > p.tr_rival_m

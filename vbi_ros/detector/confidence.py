@@ -4,8 +4,10 @@ Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live 
 
 * ``uncertainty_m`` (1-sigma of that end's position, metres) adds in quadrature
   - the end's own fit: the kink fit's curvature sigma (``tr_<end>_sigma_m``) when the kink was
-    resolved; the other end's plus the span's when that end came from the reference span or its
-    kink does not place it (:func:`_resolved`: no finite sigma, a slope jump outside
+    resolved; the other end's plus the span's sigma (:func:`span_sigma_m`: the odometer scale
+    uncertainty over the span and the reference's span sigma, in quadrature) when that end came
+    from the reference span (:func:`vbi_ros.alignment.kinks.single_end`) or its kink does not
+    place it (:func:`_resolved`: no finite sigma, a slope jump outside
     ``min/max_slope_ratio`` x the reference's, or -- kinks alone on a textured road -- weaker than
     ``min_kink_sharpness``); the one end left must then be as sharp as a single end
     (``min_kink_sharpness``, :func:`vbi_ros.alignment.kinks.single_end`), else 0.5 m (no event);
@@ -58,6 +60,8 @@ class ConfidenceConfig:
     min_slope_ratio: float = 0.2         # a kink's slope jump over the reference's (AlignParams.tr_slope_ratio_min/max)
     max_slope_ratio: float = 4.0
     min_event_score: float = 0.5
+    odometer_scale_sigma: float = 0.003  # one end carried by the span: the odometer scale's 1-sigma over it
+    reference_span_sigma_m: float = 0.005  # ... and the reference span's (surveyed: a few mm)
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,31 @@ def _resolved(d: dict, end: str, sigma_m: float, method: str, c: ConfidenceConfi
     sharp = _num(d, f"tr_{end}_sharpness")
     textured = _num(d, "road_rms_m", 0.0) >= c.textured_road_rms_m
     return not (method == "transient" and textured and math.isfinite(sharp) and sharp < c.min_kink_sharpness)
+
+
+def span_sigma_m(span_ref_m: float, reference, c: ConfidenceConfig) -> float:
+    """1-sigma of the reference span carried into a pass: the odometer's scale uncertainty over
+    the span (``odometer_scale_sigma``) and the reference's own span sigma (``meta``
+    ``span_sigma_m`` when the reference has one, else ``reference_span_sigma_m``), in quadrature."""
+    meta = getattr(reference, "meta", None)
+    ref_sig = _num(meta, "span_sigma_m") if isinstance(meta, dict) else float("nan")
+    ref_sig = ref_sig if math.isfinite(ref_sig) and ref_sig >= 0 else c.reference_span_sigma_m
+    return math.hypot(abs(span_ref_m) * c.odometer_scale_sigma, ref_sig)
+
+
+def _carried(kink_sigma_m: float, entry_carried: bool, span_ref_m: float, reference, d: dict,
+             c: ConfidenceConfig, parts: dict) -> tuple[float, float]:
+    """(entry, exit) fit sigmas when one kink places its end and the other end is carried by the
+    span: the kink's sigma, and for the carried end that plus the span's in quadrature. The one
+    end left must be as sharp as a single end (``min_kink_sharpness``,
+    :func:`vbi_ros.alignment.kinks.single_end`), else 0.5 m (no event)."""
+    kept = "exit" if entry_carried else "entry"
+    if not _num(d, f"tr_{kept}_sharpness", 1.0) >= c.min_kink_sharpness:
+        return 0.5, 0.5
+    s_span = span_sigma_m(span_ref_m, reference, c)
+    parts["span_sigma_m"] = s_span
+    carried = math.hypot(kink_sigma_m, s_span)
+    return (carried, kink_sigma_m) if entry_carried else (kink_sigma_m, carried)
 
 
 def _fp_clear(d: dict) -> bool:
@@ -153,12 +182,9 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         ok_e, ok_x = _resolved(d, "entry", se, method, c), _resolved(d, "exit", sx, method, c)
         if not (ok_e or ok_x):
             se = sx = 0.5
-        elif not ok_e:
-            se, single = sx, True
-        elif not ok_x:
-            sx, single = se, True
-        if single and not _num(d, f"tr_{'exit' if not ok_e else 'entry'}_sharpness", 1.0) >= c.min_kink_sharpness:
-            se = sx = 0.5           # one end left: it must be as sharp as a single end (kinks.single_end)
+        elif not (ok_e and ok_x):
+            single = True
+            se, sx = _carried(se if ok_e else sx, not ok_e, span_ref, reference, d, c, parts)
         span_term = c.span_weight * dspan / 2.0
         parts.update(fit_entry_m=se, fit_exit_m=sx, span_dev_m=dspan)
     elif method == "signature":             # vbi_ros.detector.signature: the paper's xcorr of D
