@@ -788,6 +788,75 @@ def test_odometer_reset_starts_a_fresh_stream(syn_ref):
     assert det_off.diagnostics()["odom_backwards_clamped"] > 1000 and det_off.diagnostics()["stream_breaks"] == 0
 
 
+def _two_drives(gps_after=True, end2_c=1100.0):
+    """Two passes of the bridge, the odometer restarting from 0 between them (stamps continuous:
+    the vehicle's next drive), the reset 1 s after the first drive's last sample."""
+    d1 = make_drive(speed_mps=12.0, gps_offset_m=-6.0, seed=31, start_c=940.0, end_c=1100.0)
+    d2 = make_drive(speed_mps=11.0, gps_offset_m=4.0, seed=32, start_c=930.0, end_c=end2_c,
+                    t0_ns=int(d1.t_ns[-1]) + 1_000_000_000)
+    second = d2.batches if gps_after else [b for b in d2.batches if b.topic != TOPIC_GPS]
+    return d1, d2, d1.batches + second
+
+
+def _per_topic(batches, order):
+    """Each topic in one batch, the topics in ``order``: a live node's backlog (odometry first)."""
+    out = []
+    for topic in order:
+        bs = [b for b in batches if b.topic == topic]
+        vals = {k: np.concatenate([b.values[k] for b in bs]) for k in bs[0].values}
+        out.append(_Batch(topic, bs[0].kind, np.concatenate([b.stamp_ns for b in bs]), vals))
+    return out
+
+
+def test_odometer_reset_between_passes_keeps_both_whatever_the_topic_order(syn_ref):
+    """Soak pass 79: a backlog held the end of one drive and the start of the next, the odometer's
+    reset arriving before the IMU samples that precede it. The samples stamped before the reset
+    still belong to the first drive, those after it to the second: both passes give the events
+    they give alone, in any topic order, chunking or slicing (live and offline alike)."""
+    d1, d2, both = _two_drives()
+    alone = [e.to_json() for d in (d1, d2) for e in run(d, [syn_ref])[0]]
+    assert len(alone) == 4
+    variants = {
+        "live backlog, odometry first": (_per_topic(both, [TOPIC_ODOM, TOPIC_GPS, TOPIC_FRONT, TOPIC_REAR]), False),
+        "one batch per topic, GPS first": (_per_topic(both, [TOPIC_GPS, TOPIC_ODOM, TOPIC_FRONT, TOPIC_REAR]), False),
+        "IMUs first": (_per_topic(both, [TOPIC_REAR, TOPIC_FRONT, TOPIC_GPS, TOPIC_ODOM]), False),
+        "offline slices": (both, True),
+        "random chunks, other order": (_reorder_topics(_random_chunks(both, 5),
+                                                       [TOPIC_ODOM, TOPIC_REAR, TOPIC_FRONT, TOPIC_GPS]), False),
+    }
+    for name, (batches, inter) in variants.items():
+        det = Detector([syn_ref], align=ncc_align)
+        got = [e.to_json() for e in detect_batches(batches, [syn_ref], detector=det, interleave=inter)]
+        diag = det.diagnostics()
+        assert got == alone, (name, diag)
+        assert diag["stream_breaks"] == 1 and "odometer went back" in diag["last_break_reason"], (name, diag)
+        assert diag["streams_lagging"] == 0 and diag["streams_silent_at_break"] == 0, (name, diag)
+
+
+def test_stream_silent_after_a_reset_is_not_waited_for_beyond_break_wait_s(syn_ref):
+    """GPS stops at the odometer reset: the first drive's passes are decided once the other
+    streams are ``break_wait_s`` past the reset (GPS counted as silent), not held to the end."""
+    d1, d2, both = _two_drives(gps_after=False, end2_c=1400.0)
+    t_reset = int(d2.t_ns[0])
+    det = Detector([syn_ref], align=ncc_align)
+    early = []
+    for b in both:   # one-second batches, all topics, in time order
+        if b.topic == TOPIC_ODOM:
+            got = det.feed_odom(b.stamp_ns, b.values["distance_m"], b.values["speed_mps"])
+        elif b.topic == TOPIC_GPS:
+            got = det.feed_gps(b.stamp_ns, b.values["latitude_deg"], b.values["longitude_deg"])
+        else:
+            got = det.feed_imu("front" if b.topic == TOPIC_FRONT else "rear", b.stamp_ns, b.values["acc_z_mps2"])
+        early += [(int(b.stamp_ns[-1]), e) for e in got]
+    diag = det.diagnostics()
+    assert diag["streams_silent_at_break"] == 1 and diag["streams_lagging"] == 0, diag
+    first = [e.to_json() for e in run(d1, [syn_ref])[0]]
+    assert [e.to_json() for _, e in early] == first
+    wait_ns = int(DetectorConfig().break_wait_s * 1e9)
+    assert all(t_reset + wait_ns < t <= t_reset + wait_ns + 2_000_000_000 for t, _ in early), \
+        [(t - t_reset) / 1e9 for t, _ in early]
+
+
 def test_long_hole_is_a_break_gps_dropout_is_not(syn_ref):
     """3 s without any message (sensors restarted) is a stream break; 3 s without GPS only is a
     GPS dropout (dead reckoning), not a break."""

@@ -37,6 +37,9 @@ class DetectorConfig:
     end the current stream: its passes are decided if complete, else dropped with a counted
     reason, and a fresh stream starts. After a back-jump, the other streams' samples go to the
     old stream until they jump back themselves, or for at most ``break_catchup_s`` of their stamps.
+    After a break forward in time at stamp T (an odometer reset, a hole), the other streams'
+    samples stamped before T go to the old stream, until each reaches T or another stream is
+    ``break_wait_s`` past it (more than the offline feed's 20 s slices).
     A back-jump counts once ``break_confirm_samples`` samples stay on the new clock (fewer late
     samples are out-of-order drops).
     """
@@ -65,6 +68,7 @@ class DetectorConfig:
     break_gap_s: float = 2.0
     break_odom_drop_m: float = 1.0
     break_catchup_s: float = 5.0
+    break_wait_s: float = 30.0
     break_confirm_samples: int = 16
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     align: AlignParams = field(default_factory=AlignParams)
@@ -76,7 +80,7 @@ class DetectorConfig:
         require_non_negative(self, "detector", ("context_m", "max_window_gap_m", "flush_min_after_m",
                                                 "min_speed_mps", "approach_m", "search_narrow_m", "stuck_samples", "saturation_mps2",
                                                 "break_backjump_s", "break_gap_s", "break_odom_drop_m",
-                                                "break_catchup_s", "break_confirm_samples"))
+                                                "break_catchup_s", "break_wait_s", "break_confirm_samples"))
         if not (0.0 <= self.min_score <= 1.0):
             raise ValueError(f"detector.min_score must be in [0, 1], got {self.min_score!r}")
         if self.step_m > 0.1:

@@ -102,6 +102,7 @@ def render_diagnostics(record: StreamRecord, pipeline_keys, *, streams_lagging: 
     d = {k: r[k] for k in pipeline_keys}
     d.update({k: r[k] for k in _COUNTS})
     d.update(streams_lagging=streams_lagging, streams_adopted_without_jump=r["streams_adopted_without_jump"],
+             streams_silent_at_break=r["streams_silent_at_break"],
              last_break_reason=r.value("last_break_reason", ""), indicator_errors=r["indicator_errors"])
     resid = r.value("last_wheelbase_residual_m", _NAN)
     d.update(standing_still_s=r["still_ns"] * 1e-9, buffer_samples=buffer_samples, buffer_capacity=buffer_capacity,

@@ -5,7 +5,15 @@ odometry hole (one outage seen on several streams is one break), or the odometer
 between consecutive messages end the current :class:`~.stream.StreamState` (its complete passes
 decided, the others dropped with a counted reason) and start a fresh one. After a back-jump the
 other streams keep feeding the old state until they jump as well (or ``break_catchup_s`` of
-their stamps passed), so each state sees only its own clock's samples.
+their stamps passed), so each state sees only its own clock's samples. After a break forward in
+time (an odometer reset, a hole) at stamp T, the other streams feed the old state with their
+samples stamped before T, whatever order the topics arrive in (a live backlog delivers the
+odometer's reset before the IMU samples that precede it), and the samples stamped at or after T
+that arrived ahead of the break and still wait for odometry move to the new state
+(:meth:`~vbi_ros.dsp.subtraction.SpatialPipeline.hand_over`); the old state ends once each of them
+sent a sample stamped at or after T, or once another stream is ``break_wait_s`` past T (those
+still silent are counted in ``streams_silent_at_break``). ``break_wait_s`` exceeds the offline
+feed's slice (``offline.FEED_SLICE_S``), so a bag gives the events of a live run.
 """
 from __future__ import annotations
 
@@ -31,6 +39,7 @@ class StreamClock:
     last_ns: int | None = None          # newest stamp so far
     last_dist_m: float | None = None    # last finite odometer distance (odom only)
     lag_until_ns: int | None = None     # not None: still sending samples of the old stream
+    lag_forward: bool = False           # the lag is behind a break forward in time (stamp < T)
     jump_from_ns: int | None = None     # not None: stamps jumped back from here, not yet confirmed
     jump_reason: str = ""
     held: list = field(default_factory=list)   # (stamps, cols) since the unconfirmed jump
@@ -56,6 +65,7 @@ class StreamRouter:
         self.old: StreamState | None = None
         self.clocks = {name: StreamClock() for name in STREAMS}
         self._hole: tuple[int, int] | None = None   # (last stamp before, first after) of the last gap break
+        self._forward_at_ns: int | None = None      # T of a forward break some streams lag behind
 
     def reconfigure(self, config: DetectorConfig) -> None:
         """Use ``config`` from now on, in the current stream and the one still finishing."""
@@ -115,8 +125,23 @@ class StreamRouter:
                 continue
             if kind == "gap":
                 self._hole = (clock.last_ns, int(t[j]))
-            events += self._on_break(name, kind, reason)
+            events += self._on_break(name, kind, reason, int(t[j]))
+        if clock.lag_until_ns is None:
+            events += self._expire_forward_lag(clock)
         return events
+
+    def _expire_forward_lag(self, clock: StreamClock) -> list[BridgeEvent]:
+        """End the old stream once this (caught-up) stream is ``break_wait_s`` past a forward
+        break that others still lag behind: they sent nothing since (silent), counted."""
+        at = self._forward_at_ns
+        if (at is None or self.old is None or clock.last_ns is None
+                or clock.last_ns <= at + int(self.config.break_wait_s * 1e9)):
+            return []
+        silent = [n for n, k in self.clocks.items() if k.lag_forward]
+        self.record.count("streams_silent_at_break", len(silent))
+        self.log.warning("stream break: %s sent nothing for %g s after it; the stream before it ends "
+                         "without them", ", ".join(silent), self.config.break_wait_s)
+        return self.finish_old()
 
     def _hold(self, name: str, clock: StreamClock, t: np.ndarray, cols: tuple, i: int):
         """Samples after an unconfirmed back-jump: held until confirmed (a break) or back on the
@@ -192,7 +217,9 @@ class StreamRouter:
                                   f"odometer went back from {dp[k[0]]:.2f} m to {df[k[0]]:.2f} m"))
         if clock.lag_until_ns is not None:
             k = np.flatnonzero(s > clock.lag_until_ns)
-            if k.size:
+            if k.size and clock.lag_forward:
+                cands.append((int(k[0]), 3, "caughtup", f"{name} reached the break"))
+            elif k.size:
                 cands.append((int(k[0]), 3, "adopt", f"{name} did not jump back within "
                               f"{c.break_catchup_s:g} s: taken into the new stream"))
         if not cands:
@@ -200,10 +227,11 @@ class StreamRouter:
         j, _, kind, reason = min(cands)
         return i + j, kind, reason
 
-    def _on_break(self, name: str, kind: str, reason: str) -> list[BridgeEvent]:
-        """A (confirmed) break of stream ``name``; its held samples go to the new stream."""
+    def _on_break(self, name: str, kind: str, reason: str, at_ns: int | None = None) -> list[BridgeEvent]:
+        """A (confirmed) break of stream ``name`` (at stamp ``at_ns``, the first sample after a
+        break forward in time); its held samples go to the new stream."""
         clock = self.clocks[name]
-        if clock.lag_until_ns is not None and kind in ("backjump", "adopt"):
+        if clock.lag_until_ns is not None and kind in ("backjump", "adopt", "caughtup"):
             return self._rejoin(name, clock, kind, reason)
         events = self.finish_old()
         self.record.count("stream_breaks")
@@ -217,8 +245,15 @@ class StreamRouter:
         catch = int(self.config.break_catchup_s * 1e9)
         jumped = [name] + [o for o, k in self.clocks.items() if o != name and k.held]
         for other, k in self.clocks.items():
-            if other not in jumped and kind == "backjump" and k.last_ns is not None:
+            if other in jumped:
+                continue
+            if kind == "backjump" and k.last_ns is not None:
                 k.lag_until_ns = k.last_ns + catch      # still on the old clock
+            elif kind != "backjump" and at_ns is not None and (k.last_ns is None or k.last_ns < at_ns):
+                k.lag_until_ns, k.lag_forward = at_ns - 1, True   # its samples before T are the old stream's
+        self._forward_at_ns = at_ns if any(k.lag_forward for k in self.clocks.values()) else None
+        if kind != "backjump" and at_ns is not None:    # what arrived ahead of the break is the new stream's
+            self.old.pipe.hand_over(self.current.pipe, at_ns)
         if all(k.lag_until_ns is None for k in self.clocks.values()):
             events += self.finish_old()
         for other in jumped:                           # these are on the new clock already
@@ -232,7 +267,7 @@ class StreamRouter:
     def _rejoin(self, name: str, clock: StreamClock, kind: str, reason: str) -> list[BridgeEvent]:
         """A stream still on the old clock joins the new one (it jumped too, or was adopted)."""
         events: list[BridgeEvent] = []
-        clock.lag_until_ns = None
+        clock.lag_until_ns, clock.lag_forward = None, False
         if kind == "adopt":
             self.record.count("streams_adopted_without_jump")
             self.log.warning("stream break: %s", reason)
@@ -251,7 +286,8 @@ class StreamRouter:
         if old is None:
             return []
         for k in self.clocks.values():
-            k.lag_until_ns = None
+            k.lag_until_ns, k.lag_forward = None, False
+        self._forward_at_ns = None
         events = old.finish()
         self.retire(old)
         return events

@@ -336,6 +336,29 @@ class SpatialPipeline:
             c.no_odometry_dropped += n
             self._gps_t, self._gps_vals = self._gps_t[n:], self._gps_vals[n:]
 
+    def hand_over(self, other: SpatialPipeline, from_ns: int) -> int:
+        """Move the IMU samples and GPS fixes stamped at or after ``from_ns`` that are still
+        waiting for odometry into ``other`` (a fresh pipeline after a stream break forward in
+        time at ``from_ns``: they arrived ahead of the break and belong to the new stream).
+        Already screened, they are not counted again. Returns the number moved."""
+        moved = 0
+        for name, q in self.axles.items():
+            k = int(np.searchsorted(q.t, from_ns, side="left"))
+            if k < q.t.size:
+                dst = other.axles[name]
+                dst.t, dst.a = np.concatenate((dst.t, q.t[k:])), np.concatenate((dst.a, q.a[k:]))
+                dst.seen, dst.last_in_ns = True, max(dst.last_in_ns, int(q.t[-1]))
+                moved += q.t.size - k
+                q.t, q.a = q.t[:k], q.a[:k]
+        k = int(np.searchsorted(self._gps_t, from_ns, side="left"))
+        if k < self._gps_t.size:
+            other._gps_t = np.concatenate((other._gps_t, self._gps_t[k:]))
+            other._gps_vals = np.concatenate((other._gps_vals, self._gps_vals[k:]))
+            other._gps_seen, other._gps_last_in = True, max(other._gps_last_in, int(self._gps_t[-1]))
+            moved += self._gps_t.size - k
+            self._gps_t, self._gps_vals = self._gps_t[:k], self._gps_vals[:k]
+        return moved
+
     # -- processing -----------------------------------------------------------------------------
     def process(self, final: bool = False) -> JoinedChunk:
         """Resolve what odometry brackets; return newly joined grid samples."""

@@ -70,6 +70,8 @@ CORE_PARAMS: dict[str, ParamSpec] = {
                                    (0.0, 1000.0), True),
     "break_catchup_s": ParamSpec("after a back-jump, other streams stay on the old clock at most this long, s",
                                  (0.0, 600.0), True),
+    "break_wait_s": ParamSpec("after an odometer reset or a hole at T, wait this long past T for the "
+                              "other streams' samples before T, s", (0.0, 600.0), True),
     "break_confirm_samples": ParamSpec("samples on the new clock that confirm a back-jump", (0, 100_000), True),
 }
 
