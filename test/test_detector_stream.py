@@ -958,3 +958,31 @@ def test_align_section_reaches_the_alignment(tmp_path):
     assert cfg.search_m == 40.0 and cfg.align.act_min_ratio == 2.0
     from vbi_ros.detector.decision import window_settings
     assert window_settings(cfg).params.act_min_ratio == 2.0     # what every pass's AlignConfig carries
+
+
+def test_confidence_section_reaches_the_decision(syn_ref, tmp_path):
+    """DetectorConfig.confidence: the confidence model's constants from a ``confidence:`` section
+    or ``confidence.<name>`` keys, validated; the decision uses them (an abstention limit below
+    every end's sigma turns the events into counted abstentions), live through reconfigure too."""
+    from vbi_ros.detector.config import load_detector_config
+    cfg = DetectorConfig.from_dict({"confidence": {"max_uncertainty_m": 0.2}, "confidence.min_event_score": 0.6})
+    assert (cfg.confidence.max_uncertainty_m, cfg.confidence.min_event_score) == (0.2, 0.6)
+    with pytest.raises(ValueError, match="unknown confidence parameter"):
+        DetectorConfig.from_dict({"confidence.floor": 0.01})
+    with pytest.raises(ValueError, match="detector.confidence.p_gross_base must be in"):
+        DetectorConfig.from_dict({"confidence": {"p_gross_base": 1.5}})
+    with pytest.raises(ValueError, match="detector.confidence.sigma_scale must be > 0"):
+        DetectorConfig.from_dict({"confidence.sigma_scale": 0})
+    p = tmp_path / "d.yaml"
+    p.write_text("/**/detector_node:\n  ros__parameters:\n    confidence:\n      floor_m: 0.02\n")
+    assert load_detector_config(p).confidence.floor_m == 0.02
+
+    d = make_drive(speed_mps=13.0, gps_offset_m=8.0, seed=2)
+    ev, det = run(d, [syn_ref], DetectorConfig(), align=None)
+    assert [e.event for e in ev] == ["entry", "exit"], det.diagnostics()
+    strict = DetectorConfig.from_dict({"confidence.max_uncertainty_m": 1e-4})
+    ev, det = run(d, [syn_ref], strict, align=None)
+    diag = det.diagnostics()
+    assert ev == [] and diag["passes_abstained"] == 1 and "abstained" in diag["last_reason"], diag
+    live = Detector([syn_ref])
+    assert live.reconfigure({"confidence.max_uncertainty_m": 1e-4}).confidence.max_uncertainty_m == 1e-4

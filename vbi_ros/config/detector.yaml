@@ -31,6 +31,12 @@
       tr_min_sharpness: 0.005  # a kink is resolved from this residual rise 5 cm off its optimum
       act_min_ratio: 1.5       # du rms bridge side / road side at an end
       lag_min_peak: 0.9        # u1/u2 correlation needed to trust the wheel-input lag
+    # --- the confidence model (vbi_ros.detector.confidence.ConfidenceConfig; ROS parameters
+    #     confidence.<name>, read-only; calibrated on bench/bench_envelope.py: change with care) ---
+    confidence:
+      max_uncertainty_m: 0.25  # abstain (no event) when an end's 1-sigma exceeds this, m
+      min_event_score: 0.5     # abstain when the score P(|error| <= 0.3 m) falls below this
+      sigma_scale: 1.0         # every end's sigma x this (1.0: |error| / sigma ~ N(0, 1) on the envelope)
     # --- live plumbing ---
     imu_queue_depth: 1000      # 1 s at 1 kHz (depth 5 loses bursts)
     odom_queue_depth: 200

@@ -42,11 +42,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vbi_ros.validation import require_non_negative, require_positive
+
 WITHIN_M = 0.3
 
 
 @dataclass(frozen=True)
 class ConfidenceConfig:
+    """Constants of :func:`assess` (the module docstring gives each rule); calibrated on the
+    envelope suite (bench/bench_envelope.py). The detector's ``confidence`` section (config file
+    ``confidence:``, ROS parameters ``confidence.<name>``)."""
+
     floor_m: float = 0.015
     sigma_scale: float = 1.0
     fp_sigma_base_m: float = 0.02        # fingerprint alone: base + slope x (1 - peak correlation)
@@ -62,6 +68,21 @@ class ConfidenceConfig:
     min_event_score: float = 0.5
     odometer_scale_sigma: float = 0.003  # one end carried by the span: the odometer scale's 1-sigma over it
     reference_span_sigma_m: float = 0.005  # ... and the reference span's (surveyed: a few mm)
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first invalid field."""
+        where = "detector.confidence"
+        require_positive(self, where, ("sigma_scale", "max_uncertainty_m"))
+        require_non_negative(self, where, ("floor_m", "fp_sigma_base_m", "fp_sigma_slope_m", "span_weight",
+                                           "min_kink_sharpness", "textured_road_rms_m", "min_slope_ratio",
+                                           "odometer_scale_sigma", "reference_span_sigma_m"))
+        for name in ("p_gross_base", "p_gross_single_end", "min_event_score"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{where}.{name} must be in [0, 1], got {value!r}")
+        if not self.max_slope_ratio > self.min_slope_ratio:
+            raise ValueError(f"{where}.max_slope_ratio must be > min_slope_ratio ({self.min_slope_ratio!r}), "
+                             f"got {self.max_slope_ratio!r}")
 
 
 @dataclass(frozen=True)

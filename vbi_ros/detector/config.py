@@ -5,6 +5,7 @@ import dataclasses
 from dataclasses import dataclass, field, fields
 
 from vbi_ros.alignment.params import AlignParams
+from vbi_ros.detector.confidence import ConfidenceConfig
 from vbi_ros.params import GRAVITY_MPS2, VehicleParams
 from vbi_ros.validation import require_non_negative, require_positive
 
@@ -72,6 +73,7 @@ class DetectorConfig:
     break_confirm_samples: int = 16
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     align: AlignParams = field(default_factory=AlignParams)
+    confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first invalid field."""
@@ -87,40 +89,52 @@ class DetectorConfig:
             raise ValueError(f"detector.step_m must be <= 0.1 m, got {self.step_m!r}")
         if not self.vehicle_id or not isinstance(self.vehicle_id, str):
             raise ValueError(f"detector.vehicle_id must be a non-empty string, got {self.vehicle_id!r}")
+        self.confidence.validate()
 
     @classmethod
     def from_dict(cls, values: dict) -> "DetectorConfig":
         """Build from a mapping (YAML/ROS parameters); unknown keys are an error. The alignment's
-        thresholds come as a nested ``align`` mapping or as flat ``align.<name>`` keys."""
+        thresholds and the confidence model's constants come as nested ``align`` / ``confidence``
+        mappings or as flat ``align.<name>`` / ``confidence.<name>`` keys."""
         values = dict(values)
-        align = dict(values.pop("align", None) or {})
-        for k in [k for k in values if k.startswith("align.")]:
-            align[k[len("align."):]] = values.pop(k)
-        known = {f.name for f in fields(cls)} - {"vehicle", "align"}
+        sections = {name: _section(values, name, kind) for name, kind in SECTIONS.items()}
+        known = {f.name for f in fields(cls)} - {"vehicle", *SECTIONS}
         unknown = sorted(set(values) - known)
         if unknown:
             raise ValueError(f"unknown detector parameter(s): {', '.join(unknown)}")
-        align_known = {f.name: f for f in fields(AlignParams)}
-        bad = sorted(set(align) - set(align_known))
-        if bad:
-            raise ValueError(f"unknown align parameter(s): {', '.join(bad)}")
-        defaults = AlignParams()
-        for k, v in align.items():
-            want = type(getattr(defaults, k))
-            if want is float and isinstance(v, int) and not isinstance(v, bool):
-                align[k] = float(v)
-            elif not isinstance(align[k], want) or (want is not bool and isinstance(align[k], bool)):
-                raise ValueError(f"detector.align.{k} must be {want.__name__}, got {v!r}")
-        cfg = cls(**values, align=dataclasses.replace(defaults, **align))
+        cfg = cls(**values, **sections)
         cfg.validate()
         return cfg
+
+
+SECTIONS = {"align": AlignParams, "confidence": ConfidenceConfig}
+
+
+def _section(values: dict, name: str, kind: type):
+    """Pop the ``name`` section (a nested mapping and/or ``name.<field>`` keys) from ``values`` as
+    a ``kind`` dataclass over its defaults; unknown fields and wrong types are a ValueError."""
+    items = dict(values.pop(name, None) or {})
+    for k in [k for k in values if k.startswith(f"{name}.")]:
+        items[k[len(name) + 1:]] = values.pop(k)
+    bad = sorted(set(items) - {f.name for f in fields(kind)})
+    if bad:
+        raise ValueError(f"unknown {name} parameter(s): {', '.join(bad)}")
+    defaults = kind()
+    for k, v in items.items():
+        want = type(getattr(defaults, k))
+        if want is float and isinstance(v, int) and not isinstance(v, bool):
+            items[k] = float(v)
+        elif not isinstance(v, want) or (want is not bool and isinstance(v, bool)):
+            raise ValueError(f"detector.{name}.{k} must be {want.__name__}, got {v!r}")
+    return dataclasses.replace(defaults, **items)
 
 
 def load_detector_config(path) -> DetectorConfig:
     """A :class:`DetectorConfig` from a YAML file: the node's parameters file
     (``vbi_ros/config/detector.yaml``: ``<node>: ros__parameters: {...}``, whose keys that are not
     detector fields are the node's own and ignored) or a plain mapping of detector fields (unknown
-    keys refused). The alignment's thresholds go in an ``align:`` section. ValueError naming the
+    keys refused). The alignment's thresholds go in an ``align:`` section, the confidence model's
+    constants in a ``confidence:`` one. ValueError naming the
     problem."""
     import yaml
 
@@ -136,7 +150,8 @@ def load_detector_config(path) -> DetectorConfig:
     ros = [v["ros__parameters"] for v in doc.values() if isinstance(v, dict) and "ros__parameters" in v]
     if ros:
         known = {f.name for f in fields(DetectorConfig)}
-        doc = {k: v for k, v in (ros[0] or {}).items() if k in known or k.startswith("align.")}
+        doc = {k: v for k, v in (ros[0] or {}).items()
+               if k in known or k.split(".", 1)[0] in SECTIONS}
     doc = {k: v for k, v in doc.items() if k != "topics"}   # the topic map (vbi_ros.contract.TopicMap)
     try:
         return DetectorConfig.from_dict(doc)

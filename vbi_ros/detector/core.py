@@ -118,9 +118,10 @@ class Detector:
         finishing. Fields that shape the stream state (grid, vehicle, filters) and a search larger
         than the history buffer was sized for are refused with ``ValueError`` giving the reason."""
         changes = dict(changes)
-        align = {k[len("align."):]: changes.pop(k) for k in list(changes) if k.startswith("align.")}
-        if align:
-            changes["align"] = dataclasses.replace(self.config.align, **align)
+        for section in ("align", "confidence"):
+            items = {k[len(section) + 1:]: changes.pop(k) for k in list(changes) if k.startswith(f"{section}.")}
+            if items:
+                changes[section] = dataclasses.replace(getattr(self.config, section), **items)
         fixed = {"vehicle_id", "vehicle", "wheelbase_m", "step_m", "gravity_mps2", "max_imu_gap_s",
                  "max_odom_gap_s", "stuck_samples", "saturation_mps2"} & set(changes)
         if fixed:

@@ -165,7 +165,8 @@ class PassDecider:
             if not al.ok and c.align_method == "auto":    # issue 14: short recordings
                 al = signature_align(ref, prep.window, prep.config, al)
             dw = self.vehicle_check.wheelbase_mismatch_m() if self.vehicle_check is not None else 0.0
-            conf = assess_confidence(al, ref, prep.window, wheelbase_mismatch_m=dw) if al.ok else None
+            conf = (assess_confidence(al, ref, prep.window, c.confidence, wheelbase_mismatch_m=dw)
+                    if al.ok else None)
             al = to_live(al, prep, ref)
         except Exception as exc:  # a bug or a degenerate window must not kill the service
             self.record.count("alignment_errors")

@@ -253,10 +253,12 @@ class DetectorNode(Node):
         cfg_cls = core.DetectorConfig
         defaults = cfg_cls()
         table = {f.name: (getattr(defaults, f.name), node_params.core_spec(f.name)) for f in config_fields(cfg_cls)}
-        # the alignment's thresholds (DetectorConfig.align) as align.<name>
-        table.update({f"align.{f.name}": (getattr(defaults.align, f.name), None)
-                      for f in dataclasses.fields(defaults.align)
-                      if type(getattr(defaults.align, f.name)) in _SCALARS})
+        # the alignment's thresholds and the confidence model's constants (DetectorConfig.align,
+        # .confidence) as align.<name>, confidence.<name>
+        for section in ("align", "confidence"):
+            values = getattr(defaults, section)
+            table.update({f"{section}.{f.name}": (getattr(values, f.name), None)
+                          for f in dataclasses.fields(values) if type(getattr(values, f.name)) in _SCALARS})
         names = list(table)
         self._core_names = set(names)
         self._declare(table)

@@ -360,13 +360,14 @@ def _recording_align(log: list, drive: Drive | None = None, detector_box: list |
     def align(reference, window, config):
         return alignment.align_window(reference, window, config, cache)
 
-    from vbi_ros.detector.confidence import assess
+    from vbi_ros.detector.confidence import ConfidenceConfig, assess
 
     def wrapped(reference, window, config):
         al = align(reference, window, config)
         det = detector_box[0] if detector_box else None
         dw = det.wheelbase_mismatch_m() if det is not None else 0.0   # as the decision asks it
-        conf = assess(al, reference, window, wheelbase_mismatch_m=dw) if al.ok else None
+        constants = det.config.confidence if det is not None else ConfidenceConfig()
+        conf = assess(al, reference, window, constants, wheelbase_mismatch_m=dw) if al.ok else None
         parts = dict(conf.parts or {}, sigma_entry_m=conf.entry_sigma_m, sigma_exit_m=conf.exit_sigma_m,
                      p_gross=conf.p_gross) if conf is not None else {}
         if conf is not None and drive is not None:
