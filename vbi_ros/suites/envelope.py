@@ -36,11 +36,11 @@ from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.core import Detector
 from vbi_ros.detector.offline import detect_batches
 from vbi_ros.drive import Drive
-from vbi_ros.errors import UserError
 from vbi_ros.params import VehicleParams
 from vbi_ros.scenario import scenario_from_dict
 from vbi_ros.simulate import simulate
 from vbi_ros.suites import real_world as rw
+from vbi_ros.suites.runner import run_conditions
 
 WRONG_M = 0.5          # an emitted event further than this from the true end is wrong
 WITHIN_M = 0.3         # the score's meaning: probability that the end is within this distance
@@ -497,24 +497,14 @@ def summarise(cond: Condition, outs: list[CaseOutcome]) -> EnvSummary:
 def run_envelope(names: Iterable[str] | None = None, seeds: int = 10, *, quick: bool = False,
                  first_seed: int = 0, record_alignments: bool = False,
                  progress: Callable[[str], None] | None = None) -> list[tuple[EnvSummary, list[CaseOutcome]]]:
-    if names is None:
-        names = [n for n, c in CONDITIONS.items() if c.quick or not quick]
-    out = []
-    for name in names:
-        if name not in CONDITIONS:
-            raise UserError(f"unknown condition {name!r} (known: {', '.join(CONDITIONS)})")
-        cond = CONDITIONS[name]
-        outs = []
-        for seed in range(first_seed, first_seed + seeds):
-            o = run_case(cond, seed, record_alignments=record_alignments)
-            outs.append(o)
-            if progress:
-                errs = " ".join(f"{e.end[:2]}{e.error_m:+.3f}(s{e.score:.2f},u{e.uncertainty_m:.2f})"
-                                for e in o.events)
-                progress(f"{name} {seed}: {o.found}/{o.passes} {errs} {o.label} "
-                         f"{[r.split('no event: ')[-1][:70] for r in o.reasons]} ({o.seconds:.1f} s)")
-        out.append((summarise(cond, outs), outs))
-    return out
+    def describe(name: str, seed: int, o: CaseOutcome) -> str:
+        errs = " ".join(f"{e.end[:2]}{e.error_m:+.3f}(s{e.score:.2f},u{e.uncertainty_m:.2f})" for e in o.events)
+        return (f"{name} {seed}: {o.found}/{o.passes} {errs} {o.label} "
+                f"{[r.split('no event: ')[-1][:70] for r in o.reasons]} ({o.seconds:.1f} s)")
+
+    return run_conditions(CONDITIONS, names, seeds, first_seed, quick,
+                          lambda cond, seed: run_case(cond, seed, record_alignments=record_alignments),
+                          summarise, describe=describe, progress=progress)
 
 
 def _f(x, nd=3) -> str:

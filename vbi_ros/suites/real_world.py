@@ -31,10 +31,10 @@ from vbi_ros.detector.offline import (TOPIC_FRONT, TOPIC_GPS, TOPIC_ODOM, TOPIC_
                                       detect_batches, gridded_batches)
 from vbi_ros.detector.reference import ReferenceSignature, make_reference
 from vbi_ros.drive import Drive
-from vbi_ros.errors import UserError
 from vbi_ros.params import GRAVITY_MPS2, VehicleParams
 from vbi_ros.scenario import scenario_from_dict
 from vbi_ros.simulate import simulate
+from vbi_ros.suites.runner import run_conditions
 
 WRONG_EVENT_M = 1.0      # an event further than this from the true end is a wrong event
 BASE_SIGMA_MPS2 = 0.01   # MEMS-class accelerometer noise of every scenario
@@ -570,25 +570,15 @@ def run_suite(names: Iterable[str] | None = None, seeds: int = 20, *, quick: boo
               first_seed: int = 0) -> list[tuple[Summary, list[CaseResult]]]:
     """Run scenarios (default all; ``quick``: the --quick subset) over seeds
     first_seed .. first_seed + seeds - 1."""
-    if names is None:
-        names = [n for n, s in SCENARIOS.items() if s.quick or not quick]
-    out = []
-    for name in names:
-        if name not in SCENARIOS:
-            raise UserError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})")
-        sc = SCENARIOS[name]
-        results = []
-        for seed in range(first_seed, first_seed + seeds):
-            r = run_case(sc, seed, extras=extras)
-            results.append(r)
-            if progress:
-                bad = [f"{b.bridge_id}:{b.reason[:60]}" for b in r.bridges if not b.detected]
-                errs = " ".join(f"{b.bridge_id} {b.entry_err_m:+.3f}/{b.exit_err_m:+.3f}"
-                                for b in r.bridges if b.detected)
-                fd = f" {r.false_detail}" if r.false_detail else ""
-                progress(f"{name} seed {seed}: {errs} false={r.false_events}{fd} {bad} ({r.seconds:.1f} s)")
-        out.append((summarise(sc, results), results))
-    return out
+    def describe(name: str, seed: int, r: CaseResult) -> str:
+        bad = [f"{b.bridge_id}:{b.reason[:60]}" for b in r.bridges if not b.detected]
+        errs = " ".join(f"{b.bridge_id} {b.entry_err_m:+.3f}/{b.exit_err_m:+.3f}" for b in r.bridges if b.detected)
+        fd = f" {r.false_detail}" if r.false_detail else ""
+        return f"{name} seed {seed}: {errs} false={r.false_events}{fd} {bad} ({r.seconds:.1f} s)"
+
+    return run_conditions(SCENARIOS, names, seeds, first_seed, quick,
+                          lambda sc, seed: run_case(sc, seed, extras=extras), summarise,
+                          kind="scenario", describe=describe, progress=progress)
 
 
 def _fmt(x: float, nd: int = 3) -> str:
