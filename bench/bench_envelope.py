@@ -46,6 +46,9 @@ def main(argv=None) -> int:
     seeds = a.seeds if a.seeds is not None else (3 if a.quick else 8)
     names = a.conditions.split(",") if a.conditions else [n for n, c in env.CONDITIONS.items()
                                                           if c.quick or not a.quick]
+    unknown = [n for n in names if n not in env.CONDITIONS]
+    if unknown:
+        p.error(f"unknown condition(s) {', '.join(unknown)} (known: {', '.join(env.CONDITIONS)})")
     prog = (lambda s: print("  " + s, flush=True)) if a.verbose else None
     t0 = time.perf_counter()
     sums, outs = [], []

@@ -41,6 +41,9 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     seeds = a.seeds if a.seeds is not None else (5 if a.quick else 20)
     names = a.scenarios.split(",") if a.scenarios else None
+    unknown = [n for n in names or () if n not in rw.SCENARIOS]
+    if unknown:
+        p.error(f"unknown scenario(s) {', '.join(unknown)} (known: {', '.join(rw.SCENARIOS)})")
     t0 = time.perf_counter()
     prog = (lambda s: print("  " + s, flush=True)) if a.verbose else None
     out = []
