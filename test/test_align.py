@@ -341,6 +341,28 @@ def test_pick_candidate_rejects_contradictions_and_uncorroborated_single_ends():
     assert fits is agree[0][1]
 
 
+def test_an_unresolved_kink_pair_against_resolved_kinks_elsewhere_is_ambiguous():
+    """Envelope suite seed 21, resurfaced (light truck, new ISO B road, no fingerprint): the only
+    pair had an exit kink of sharpness -0.001 (no minimum) and lay 2.0 m off, while sharp single
+    kinks stood at +1.96 and -2.07 m -- both ends 2.0 m off at score 0.94. Such a pair no longer
+    wins by rank; alone, beside agreeing kinks, or with a fingerprint it still does."""
+    from vbi_ros.alignment.decision import pick_candidate
+    from vbi_ros.dsp.fingerprint import FingerprintResult
+    p = AlignParams()
+    env = FingerprintResult(0.6, 0.95, 0.2, 60.0)
+    weak_pair = _cand("envelope+2.0", 1.98, 0.0386, -0.0011)
+    cands = [_cand("envelope+1.0", 1.96, 0.07, 0.07, single=True),
+             _cand("envelope-2.0", -2.07, 0.039, 0.04, single=True), weak_pair]
+    fits, why, _ = pick_candidate(cands, _RefEnds, None, env, p)
+    assert fits is None and "unresolved kink pair against resolved kinks elsewhere" in why
+    fits, _, _ = pick_candidate([weak_pair], _RefEnds, None, env, p)
+    assert fits is weak_pair[1]
+    fits, _, _ = pick_candidate(cands[:1] + [weak_pair], _RefEnds, None, env, p)   # the sharp kink agrees
+    assert fits is weak_pair[1]
+    fits, _, _ = pick_candidate(cands, _RefEnds, 1.9, env, p)                    # an accepted fingerprint
+    assert fits is weak_pair[1]
+
+
 @pytest.mark.parametrize("seed", [3, 4])
 def test_patched_road_never_gives_a_wrong_event(seed):
     """Class B/C patches laid since the reference pass (suite scenario ``patched``): these seeds

@@ -21,7 +21,11 @@ def pick_candidate(cands: list, reference, fp_shift: float | None, env, p: Align
     by an accepted fingerprint or a strong bridge envelope (``tr_single_min_env_peak``). Two
     candidates of the best rank at shifts more than ``tr_rival_m`` apart contradict each other:
     ``ok=False`` unless exactly one of them agrees with an accepted fingerprint (two independent
-    measurements). Returns (fits or None, reason, summary)."""
+    measurements). A pair with an unresolved kink (weaker sharpness below ``tr_min_sharpness``)
+    and no fingerprint is ambiguous when a resolved kink (``tr_resolved_sharpness``) of another
+    candidate stands more than ``tr_rival_m`` from it: the span pairing finds such a pair
+    anywhere, and the resolved kink says the bridge is elsewhere.
+    Returns (fits or None, reason, summary)."""
     if not cands:
         return None, "", ""
 
@@ -48,7 +52,15 @@ def pick_candidate(cands: list, reference, fp_shift: float | None, env, p: Align
     rivals = [c for c in pool if abs(shift(c[1]) - shift(first)) > p.tr_rival_m]
     if not rivals:
         # one cluster: the guesses agree on the bridge; the best-resolved fit gives the ends
-        return max(pool, key=lambda c: min_sharpness(c[1]))[1], "", summary
+        best = max(pool, key=lambda c: min_sharpness(c[1]))[1]
+        if min_sharpness(best) < p.tr_min_sharpness and fp_shift is None:
+            # an unresolved kink in the pair (the pairing with the span finds one anywhere)
+            # against a resolved kink elsewhere (a single end, which ranks below): ambiguous
+            far = [c for c in cands if min_sharpness(c[1]) >= p.tr_resolved_sharpness
+                   and abs(shift(c[1]) - shift(best)) > p.tr_rival_m]
+            if far:
+                return None, f"an unresolved kink pair against resolved kinks elsewhere ({summary})", summary
+        return best, "", summary
     if fp_shift is not None:
         agree = [c for c in pool if abs(shift(c[1]) - fp_shift) <= p.fp_transient_tol_m]
         if agree and all(abs(shift(c[1]) - shift(agree[0][1])) <= p.tr_rival_m for c in agree):
