@@ -111,3 +111,13 @@ def test_a_single_end_takes_the_references_own_span_sigma():
 def test_a_weak_or_wrong_single_kink_still_abstains(case):
     c = _single("exit", **case)
     assert c.abstain_reason.startswith("end uncertainty")
+
+
+def test_a_flat_kink_on_a_smooth_road_does_not_place_its_end():
+    """Envelope suite seed 27, mixed (smooth road, light truck, 200 Hz, sigma 0.028 m/s^2): kinks
+    alone of sharpness 0.0014 / 0.0136, 0.77 m off at score 0.99. The flat entry no longer places
+    its end; the exit alone is weaker than a single end needs: no event."""
+    flat = _case(0.0014, 0.0136, road_rms_m=5e-6)
+    assert flat.abstain_reason.startswith("end uncertainty")
+    one = _case(0.0014, 0.03, road_rms_m=5e-6)              # a sharp exit carries the entry by the span
+    assert not one.abstain_reason and one.p_gross > 0.01

@@ -62,6 +62,7 @@ class ConfidenceConfig:
     p_gross_single_end: float = 0.05     # one kink vanished: the other end from the span
     max_uncertainty_m: float = 0.25
     min_kink_sharpness: float = 0.02     # textured road, kinks alone: a resolved kink (the single end's rule)
+    min_smooth_kink_sharpness: float = 0.002  # smooth road, kinks alone: below this a kink is flat
     textured_road_rms_m: float = 5e-5    # road texture above this (AlignParams.fp_min_road_rms_m)
     min_slope_ratio: float = 0.2         # a kink's slope jump over the reference's (AlignParams.tr_slope_ratio_min/max)
     max_slope_ratio: float = 4.0
@@ -74,7 +75,8 @@ class ConfidenceConfig:
         where = "detector.confidence"
         require_positive(self, where, ("sigma_scale", "max_uncertainty_m"))
         require_non_negative(self, where, ("floor_m", "fp_sigma_base_m", "fp_sigma_slope_m", "span_weight",
-                                           "min_kink_sharpness", "textured_road_rms_m", "min_slope_ratio",
+                                           "min_kink_sharpness", "min_smooth_kink_sharpness",
+                                           "textured_road_rms_m", "min_slope_ratio",
                                            "odometer_scale_sigma", "reference_span_sigma_m"))
         for name in ("p_gross_base", "p_gross_single_end", "min_event_score"):
             value = getattr(self, name)
@@ -112,7 +114,11 @@ def _resolved(d: dict, end: str, sigma_m: float, method: str, c: ConfidenceConfi
     four false pairs on bridge-free road and two pairs 1.1 m off, every kink sharpness <= 0.017),
     so there, with kinks alone (no fingerprint), a kink must be as sharp as a single end needs
     (``min_kink_sharpness``); a weaker one is carried by the other end and the span. On a smooth
-    road du is sensor noise only and a weak kink still places its end."""
+    road du is sensor noise only and a weak kink still places its end, down to
+    ``min_smooth_kink_sharpness``: a residual rising less than that 5 cm off its optimum is flat,
+    not a kink (envelope suite seed 27, mixed: a smooth-road pair 0.77 m off at score 0.99 had
+    an entry kink of 0.0014; the weakest correct smooth-road kink seen, the bootstrap bench's
+    BR3, 0.004)."""
     if not (math.isfinite(sigma_m) and sigma_m < 1.0):
         return False
     ratio = _num(d, f"tr_{end}_slope_ratio")
@@ -120,7 +126,9 @@ def _resolved(d: dict, end: str, sigma_m: float, method: str, c: ConfidenceConfi
         return False        # the refined kink is not of the bridge's sign and size (the reference's)
     sharp = _num(d, f"tr_{end}_sharpness")
     textured = _num(d, "road_rms_m", 0.0) >= c.textured_road_rms_m
-    return not (method == "transient" and textured and math.isfinite(sharp) and sharp < c.min_kink_sharpness)
+    if method != "transient" or not math.isfinite(sharp):
+        return True
+    return not sharp < (c.min_kink_sharpness if textured else c.min_smooth_kink_sharpness)
 
 
 def span_sigma_m(span_ref_m: float, reference, c: ConfidenceConfig) -> float:
