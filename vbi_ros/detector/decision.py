@@ -109,6 +109,10 @@ class PassDecider:
             got = self._attempt(p, sub, pred, search_m)
             if not isinstance(got, str) and search_m != searches[-1]:
                 got = _inside_search(got, pred, search_m, c)
+                if not isinstance(got, str) and _needs_confirmation(got, c):
+                    got = self._confirmed_wide(p, win, pred, got, search_m)
+                    if isinstance(got, str):
+                        return got, False
             if not isinstance(got, str):
                 return got, len(searches) > 1 and search_m != searches[0]
             reasons.append(got if len(searches) == 1 else f"within +-{search_m:g} m: {got}")
@@ -117,6 +121,33 @@ class PassDecider:
         if any("data gap" in r for r in reasons):
             self.record.count("passes_rejected_gap")
         return "; ".join(reasons), False
+
+    def _confirmed_wide(self, p: Pass, win: DistanceWindow, pred: float, got: tuple, narrow_m: float):
+        """A narrow search's weakly supported result (:func:`_needs_confirmation`) checked by the
+        wide search, which sees more of the road: other ends (further apart than 3 sigma of both,
+        at least ``align.tr_rival_m``), or -- nothing convincing there -- a bridge envelope at
+        least as strong as the narrow one's that puts the bridge beyond the kink search's reach
+        of it, contradict it (a reason, counted); the same ends or no such envelope keep it."""
+        c = self.config
+        wide = self._attempt(p, win, pred, c.search_m)
+        al, conf = got[0], got[2]
+        if not isinstance(wide, str):
+            apart = abs(float(wide[0].entry_m) - float(al.entry_m))
+            tol = max(c.align.tr_rival_m, 3.0 * math.hypot(conf.entry_sigma_m, wide[2].entry_sigma_m))
+            if apart <= tol:
+                return got
+            why = f"put the entry {apart:.2f} m apart (> {tol:.2f} m)"
+        else:
+            narrow_env = _envelope(al)
+            wide_env = _envelope(self.last_alignment)
+            reach = (c.align.tr_coarse_steps_weak + 1) * c.align.tr_search_coarse_m
+            if wide_env is None or narrow_env is None or wide_env[1] < narrow_env[1] \
+                    or abs(wide_env[0] - narrow_env[0]) <= reach:
+                return got
+            why = (f"disagree: the wide search's bridge envelope (peak {wide_env[1]:.2f}) lies "
+                   f"{abs(wide_env[0] - narrow_env[0]):.1f} m from the narrow one's ({narrow_env[1]:.2f})")
+        self.record.count("search_disagreements")
+        return f"kinks alone on a weak bridge envelope: the +-{narrow_m:g} m and +-{c.search_m:g} m searches {why}"
 
     def _events(self, p: Pass, al: Alignment, win: DistanceWindow, pred: float,
                 conf: Confidence) -> list[BridgeEvent]:
@@ -150,6 +181,7 @@ class PassDecider:
         (Alignment, live window, Confidence) when convincing, else the reason (str)."""
         c = self.config
         ref = p.ref
+        self.last_alignment: Alignment | None = None     # also when not convincing (_confirmed_wide)
         prep = prepare_window(ref, win, pred, search_m, self.settings)
         if isinstance(prep, str):
             return prep
@@ -174,6 +206,7 @@ class PassDecider:
             return f"alignment failed: {type(exc).__name__}: {exc}"
         self.record.count("alignments")
         self.record.note(last_score=float(al.score), last_method=al.method, **_cancellation(al))
+        self.last_alignment = al
         if not al.ok:
             return f"alignment not convincing ({al.method}): {al.reason}"
         if not (al.score >= c.min_score):
@@ -206,6 +239,29 @@ def _inside_search(got: tuple, pred: float, search_m: float, c: DetectorConfig):
         return (f"ends {off:+.2f} m from the GPS prediction, within {reach:g} m of the search's "
                 f"edge: widened")
     return got
+
+
+def _needs_confirmation(got: tuple, c: DetectorConfig) -> bool:
+    """Whether a narrow search's event rests on kinks alone (no fingerprint) found around a weak
+    bridge envelope (peak below ``align.env_veto_peak``): with the GPS error beyond the narrow
+    range such kinks may lie on a part of the bridge signal the range cut (envelope suite seed
+    31, mixed: GPS 39.4 m off, a 46 m span, both ends 14.8 m off at score 0.87-0.94)."""
+    al, conf = got[0], got[2]
+    if al.method != "transient" or conf.abstain_reason:
+        return False
+    d = al.details if isinstance(al.details, dict) else {}
+    peak = d.get("env_peak", 0.0)
+    return not (isinstance(peak, (int, float)) and peak >= c.align.env_veto_peak)
+
+
+def _envelope(al: Alignment | None) -> tuple[float, float] | None:
+    """(shift m, peak) of an alignment's bridge envelope, None without one."""
+    d = al.details if al is not None and isinstance(al.details, dict) else {}
+    shift, peak = d.get("env_shift_m"), d.get("env_peak")
+    if not (isinstance(shift, (int, float)) and isinstance(peak, (int, float))
+            and math.isfinite(shift) and math.isfinite(peak)):
+        return None
+    return float(shift), float(peak)
 
 
 def _cancellation(al: Alignment) -> dict:
