@@ -36,7 +36,21 @@ def test_envelope_cases_meet_the_event_targets(cond, seed):
     _check_targets(ev.run_case(cond, seed))
 
 
-@pytest.mark.parametrize("seed", [0, 1, 5])
+@pytest.mark.parametrize("cond,seed", [
+    ("resurfaced", 21),    # an unresolved kink pair between sharp single kinks: 2.0 m off, score 0.94
+    ("mixed", 27),         # a flat kink on a smooth road: 0.77 m off, score 0.99
+    ("mixed", 31),         # GPS 39.4 m off, kinks on a cut bridge signal in the narrow search: 14.8 m off
+])
+def test_wrong_locks_found_on_seeds_20_to_39_give_no_event(cond, seed):
+    """Seeds 20-39 were new on 2026-12-25: these passes gave confident wrong events (both ends);
+    their rules (alignment/decision.py, detector/confidence.py, the detector's wide-search check)
+    leave them without an event and change nothing else on seeds 0-29."""
+    o = ev.run_case(cond, seed)
+    _check_targets(o)
+    assert not o.events, o.events
+
+
+@pytest.mark.parametrize("seed", [0, 1, 5, 39])   # 39: a reference too short to measure its road beside the bridge
 def test_a_snippet_finds_itself_within_5_cm(seed):
     o = ev.run_case("snippet_self", seed)
     assert o.found == 1, (o.label, o.reasons)

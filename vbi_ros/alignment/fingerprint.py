@@ -94,14 +94,15 @@ def road_fingerprint(test: WindowSignals, ref: WindowSignals, reference, prior: 
 
 def road_texture_rms(sig: WindowSignals, reference, shift: float, p: AlignParams, snippet: bool = False) -> float:
     """RMS of the band-passed road profile away from the bridge and the window edges (a
-    snippet: over the whole window but its edges, the span included)."""
+    snippet: over the whole window but its edges, the span included); NaN when fewer than 100
+    samples are left to measure it on."""
     x = sig.x
     edge = snippet_edge_m(sig, p) if snippet else p.fp_edge_m
     m = (x > x[0] + edge) & (x < x[-1] - edge)
     if not snippet:
         m &= span_mask(x, reference.entry_m + shift, reference.exit_m + shift, p.fp_span_margin_m + 10.0)
     if np.count_nonzero(m) < 100:
-        return 0.0
+        return float("nan")
     b = bandpass(sig.profile, sig.step_m, p.fp_lo_cpm, p.fp_hi_cpm)
     return float(np.sqrt(np.mean(b[m] ** 2)))
 

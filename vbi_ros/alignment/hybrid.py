@@ -109,7 +109,13 @@ def gather_evidence(reference, test: WindowSignals, ref: WindowSignals, prior: f
     envelope is rejected."""
     fp = road_fingerprint(test, ref, reference, prior, search, p) if method in ("auto", "fingerprint") else None
     snippet = is_snippet(test, reference, p)
-    road_rms = min(road_texture_rms(test, reference, prior, p, snippet), road_texture_rms(ref, reference, 0.0, p))
+    ref_rms = road_texture_rms(ref, reference, 0.0, p)
+    if not math.isfinite(ref_rms):
+        # a reference cut as short as a snippet (the reference pass of a snippet): no road beside
+        # the bridge to measure, so over its whole window as a snippet's (else 0: "smooth")
+        ref_rms = road_texture_rms(ref, reference, 0.0, p, snippet=True)
+    rms = [v for v in (road_texture_rms(test, reference, prior, p, snippet), ref_rms) if math.isfinite(v)]
+    road_rms = min(rms) if len(rms) == 2 else 0.0
     details["road_rms_m"] = road_rms
     details["fp_snippet"] = snippet
     fp_ok = bool(fp is not None and math.isfinite(fp.shift_m) and fp.peak >= p.fp_min_peak
