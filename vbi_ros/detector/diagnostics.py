@@ -90,7 +90,8 @@ def pipeline_counters(pipe) -> dict:
 _COUNTS = ("gps_dropouts", "gps_no_fix", "stream_breaks", "passes_dropped_at_break")
 _PASS_COUNTS = ("passes_opened", "passes_detected", "passes_dead_reckoned", "passes_wide_search",
                 "passes_abandoned", "streams_restarted", "wheelbase_lag_corrected", "passes_rejected", "events",
-                "passes_abstained", "alignment_errors", "alignments_ahead_used", "alignments_ahead_redone")
+                "passes_abstained", "search_disagreements", "alignment_errors", "alignments_ahead_used",
+                "alignments_ahead_redone")
 _NAN = float("nan")
 
 
