@@ -40,11 +40,12 @@ def test_envelope_cases_meet_the_event_targets(cond, seed):
     ("resurfaced", 21),    # an unresolved kink pair between sharp single kinks: 2.0 m off, score 0.94
     ("mixed", 27),         # a flat kink on a smooth road: 0.77 m off, score 0.99
     ("mixed", 31),         # GPS 39.4 m off, kinks on a cut bridge signal in the narrow search: 14.8 m off
+    ("resurfaced", 51),    # the wide search inside the narrow range, on a kink with no residual minimum: 0.8 m off
 ])
-def test_wrong_locks_found_on_seeds_20_to_39_give_no_event(cond, seed):
-    """Seeds 20-39 were new on 2026-12-25: these passes gave confident wrong events (both ends);
-    their rules (alignment/decision.py, detector/confidence.py, the detector's wide-search check)
-    leave them without an event and change nothing else on seeds 0-29."""
+def test_wrong_locks_found_on_seeds_20_to_54_give_no_event(cond, seed):
+    """Seeds 20-54 were new on 2026-12-25: these passes gave confident wrong events (both ends);
+    their rules (alignment/decision.py, detector/confidence.py, the detector's wide-search checks)
+    leave them without an event and changed nothing else on the seeds run before each."""
     o = ev.run_case(cond, seed)
     _check_targets(o)
     assert not o.events, o.events

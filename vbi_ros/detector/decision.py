@@ -113,6 +113,8 @@ class PassDecider:
                     got = self._confirmed_wide(p, win, pred, got, search_m)
                     if isinstance(got, str):
                         return got, False
+            if not isinstance(got, str) and search_m != searches[0]:
+                got = _new_to_the_wide_search(got, pred, searches[0], c)
             if not isinstance(got, str):
                 return got, len(searches) > 1 and search_m != searches[0]
             reasons.append(got if len(searches) == 1 else f"within +-{search_m:g} m: {got}")
@@ -239,6 +241,25 @@ def _inside_search(got: tuple, pred: float, search_m: float, c: DetectorConfig):
         return (f"ends {off:+.2f} m from the GPS prediction, within {reach:g} m of the search's "
                 f"edge: widened")
     return got
+
+
+def _new_to_the_wide_search(got: tuple, pred: float, narrow_m: float, c: DetectorConfig):
+    """A wide search's alignment, or why it is not trusted: ends on kinks alone, one of them no
+    residual minimum at all (sharpness <= 0: the residual does not rise off it), well inside the narrow range
+    (not within the kink search's reach of its edge) rest on road the narrow search saw and found
+    nothing convincing on; the wider window adds no evidence there (envelope suite seed 51,
+    resurfaced: GPS 4.2 m off, both ends 0.8 m off at score 0.93 from such a pair)."""
+    al = got[0]
+    if al.method != "transient":
+        return got
+    reach = (c.align.tr_coarse_steps_weak + 1) * c.align.tr_search_coarse_m
+    off = float(al.entry_m) - pred
+    d = al.details if isinstance(al.details, dict) else {}
+    weakest = min(float(d.get("tr_entry_sharpness", math.nan)), float(d.get("tr_exit_sharpness", math.nan)))
+    if abs(off) > narrow_m - reach or not weakest <= 0.0:
+        return got
+    return (f"kinks alone, one no minimum (sharpness {weakest:.4f}), {off:+.2f} m from the GPS prediction: "
+            f"inside the +-{narrow_m:g} m search, which found nothing convincing there")
 
 
 def _needs_confirmation(got: tuple, c: DetectorConfig) -> bool:
