@@ -33,7 +33,7 @@ import math
 
 from vbi_ros import alignment
 from vbi_ros.alignment import AlignConfig, ReferenceCache, prepare_reference
-from vbi_ros.detector.config import DetectorConfig
+from vbi_ros.detector.config import SECTIONS, DetectorConfig
 from vbi_ros.detector.diagnostics import pipeline_counters, render_diagnostics
 from vbi_ros.detector.events import BridgeEvent
 from vbi_ros.detector.lookahead import DeferredCheck
@@ -118,7 +118,7 @@ class Detector:
         finishing. Fields that shape the stream state (grid, vehicle, filters) and a search larger
         than the history buffer was sized for are refused with ``ValueError`` giving the reason."""
         changes = dict(changes)
-        for section in ("align", "confidence"):
+        for section in SECTIONS:
             items = {k[len(section) + 1:]: changes.pop(k) for k in list(changes) if k.startswith(f"{section}.")}
             if items:
                 changes[section] = dataclasses.replace(getattr(self.config, section), **items)

@@ -44,6 +44,7 @@ class PassDecider:
             config, align, indicator, record, log)
         self.vehicle_check = vehicle_check     # issue 14: configured vehicle vs the axles, or None
         self.settings = window_settings(config)
+        self.last_alignment: Alignment | None = None   # of the last attempt, convincing or not
 
     def reject(self, p: Pass, reason: str) -> list[BridgeEvent]:
         self.record.count("passes_rejected")
@@ -142,7 +143,7 @@ class PassDecider:
         else:
             narrow_env = _envelope(al)
             wide_env = _envelope(self.last_alignment)
-            reach = (c.align.tr_coarse_steps_weak + 1) * c.align.tr_search_coarse_m
+            reach = _kink_reach_m(c)
             if wide_env is None or narrow_env is None or wide_env[1] < narrow_env[1] \
                     or abs(wide_env[0] - narrow_env[0]) <= reach:
                 return got
@@ -183,7 +184,7 @@ class PassDecider:
         (Alignment, live window, Confidence) when convincing, else the reason (str)."""
         c = self.config
         ref = p.ref
-        self.last_alignment: Alignment | None = None     # also when not convincing (_confirmed_wide)
+        self.last_alignment = None
         prep = prepare_window(ref, win, pred, search_m, self.settings)
         if isinstance(prep, str):
             return prep
@@ -229,13 +230,19 @@ class PassDecider:
             return {"ok": False, "reason": f"indicator failed: {type(exc).__name__}: {exc}"}
 
 
+def _kink_reach_m(c: DetectorConfig) -> float:
+    """How far from the envelope's shift the kink search reaches: (``tr_coarse_steps_weak`` + 1)
+    x ``tr_search_coarse_m``."""
+    return (c.align.tr_coarse_steps_weak + 1) * c.align.tr_search_coarse_m
+
+
 def _inside_search(got: tuple, pred: float, search_m: float, c: DetectorConfig):
     """A narrow search's alignment, or why it is not trusted: ends found within the reach of the
     kink search of the range's edge ((``tr_coarse_steps_weak`` + 1) x ``tr_search_coarse_m``
     beyond the envelope's shift, which the range bounds) may belong to a bridge signal cut by the
     edge (a GPS error beyond ``search_narrow_m``): the wider search decides, with the whole of it."""
     al = got[0]
-    reach = (c.align.tr_coarse_steps_weak + 1) * c.align.tr_search_coarse_m
+    reach = _kink_reach_m(c)
     off = float(al.entry_m) - pred
     if abs(off) > search_m - reach:
         return (f"ends {off:+.2f} m from the GPS prediction, within {reach:g} m of the search's "
@@ -252,7 +259,7 @@ def _new_to_the_wide_search(got: tuple, pred: float, narrow_m: float, c: Detecto
     al = got[0]
     if al.method != "transient":
         return got
-    reach = (c.align.tr_coarse_steps_weak + 1) * c.align.tr_search_coarse_m
+    reach = _kink_reach_m(c)
     off = float(al.entry_m) - pred
     d = al.details if isinstance(al.details, dict) else {}
     weakest = min(float(d.get("tr_entry_sharpness", math.nan)), float(d.get("tr_exit_sharpness", math.nan)))

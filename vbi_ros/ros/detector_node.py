@@ -251,11 +251,12 @@ class DetectorNode(Node):
         from vbi_ros.dsp import sync
         sync.compile_kernels()       # a long-running process: the compiled per-sample kernels pay off
         cfg_cls = core.DetectorConfig
+        from vbi_ros.detector.config import SECTIONS
         defaults = cfg_cls()
         table = {f.name: (getattr(defaults, f.name), node_params.core_spec(f.name)) for f in config_fields(cfg_cls)}
         # the alignment's thresholds and the confidence model's constants (DetectorConfig.align,
         # .confidence) as align.<name>, confidence.<name>
-        for section in ("align", "confidence"):
+        for section in SECTIONS:
             values = getattr(defaults, section)
             table.update({f"{section}.{f.name}": (getattr(values, f.name), None)
                           for f in dataclasses.fields(values) if type(getattr(values, f.name)) in _SCALARS})
