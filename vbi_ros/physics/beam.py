@@ -12,9 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from vbi_ros.params import BridgeParams
+from vbi_ros.physics.eig import generalized_eigh
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,7 @@ def assemble_beam(b: BridgeParams) -> BeamModel:
     M = Mg[np.ix_(free, free)]
     a0 = a1 = 0.0
     if b.damping_ratio > 0.0:
-        w = np.sqrt(scipy.linalg.eigh(K, M, eigvals_only=True, subset_by_index=[0, min(1, free.size - 1)]))
+        w = np.sqrt(generalized_eigh(K, M, eigvals_only=True)[:2])
         w1, w2 = w[0], w[-1]
         a0 = 2.0 * b.damping_ratio * w1 * w2 / (w1 + w2)
         a1 = 2.0 * b.damping_ratio / (w1 + w2)
@@ -91,7 +91,7 @@ def assemble_beam(b: BridgeParams) -> BeamModel:
 
 def beam_modes(model: BeamModel) -> tuple[np.ndarray, np.ndarray]:
     """Circular frequencies (rad/s, ascending) and mass-normalised modes (columns, Phi^T M Phi = I)."""
-    w2, phi = scipy.linalg.eigh(model.K, model.M)
+    w2, phi = generalized_eigh(model.K, model.M)
     return np.sqrt(np.clip(w2, 0.0, None)), phi
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from numba import njit
+from vbi_ros.physics.jit import njit
 
 from vbi_ros.errors import ScenarioError
 from vbi_ros.params import BridgeParams, VehicleParams

@@ -16,9 +16,9 @@ The tyre (spring ``k_ui``, optional damper ``c_ui``) connects axle i to the inpu
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from vbi_ros.params import VehicleParams
+from vbi_ros.physics.eig import generalized_eigh
 
 N_VEHICLE_DOF = 4
 AXLE_DOFS = (2, 3)  # indices of z_u1 (front) and z_u2 (rear)
@@ -87,5 +87,5 @@ def static_state(v: VehicleParams, u1_m: float, u2_m: float) -> np.ndarray:
 def vehicle_frequencies_hz(v: VehicleParams) -> np.ndarray:
     """Undamped natural frequencies (Hz) of the vehicle on a rigid road, ascending."""
     M, _, K = vehicle_matrices(v)
-    w2 = scipy.linalg.eigh(K, M, eigvals_only=True)
+    w2 = generalized_eigh(K, M, eigvals_only=True)
     return np.sqrt(np.clip(w2, 0.0, None)) / (2.0 * np.pi)
