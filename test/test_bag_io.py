@@ -600,3 +600,28 @@ def test_writer_is_atomic_and_checks_the_drive(drive, tmp_path):
     write_drive_bag(drive, good, overwrite=True)
     assert bag_info(good).topics[FRONT_IMU_TOPIC].count == drive.imu.t_s.size
     assert sorted(p.name for p in tmp_path.iterdir()) == ["good"]
+
+
+def test_stored_message_definitions_are_what_the_rosbags_store_generates(bag, tmp_path, monkeypatch):
+    """vbi_ros/data/msgdefs.json (the writer's connection records, without loading the store)
+    equals the Jazzy store's generated definitions and hashes, and a bag records exactly them."""
+    from rosbags.rosbag2 import Reader
+
+    from vbi_ros.bag import msgdefs
+    from vbi_ros.bag.typestore import MSGTYPES
+
+    for msgtype in MSGTYPES:
+        assert msgdefs.connection_definition(msgtype) == msgdefs.generated(msgtype), msgtype
+    with Reader(bag) as reader:
+        for conn in reader.connections:
+            assert (conn.msgdef.data, conn.digest) == msgdefs.generated(conn.msgtype)
+    # a damaged table: the store answers, with the same result
+    broken = tmp_path / "msgdefs.json"
+    broken.write_text("{not json", encoding="utf-8")
+    monkeypatch.setattr(msgdefs, "DATA", broken)
+    msgdefs._stored.cache_clear()
+    try:
+        assert msgdefs._stored() == {}
+        assert msgdefs.connection_definition(IMU) == msgdefs.generated(IMU)
+    finally:
+        msgdefs._stored.cache_clear()

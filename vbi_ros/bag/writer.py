@@ -45,7 +45,7 @@ from rosbags.rosbag2.storage_mcap import (
 )
 
 from vbi_ros.bag import cdr
-from vbi_ros.bag.typestore import get_typestore
+from vbi_ros.bag.msgdefs import connection_definition
 from vbi_ros.contract import (
     CONTRACT_TOPICS,
     CUSTOM_DATA_KEY,
@@ -332,7 +332,6 @@ def write_encoded_bag(path: Path, topics: dict[str, tuple[str, np.ndarray, np.nd
     but chunk CRCs 0, slower); ``crc=False`` makes the bulk writer omit chunk CRCs too."""
     if compression not in COMPRESSIONS:
         raise BagError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
-    store = get_typestore()
     names = list(topics)
     stamps = [np.asarray(topics[name][1], dtype=np.int64) for name in names]
     for name, t in zip(names, stamps):
@@ -348,7 +347,8 @@ def write_encoded_bag(path: Path, topics: dict[str, tuple[str, np.ndarray, np.nd
         writer.set_custom_data(key, value)
     writer.open()
     try:
-        conns = [writer.add_connection(name, topics[name][0], typestore=store) for name in names]
+        conns = [writer.add_connection(name, topics[name][0], msgdef=msgdef, rihs01=rihs01)
+                 for name in names for msgdef, rihs01 in [connection_definition(topics[name][0])]]
         if bulk:
             cast(_BulkWriter, writer).write_bulk(conns, stamps, rows, sizes)
         else:
