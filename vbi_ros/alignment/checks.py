@@ -70,7 +70,8 @@ def road_side_uniformity(sig: WindowSignals, end_m: float, side: str, p: AlignPa
 
 
 def check_ends(test: WindowSignals, fits: dict, road_rms: float, p: AlignParams, d: dict):
-    """Activity and road-side checks of fitted ends: (fits or None, reason)."""
+    """Activity and road-side checks of fitted ends: (fits or None, reason); a refusal names its
+    check in ``d["end_check"]`` (``activity`` or ``road_side``)."""
     acts = {side: activity_ratio(test, f.position_m, side, p) for side, f in fits.items()}
     d.update(act_entry=acts["entry"], act_exit=acts["exit"])
     weak = [f"{k} {v:.1f}" for k, v in acts.items() if not (v >= p.act_min_ratio)]
@@ -81,7 +82,9 @@ def check_ends(test: WindowSignals, fits: dict, road_rms: float, p: AlignParams,
     busy = ([f"{k} {v:.1f}" for k, v in unif.items() if v > p.road_side_max_ratio]
             if road_rms >= p.fp_min_road_rms_m else [])
     if weak:
+        d["end_check"] = "activity"
         return None, "no bridge activity on the bridge side of the fitted end(s) (" + ", ".join(weak) + ")"
     if busy:
+        d["end_check"] = "road_side"
         return None, "the road side of the fitted end(s) is not quiet (" + ", ".join(busy) + ")"
     return fits, ""

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -12,7 +13,36 @@ from vbi_ros.alignment.types import Alignment
 __all__ = ["accepted", "pick_candidate"]
 
 
-def pick_candidate(cands: list, reference, fp_shift: float | None, env, p: AlignParams):
+def _shift(f: dict, reference) -> float:
+    return 0.5 * ((f["entry"].position_m - reference.entry_m) + (f["exit"].position_m - reference.exit_m))
+
+
+def pick_candidate(cands: list, reference, fp_shift: float | None, env, p: AlignParams,
+                   refused: Sequence = ()):
+    """Choose among the kink candidates (:func:`_pick`), then weigh the kink pairs the activity
+    check refused (``refused``: (source, fits)). That check is a screen, not a measurement: at a
+    true exit the deck's last metres can move hardly more than the road beyond (ratio 1.3-1.4
+    against 1.5 on the envelope suite, resurfaced seed 43), while a pair shifted a metre
+    onto the deck passes it. So a refused pair more than ``tr_rival_m`` from the chosen kinks
+    that they do not dominate (their weaker kink less than ``tr_dominance_ratio`` times as
+    sharp as its weaker one, the rule between accepted rivals) leaves the bridge signal
+    ambiguous: no alignment, unless a fingerprint decides. Returns (fits or None, reason,
+    summary)."""
+    fits, why, summary = _pick(cands, reference, fp_shift, env, p)
+    if fits is None or fp_shift is not None:
+        return fits, why, summary
+    mine = min_sharpness(fits)
+    for source, other in refused:
+        theirs = min_sharpness(other)
+        if (abs(_shift(other, reference) - _shift(fits, reference)) > p.tr_rival_m
+                and theirs > 0.0 and mine < p.tr_dominance_ratio * theirs):
+            return None, (f"kink pairs at contradicting shifts: a pair at {_shift(other, reference):+.2f} m "
+                          f"(around the {source} shift, sharpness {theirs:.3f}) failed only the activity check "
+                          f"({summary})"), summary
+    return fits, why, summary
+
+
+def _pick(cands: list, reference, fp_shift: float | None, env, p: AlignParams):
     """Choose among the kink candidates accepted around the different guesses.
 
     A pair (both kinks, spaced by the span) outranks a single end (the other end assumed). A
@@ -30,7 +60,7 @@ def pick_candidate(cands: list, reference, fp_shift: float | None, env, p: Align
         return None, "", ""
 
     def shift(f):
-        return 0.5 * ((f["entry"].position_m - reference.entry_m) + (f["exit"].position_m - reference.exit_m))
+        return _shift(f, reference)
 
     summary = ", ".join(f"{src}:{'single' if single else 'pair'}@{shift(f):+.2f}"
                         f"(sharpness {min_sharpness(f):.3f})" for src, f, single, _ in cands)

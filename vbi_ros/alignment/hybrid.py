@@ -153,25 +153,34 @@ def coarse_guesses(ev: Evidence, p: AlignParams) -> list[tuple[str, float, float
 
 
 def kink_candidates(test: WindowSignals, reference, ref_fits: dict, guesses: list, road_rms: float,
-                    p: AlignParams) -> tuple[list, list[str], dict]:
+                    p: AlignParams) -> tuple[list, list[str], dict, list]:
     """Kinks around every guess (a kink found around a far-off envelope guess must not pre-empt
-    the true pair around another one): (candidates, reasons of the others, their figures)."""
+    the true pair around another one): (candidates, reasons of the others, their figures, the
+    kink pairs refused by the activity check only, as (source, fits))."""
     span = float(reference.span_m)
     cands: list[tuple[str, dict, bool, dict]] = []
     reasons: list[str] = []
     failed: dict = {}                # figures of the guesses without a candidate (diagnostics)
+    refused: list[tuple[str, dict]] = []
     for source, guess, srch in guesses:
         d: dict = {}
         fits, reason = joint_kinks(test, reference, ref_fits, guess, srch, span, p, d)
+        found = fits
         if fits is not None:
             fits, reason = check_ends(test, fits, road_rms, p, d)
         if fits is None:
+            if found is not None and d.get("end_check") == "activity" and _is_pair(found):
+                refused.append((source, found))
             reasons.append(f"around the {source} shift: {reason}")
             failed.update(d)
             continue
-        single = not all(math.isfinite(f.slope_jump) for f in fits.values())
-        cands.append((source, fits, single, d))
-    return cands, reasons, failed
+        cands.append((source, fits, not _is_pair(fits), d))
+    return cands, reasons, failed, refused
+
+
+def _is_pair(fits: dict) -> bool:
+    """Both kinks fitted (a single end carries the other from the span: no slope jump there)."""
+    return all(math.isfinite(f.slope_jump) for f in fits.values())
 
 
 def align_signals(reference, test: WindowSignals, ref: WindowSignals, ref_fits: dict, prior: float,
@@ -191,8 +200,8 @@ def align_signals(reference, test: WindowSignals, ref: WindowSignals, ref_fits: 
         why = "no convincing alignment: " + fingerprint_reason(fp, p, ev.road_rms) + "; bridge signal " + (
             f"envelope peak {co.peak:.2f} < {p.env_min_peak}")
         return Alignment(False, method=method, details=details, reason=why)
-    cands, reasons, failed = kink_candidates(test, reference, ref_fits, guesses, ev.road_rms, p)
-    fits, pick_reason, summary = pick_candidate(cands, reference, ev.fp_shift_m, co, p)
+    cands, reasons, failed, refused = kink_candidates(test, reference, ref_fits, guesses, ev.road_rms, p)
+    fits, pick_reason, summary = pick_candidate(cands, reference, ev.fp_shift_m, co, p, refused)
     if summary:
         details["tr_candidates"] = summary
     tr_ok = fits is not None
