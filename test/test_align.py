@@ -363,6 +363,30 @@ def test_an_unresolved_kink_pair_against_resolved_kinks_elsewhere_is_ambiguous()
     assert fits is weak_pair[1]
 
 
+def test_a_kink_pair_refused_only_by_the_activity_check_weighs_against_the_chosen_one():
+    """Envelope suite seed 43, resurfaced (light truck, 8.4 m/s, new ISO A road, no fingerprint):
+    the true pair read an exit activity ratio of 1.27 (< 1.5) and was refused, while a pair
+    1.17 m early (weaker kink 0.017 against the true pair's 0.012) passed and was emitted at
+    score 0.94. A refused pair the chosen one does not dominate (3x as sharp) now leaves the pass
+    ambiguous; a dominated one, one in the same place, or a fingerprint leave the choice as is."""
+    from vbi_ros.alignment.decision import pick_candidate
+    from vbi_ros.dsp.fingerprint import FingerprintResult
+    p = AlignParams()
+    env = FingerprintResult(-0.2, 0.9, 0.28, 60.0)
+    chosen = [_cand("envelope-1.0", -1.17, 0.0173, 0.0231)]
+    true_pair = _cand("envelope+1.0", 0.07, 0.0201, 0.0122)[:2]
+    fits, why, _ = pick_candidate(chosen, _RefEnds, None, env, p, [true_pair])
+    assert fits is None and "failed only the activity check" in why
+    dominated = _cand("envelope+1.0", 0.07, 0.02, 0.005)[:2]              # 0.0173 >= 3 x 0.005
+    same_place = _cand("envelope", -1.10, 0.03, 0.03)[:2]
+    unresolved = _cand("envelope", 0.07, 0.03, -0.002)[:2]
+    for refused in ([dominated], [same_place], [unresolved], []):
+        fits, _, _ = pick_candidate(chosen, _RefEnds, None, env, p, refused)
+        assert fits is chosen[0][1]
+    fits, _, _ = pick_candidate(chosen, _RefEnds, -1.2, env, p, [true_pair])  # an accepted fingerprint
+    assert fits is chosen[0][1]
+
+
 @pytest.mark.parametrize("seed", [3, 4])
 def test_patched_road_never_gives_a_wrong_event(seed):
     """Class B/C patches laid since the reference pass (suite scenario ``patched``): these seeds

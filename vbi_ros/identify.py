@@ -332,11 +332,10 @@ def vehicle_from_identification(ident: Identification, template: VehicleParams |
 def true_axle_hops_hz(v: VehicleParams) -> tuple[float, float]:
     """The half-car's two axle-hop eigenfrequencies (Hz), (front, rear): the modes dominated by
     z_u1 and z_u2 (for comparing an identification with a simulated vehicle)."""
-    import scipy.linalg
-
+    from vbi_ros.physics.eig import generalized_eigh
     from vbi_ros.physics.vehicle import vehicle_matrices
     M, _, K = vehicle_matrices(v)
-    w2, phi = scipy.linalg.eigh(K, M)
+    w2, phi = generalized_eigh(K, M)
     f = np.sqrt(np.clip(w2, 0, None)) / (2 * math.pi)
     front = int(np.argmax(np.abs(phi[2]) / np.linalg.norm(phi, axis=0)))
     rear = int(np.argmax(np.abs(phi[3]) / np.linalg.norm(phi, axis=0)))
