@@ -368,7 +368,8 @@ def test_a_kink_pair_refused_only_by_the_activity_check_weighs_against_the_chose
     the true pair read an exit activity ratio of 1.27 (< 1.5) and was refused, while a pair
     1.17 m early (weaker kink 0.017 against the true pair's 0.012) passed and was emitted at
     score 0.94. A refused pair the chosen one does not dominate (3x as sharp) now leaves the pass
-    ambiguous; a dominated one, one in the same place, or a fingerprint leave the choice as is."""
+    ambiguous unless the bridge envelope lies nearer the chosen pair; a dominated one, one in
+    the same place, or a fingerprint leave the choice as is."""
     from vbi_ros.alignment.decision import pick_candidate
     from vbi_ros.dsp.fingerprint import FingerprintResult
     p = AlignParams()
@@ -385,6 +386,11 @@ def test_a_kink_pair_refused_only_by_the_activity_check_weighs_against_the_chose
         assert fits is chosen[0][1]
     fits, _, _ = pick_candidate(chosen, _RefEnds, -1.2, env, p, [true_pair])  # an accepted fingerprint
     assert fits is chosen[0][1]
+    # the bridge envelope breaks the tie: nearer the chosen pair it keeps it; too weak, it cannot
+    fits, _, _ = pick_candidate(chosen, _RefEnds, None, FingerprintResult(-1.0, 0.9, 0.28, 60.0), p, [true_pair])
+    assert fits is chosen[0][1]
+    fits, why, _ = pick_candidate(chosen, _RefEnds, None, FingerprintResult(-1.0, 0.3, 0.28, 60.0), p, [true_pair])
+    assert fits is None and "activity check" in why
 
 
 @pytest.mark.parametrize("seed", [3, 4])

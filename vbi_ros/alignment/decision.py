@@ -25,20 +25,26 @@ def pick_candidate(cands: list, reference, fp_shift: float | None, env, p: Align
     against 1.5 on the envelope suite, resurfaced seed 43), while a pair shifted a metre
     onto the deck passes it. So a refused pair more than ``tr_rival_m`` from the chosen kinks
     that they do not dominate (their weaker kink less than ``tr_dominance_ratio`` times as
-    sharp as its weaker one, the rule between accepted rivals) leaves the bridge signal
-    ambiguous: no alignment, unless a fingerprint decides. Returns (fits or None, reason,
-    summary)."""
+    sharp as its weaker one, the rule between accepted rivals) leaves the kinks ambiguous; the
+    bridge envelope (``env``, independent of the kinks, coarse) breaks the tie when it lies
+    nearer the chosen pair, else there is no alignment, unless a fingerprint decides. (Envelope
+    suite seeds 0-59: of the five passes with such a rival, the tie-break kept three correct
+    ones and refused the wrong one and one correct pass at 17.7 m/s, whose envelope lay 2 m off.)
+    Returns (fits or None, reason, summary)."""
     fits, why, summary = _pick(cands, reference, fp_shift, env, p)
     if fits is None or fp_shift is not None:
         return fits, why, summary
-    mine = min_sharpness(fits)
+    mine, here = min_sharpness(fits), _shift(fits, reference)
+    env_ok = math.isfinite(env.shift_m) and env.peak >= p.env_min_peak
     for source, other in refused:
-        theirs = min_sharpness(other)
-        if (abs(_shift(other, reference) - _shift(fits, reference)) > p.tr_rival_m
-                and theirs > 0.0 and mine < p.tr_dominance_ratio * theirs):
-            return None, (f"kink pairs at contradicting shifts: a pair at {_shift(other, reference):+.2f} m "
-                          f"(around the {source} shift, sharpness {theirs:.3f}) failed only the activity check "
-                          f"({summary})"), summary
+        theirs, there = min_sharpness(other), _shift(other, reference)
+        if not (abs(there - here) > p.tr_rival_m and theirs > 0.0 and mine < p.tr_dominance_ratio * theirs):
+            continue
+        if env_ok and abs(here - env.shift_m) < abs(there - env.shift_m):
+            continue             # the bridge envelope, independent of the kinks, sides with the chosen pair
+        return None, (f"kink pairs at contradicting shifts: a pair at {there:+.2f} m (around the {source} "
+                      f"shift, sharpness {theirs:.3f}) failed only the activity check, the bridge envelope "
+                      f"({env.shift_m:+.2f} m) is not nearer the chosen one ({summary})"), summary
     return fits, why, summary
 
 
