@@ -132,6 +132,10 @@ def main() -> int:
     ap.add_argument("--process-period", type=float, default=None, help="detector_node process_period_s")
     ap.add_argument("--baseline-rev", default="7772ef1",
                     help="git revision whose detector_node runs beside this one as the baseline (none: skip)")
+    ap.add_argument("--transport", choices=("udp", "shm"), default="udp",
+                    help="Fast DDS transports: udp (UDPv4 only, as the tests run: kill -9 leaves no shared-memory "
+                         "segments) or shm (Fast DDS's default, shared memory + UDPv4: what nodes on one "
+                         "vehicle computer use unless told otherwise)")
     ap.add_argument("--with-naive", action="store_true", help="also run issue 4's naive rclpy subscriber")
     ap.add_argument("--with-bare", action="store_true", help="also run detector_node without references")
     ap.add_argument("--sim-alone", action="store_true",
@@ -157,6 +161,8 @@ def main() -> int:
     base_tree = _baseline_tree(args.baseline_rev, tmp)
     lease = lease_domain_id()
     env = isolated_env(lease.domain_id)
+    if args.transport == "shm":
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = "DEFAULT"    # Fast DDS's default: shared memory + UDPv4
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS", "AMENT_PREFIX_PATH"):
         os.environ[k] = env[k]
@@ -233,7 +239,8 @@ def main() -> int:
         t_done = float(np.interp(dec_m + wheelbase, d_odom, t_odom))     # s into the drive
         lat.append(wall - (t0_play_ns / 1e9 + t_done))
     print(f"bench_ros: demo route {scenario.name}, {sim_s:.1f} s of drive in real time, "
-          f"ROS_DOMAIN_ID={lease.domain_id}, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+          f"ROS_DOMAIN_ID={lease.domain_id}, Fast DDS transports {env['FASTDDS_BUILTIN_TRANSPORTS']}, "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print("  CPU per second of 2 x 1 kHz IMU input (same run, same stream; % of one core):")
     labels = {"det": "detector_node (this code)", "base": f"detector_node at {args.baseline_rev} (baseline)",
               "naive": "naive subscriber (message objects, callback per sample)",

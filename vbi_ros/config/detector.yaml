@@ -44,7 +44,7 @@
     lossless: false            # true (with sim_node lossless): reliable keep-all input, the publisher waits when we lag
     max_pending_messages: 20000  # per topic; beyond it: dropped and counted (lossless: left in the middleware queue)
     events_depth: 100          # bridge_events kept for late subscribers (transient local)
-    process_period_s: 0.05     # decode + detect period (latency +<= 50 ms, fewer core calls)
+    process_period_s: 0.2      # decode + detect period away from a decision (within 10 m of one: the 10 ms poll period)
     diagnostics_period_s: 1.0
     silent_error_s: 1.0        # /diagnostics ERROR when a flowing input is silent this long, s
     event_format: both         # json | typed (vbi_ros_interfaces/BridgeEvent on bridge_events_typed) | both

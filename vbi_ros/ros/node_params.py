@@ -84,7 +84,8 @@ NODE_PARAMS: dict[str, tuple[Any, ParamSpec]] = {
     "events_depth": (qos.EVENTS_DEPTH, ParamSpec("bridge_events history kept for late subscribers", (1, 100_000))),
     "event_format": ("both", ParamSpec("bridge_events as: json (std_msgs/String), typed "
                                        "(vbi_ros_interfaces/BridgeEvent on bridge_events_typed) or both")),
-    "process_period_s": (0.05, ParamSpec("decode + detect period, s", (0.001, 1.0), True)),
+    "process_period_s": (0.2, ParamSpec("decode + detect period away from a pass decision, s (within 10 m of "
+                                        "one the worker runs at the 10 ms poll period)", (0.001, 1.0), True)),
     "input_mode": ("poll", ParamSpec("poll: the worker takes bursts from the middleware queues; "
                                      "callback: executor callbacks drain them")),
     "lossless": (False, ParamSpec("reliable + keep-all input subscriptions (with a lossless publisher, e.g. "
