@@ -54,6 +54,7 @@ from vbi_ros.ros.topics import DIAGNOSTICS_TOPIC, EVENTS_TOPIC, FRONT_IMU, GPS, 
 
 _STREAMS = {"front": FRONT_IMU, "rear": REAR_IMU, "odom": ODOM, "gps": GPS}
 HOT_M = 10.0      # within this of a pass's decision point the worker runs at the poll period
+IDLE_POLL_S = 0.05  # the poller's longest period (the worker polls at 10 ms near a decision)
 _SCALARS = (bool, int, float, str)
 
 
@@ -228,7 +229,8 @@ class DetectorNode(Node):
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
         self._poller: threading.Thread | None = None
-        self._poll_period = min(0.01, self._process_period)
+        self._imu_depth = int(depths["front"])
+        self._set_periods()
         self.overflow_dropped = 0
         self.held_back = 0     # lossless: polls that left a full topic in the middleware queue
         self._max_pending = int(g("max_pending_messages"))
@@ -330,7 +332,7 @@ class DetectorNode(Node):
         for p in params:
             if p.name == "process_period_s":
                 self._process_period = float(p.value)
-                self._poll_period = min(0.01, self._process_period)
+                self._set_periods()
             elif p.name == "diagnostics_period_s":
                 self._diag_period = float(p.value)
             elif p.name == "flush_after_silence_s":
@@ -392,8 +394,22 @@ class DetectorNode(Node):
                 if got_all:
                     self._append(name, got_all)
 
+    def _set_periods(self) -> None:
+        """The worker's period near a decision (``_poll_period``, 10 ms: it then takes the queues
+        itself) and the poller's (``_idle_poll_period``). Best effort, the poller only keeps the
+        keep-last queues from overflowing while the worker is busy, so it wakes at most every
+        ``IDLE_POLL_S`` and at least twice per IMU queue depth at 1 kHz (a depth of 20 needs
+        10 ms); each wake-up costs four takes that find nothing new (about 2 % of a core at
+        10 ms). Lossless, the poller paces the reliable keep-all queues (the publisher waits on
+        them), so it stays at 10 ms: at 50 ms a fast playback fills them past Fast DDS's
+        5 000-sample history and one drain overshoots ``max_pending_messages`` by more than it."""
+        self._poll_period = min(0.01, self._process_period)
+        idle = self._poll_period if self.lossless else min(IDLE_POLL_S, self._process_period,
+                                                            0.5 * self._imu_depth / 1000.0)
+        self._idle_poll_period = max(self._poll_period, idle)
+
     def _poll_loop(self) -> None:
-        while not self._stop.wait(self._poll_period):
+        while not self._stop.wait(self._idle_poll_period):
             try:
                 self.poll_inputs()
             except Exception as exc:  # e.g. the context shut down under us
