@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ros_helpers import REF_DRIVE
+from ros_helpers import REF_DRIVE, ros_session  # noqa: F401
 
 from vbi_ros.errors import UserError
 from vbi_ros.ros.streams import StreamMonitor
@@ -138,3 +138,22 @@ def test_the_warm_up_compiles_the_slow_decode_path_before_the_first_sample():
         store.cache.pop(msgtype, None)
     warm_up(DetectorConfig())
     assert {IMU, ODOMETRY, NAVSATFIX} <= set(store.cache)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("overrides,poller_s", [
+    ({}, 0.05),                                   # best effort, depth 1 000: the 50 ms ceiling
+    ({"imu_queue_depth": 20}, 0.01),              # 20 samples at 1 kHz: twice per depth
+    ({"imu_queue_depth": 60}, 0.03),
+    ({"process_period_s": 0.02}, 0.02),           # never slower than the worker
+    ({"lossless": True}, 0.01),                   # the reliable queues are paced at 10 ms
+])
+def test_the_poller_wakes_as_rarely_as_its_queues_allow(ros_session, overrides, poller_s):  # noqa: F811
+    from rclpy.parameter import Parameter
+
+    from vbi_ros.ros.detector_node import DetectorNode
+
+    node = ros_session.add(DetectorNode(context=ros_session.context, detector_factory=lambda: None,
+                                        parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()]))
+    assert node._idle_poll_period == pytest.approx(poller_s)
+    assert node._poll_period == pytest.approx(min(0.01, overrides.get("process_period_s", 0.2)))
