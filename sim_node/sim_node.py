@@ -325,8 +325,10 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    from vbi_ros._numba_startup import lean_numba
     from vbi_ros._scipy_startup import skip_docstring_notes
     skip_docstring_notes()      # SciPy's import-time docstring rewrite (vbi_ros/_scipy_startup.py)
+    lean_numba()                # numba without its cffi/BLAS probes (vbi_ros/_numba_startup.py)
     rclpy.init(args=args)
     node = None
     executor = None

@@ -43,6 +43,8 @@ def test_a_mass_matrix_that_is_not_positive_definite_is_refused():
 
 PROBE = """
 import json, sys
+from vbi_ros._numba_startup import lean_numba
+assert lean_numba()                                  # as the CLI and sim_node ask at start
 import vbi_ros.physics.coupled                      # numba through vbi_ros.physics.jit
 hidden = {"cffi": "cffi" in sys.modules, "scipy.linalg": "scipy.linalg" in sys.modules}
 import numba.np.arraymath, numba.core.typing.cffi_utils
@@ -73,3 +75,17 @@ def test_numba_without_its_cffi_and_blas_probes_runs_every_kernel():
     assert got["blas"] is False and got["cffi"] is False       # the probes' verdicts stay
     assert got["compiled"] == [True, True]
     assert len(got["errors_m"]) == 2 and max(abs(e) for e in got["errors_m"]) < 0.05
+
+
+def test_a_plain_library_import_keeps_numbas_cffi_and_blas_support():
+    """Only the entry points ask for the lean import: a library user's own jitted code keeps
+    ``np.dot`` (and cffi, when installed)."""
+    code = ("import json, importlib.util\n"
+            "import vbi_ros.physics.coupled\n"
+            "import numba.np.arraymath as am, numba.core.typing.cffi_utils as cu\n"
+            "print(json.dumps({'blas': am._HAVE_BLAS, 'cffi': cu.SUPPORTED,\n"
+            "                  'cffi_installed': importlib.util.find_spec('cffi') is not None}))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["blas"] is True
+    assert got["cffi"] is got["cffi_installed"]

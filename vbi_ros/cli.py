@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from vbi_ros._numba_startup import lean_numba
 from vbi_ros._scipy_startup import skip_docstring_notes
 from vbi_ros.errors import UserError
 from vbi_ros.extras import extra_for, missing_extra_line
@@ -45,6 +46,7 @@ def _build_parser(selected: str | None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     skip_docstring_notes()      # SciPy's import-time docstring rewrite: ~0.3 s of every start
+    lean_numba()                # numba without its cffi/BLAS probes: ~0.25 s of simulate
     argv = list(sys.argv[1:] if argv is None else argv)
     selected = next((a for a in argv if not a.startswith("-")), None)
     parser = _build_parser(selected if selected in COMMANDS else None)

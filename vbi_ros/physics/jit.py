@@ -10,21 +10,25 @@ When its typing context is first built (the first call of a kernel) numba probes
 together about 0.25 s of CPU of every ``vbi-ros simulate`` (a quarter of it), which needs nothing
 else from either. No kernel of this package calls cffi or BLAS (coupled.py's kernels are explicit
 loops; dsp/sync.py and dsp/odometry.py likewise), and numba supports running without both (they
-are optional dependencies). So the two are hidden while numba and those two probe modules are
-first imported: the probes' verdicts stay for the process (jitted code here cannot use
-``np.dot``/``@``, which no kernel does; a test guards it), and cffi and ``scipy.linalg`` import
-as usual afterwards. What is loaded already is not hidden (nor probed again).
+are optional dependencies). So, when an entry point asked for it
+(:func:`vbi_ros._numba_startup.lean_numba`: the CLI, sim_node), the two are hidden while numba
+and those two probe modules are first imported: the probes' verdicts stay for the process
+(jitted code cannot use ``np.dot``/``@`` there, which no kernel here does; a test guards it),
+and cffi and ``scipy.linalg`` import as usual afterwards. A plain library import hides nothing,
+nor is anything loaded already hidden (or probed again).
 """
 from __future__ import annotations
 
 import sys
 
-_PROBES = ("numba.core.typing.cffi_utils", "numba.np.arraymath")
+from vbi_ros._numba_startup import _PROBES, requested
+
 _OPTIONAL = ("cffi", "scipy.linalg")
 
 
 def _import_numba():
-    hidden = [] if any(p in sys.modules for p in _PROBES) else [m for m in _OPTIONAL if m not in sys.modules]
+    lean = requested() and not any(p in sys.modules for p in _PROBES)
+    hidden = [m for m in _OPTIONAL if m not in sys.modules] if lean else []
     for name in hidden:
         sys.modules[name] = None          # ``import name`` raises ImportError: the probe says "absent"
     try:
