@@ -347,8 +347,10 @@ def write_encoded_bag(path: Path, topics: dict[str, tuple[str, np.ndarray, np.nd
         writer.set_custom_data(key, value)
     writer.open()
     try:
-        conns = [writer.add_connection(name, topics[name][0], msgdef=msgdef, rihs01=rihs01)
-                 for name in names for msgdef, rihs01 in [connection_definition(topics[name][0])]]
+        conns = []
+        for name in names:
+            msgdef, rihs01 = connection_definition(topics[name][0])
+            conns.append(writer.add_connection(name, topics[name][0], msgdef=msgdef, rihs01=rihs01))
         if bulk:
             cast(_BulkWriter, writer).write_bulk(conns, stamps, rows, sizes)
         else:

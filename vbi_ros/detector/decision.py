@@ -262,7 +262,8 @@ def _new_to_the_wide_search(got: tuple, pred: float, narrow_m: float, c: Detecto
     reach = _kink_reach_m(c)
     off = float(al.entry_m) - pred
     d = al.details if isinstance(al.details, dict) else {}
-    weakest = min(float(d.get("tr_entry_sharpness", math.nan)), float(d.get("tr_exit_sharpness", math.nan)))
+    # a single end's carried end has no kink (nor key) of its own: it is no "no minimum"
+    weakest = min(float(d.get("tr_entry_sharpness", math.inf)), float(d.get("tr_exit_sharpness", math.inf)))
     if abs(off) > narrow_m - reach or not weakest <= 0.0:
         return got
     return (f"kinks alone, one no minimum (sharpness {weakest:.4f}), {off:+.2f} m from the GPS prediction: "
