@@ -20,6 +20,7 @@ Layouts (offsets in bytes from the start of the serialised message):
 """
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, cast
@@ -187,18 +188,54 @@ def navsatfix_message(stamp_ns: int, frame_id: str, lat_deg: float = 0.0, lon_de
         position_covariance_type=cast(Any, t[NAVSATFIX]).COVARIANCE_TYPE_DIAGONAL_KNOWN)
 
 
-def _serialize(msg, msgtype: str) -> bytes:
-    return bytes(get_typestore().serialize_cdr(msg, msgtype))
-
-
 @lru_cache(maxsize=64)
 def _template(kind: str, frame_id: str, child_or_variance) -> bytes:
-    """A serialised message with zero stamp and values (the patching template), cached."""
+    """A serialised message with zero stamp and values (the patching template), cached.
+
+    Written from the layouts above rather than by rosbags, whose typestore costs a command about
+    0.1 s to load: the constant fields are what :func:`imu_message`, :func:`odometry_message` and
+    :func:`navsatfix_message` put there (the byte-identity tests compare the two).
+    """
+    frame = frame_id.encode()
     if kind == IMU:
-        return _serialize(imu_message(0, frame_id, acc_variance=child_or_variance), IMU)
-    if kind == ODOMETRY:
-        return _serialize(odometry_message(0, frame_id, child_or_variance), ODOMETRY)
-    return _serialize(navsatfix_message(0, frame_id, sigma_m=child_or_variance), NAVSATFIX)
+        layout = imu_layout(len(frame))
+        o = layout.fields["orientation_w"][0] - 24
+        var = float(child_or_variance)
+        # orientation w; orientation / angular velocity "unknown" (-1); acceleration variance diagonal
+        doubles = {o + 24: 1.0, o + 32: -1.0, o + 128: -1.0, o + 224: var, o + 256: var, o + 288: var}
+        buf = _blank(layout.size, frame)
+    elif kind == ODOMETRY:
+        child = str(child_or_variance).encode()
+        layout = odometry_layout(len(frame), len(child))
+        doubles = {layout.fields["pos_x"][0] + 48: 1.0}                       # orientation w
+        buf = _blank(layout.size, frame)
+        _put_string(buf, odometry_child_offset(len(frame)), child)
+    else:
+        layout = navsatfix_layout(len(frame))
+        o = layout.fields["lat"][0]
+        var = float(child_or_variance) ** 2
+        doubles = {o + 24: var, o + 56: var, o + 88: var}                     # E, N, U variance
+        buf = _blank(layout.size, frame)
+        buf[layout.fields["status"][0]] = 0                                    # STATUS_FIX
+        struct.pack_into("<H", buf, layout.fields["service"][0], 1)           # SERVICE_GPS
+        buf[layout.fields["cov_type"][0]] = 2                                  # DIAGONAL_KNOWN
+    for offset, value in doubles.items():
+        struct.pack_into("<d", buf, offset, value)
+    return bytes(buf)
+
+
+def _blank(size: int, frame: bytes) -> bytearray:
+    """``size`` zero bytes with the little-endian CDR header and the header's ``frame_id``."""
+    buf = bytearray(size)
+    buf[:4] = CDR_LE_HEADER
+    _put_string(buf, 12, frame)
+    return buf
+
+
+def _put_string(buf: bytearray, length_at: int, text: bytes) -> None:
+    """A CDR string: uint32 length (with the NUL) at ``length_at``, then the characters and NUL."""
+    struct.pack_into("<I", buf, length_at, len(text) + 1)
+    buf[length_at + 4:length_at + 4 + len(text)] = text
 
 
 def encode_imu(stamp_ns: np.ndarray, acc_z: np.ndarray, frame_id: str, acc_variance: float,
