@@ -97,3 +97,41 @@ def test_detect_needs_no_scipy_signal():
             "'scipy.ndimage', 'scipy.optimize')))")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
     assert out.stdout.split("\n")[-2] == "[]"
+
+
+def _blas_probe(pre: str, **env: str) -> list[str]:
+    """``OPENBLAS_NUM_THREADS`` and the OS thread count after ``pre`` and ``import numpy``."""
+    code = (f"import os, sys\n{pre}\nimport numpy\n"
+            "print(os.environ.get('OPENBLAS_NUM_THREADS'), len(os.listdir('/proc/self/task')))")
+    clean = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS",
+                                                                "OMP_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True,
+                         env={**clean, **env})
+    return out.stdout.split()[-2:]
+
+
+def test_the_entry_points_run_openblas_on_one_thread_unless_told_otherwise():
+    """OpenBLAS's spinning pool is the entry points' to leave out (the CLI, the node entries), before
+    numpy loads; a count the user set wins, and a plain ``import vbi_ros`` changes nothing."""
+    cli = _blas_probe("from vbi_ros.cli import main; main(['--version'])")
+    node = _blas_probe("import types; m = types.ModuleType('fake_node'); m.main = lambda: 0; "
+                       "sys.modules['fake_node'] = m\nfrom vbi_ros.entry import _run; _run('fake_node', 'fake_node')")
+    told = _blas_probe("from vbi_ros.cli import main; main(['--version'])", OMP_NUM_THREADS="2")
+    plain = _blas_probe("import vbi_ros, vbi_ros.cli")
+    assert cli[0] == node[0] == "1"
+    assert told[0] == plain[0] == "None"
+    assert cli[1] == "1"                              # numpy loaded without a BLAS thread pool
+    if (os.cpu_count() or 1) > 1:
+        assert int(plain[1]) > 1                      # ... which it has otherwise, on this machine
+
+
+def test_simulate_does_not_load_the_rosbags_typestore():
+    """The writer's message templates are written from the CDR layouts (vbi_ros.bag.cdr), so
+    ``vbi-ros simulate`` loads none of rosbags' message stores (~0.1 s)."""
+    code = ("import sys, tempfile, io, contextlib; from vbi_ros.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    rc = main(['simulate', '-o', tempfile.mkdtemp() + '/d'])\n"
+            "assert rc == 0\n"
+            "print(sorted(m for m in sys.modules if m.startswith('rosbags.typesys.stores.ros2')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
+    assert out.stdout.split("\n")[-2] == "[]"

@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from vbi_ros._blas_startup import single_thread_blas
 from vbi_ros._numba_startup import lean_numba
 from vbi_ros._scipy_startup import skip_docstring_notes
 from vbi_ros.errors import UserError
@@ -45,6 +46,7 @@ def _build_parser(selected: str | None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    single_thread_blas()        # OpenBLAS without its spinning thread pool: ~0.1-0.2 s of a command
     skip_docstring_notes()      # SciPy's import-time docstring rewrite: ~0.3 s of every start
     lean_numba()                # numba without its cffi/BLAS probes: ~0.25 s of simulate
     argv = list(sys.argv[1:] if argv is None else argv)

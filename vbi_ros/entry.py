@@ -8,10 +8,12 @@ from __future__ import annotations
 import importlib
 import sys
 
+from vbi_ros._blas_startup import single_thread_blas
 from vbi_ros.extras import extra_for, missing_extra_line
 
 
 def _run(program: str, module: str) -> int:
+    single_thread_blas()            # before the node module imports numpy
     try:
         main = importlib.import_module(module).main
     except ImportError as exc:
