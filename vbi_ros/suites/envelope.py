@@ -275,6 +275,11 @@ CONDITIONS: dict[str, Condition] = dict([
        quick=True, recording="snippet"),
     _c("snippet_self", "the snippet is its own reference (must find itself within 0.05 m)",
        recording="snippet_self"),
+    _c("snippet_short_span", "a snippet over a 10-20 m span: any vehicle, IMU 100 Hz-1 kHz, 5-25 m/s",
+       recording="snippet", span_m=(10.0, 20.0), fs_hz=(100.0, 200.0, 500.0, 1000.0),
+       sigma_mps2=(0.005, 0.03), speed_mps=(5.0, 25.0)),
+    _c("snippet_resurfaced", "a snippet of a road resurfaced since the reference pass: no road to match, "
+       "a stress row for chance fingerprints", targeted=False, recording="snippet", resurfaced=True),
     _c("long_drive", "1.3-2.5 km drive with the bridge in it", recording="long"),
     _c("bridge_free", "2 km bridge-free road, potholes/joints/patches, 4 referenced sites on it",
        quick=True, bridge_free=True, speed_mps=(8.0, 20.0)),
