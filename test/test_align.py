@@ -393,6 +393,23 @@ def test_a_kink_pair_refused_only_by_the_activity_check_weighs_against_the_chose
     assert fits is None and "activity check" in why
 
 
+def test_a_snippets_fingerprint_decides_alone_only_clear_of_chance_peaks():
+    """A snippet has few independent road samples: its chance peaks run high (resurfaced
+    snippets on the envelope bench: up to 0.62), but their rivals stay close (clarity <= 1.58).
+    Alone it decides at peak 0.65 and clarity 1.6, or lower peaks at higher clarity."""
+    from vbi_ros.alignment.hybrid import _snippet_fingerprint_stands_alone as alone
+    from vbi_ros.dsp.fingerprint import FingerprintResult
+    p = AlignParams()
+
+    def peak_at(peak, clarity):
+        return FingerprintResult(0.0, peak, peak / clarity, 30.0)
+
+    for peak, clarity in ((0.65, 1.61), (0.71, 2.2), (0.60, 1.72), (0.56, 1.9), (0.95, 1.61)):
+        assert alone(peak_at(peak, clarity), p), (peak, clarity)
+    for peak, clarity in ((0.62, 1.47), (0.59, 1.53), (0.57, 1.58), (0.60, 1.68), (0.54, 3.0), (0.95, 1.55)):
+        assert not alone(peak_at(peak, clarity), p), (peak, clarity)
+
+
 @pytest.mark.parametrize("seed", [3, 4])
 def test_patched_road_never_gives_a_wrong_event(seed):
     """Class B/C patches laid since the reference pass (suite scenario ``patched``): these seeds

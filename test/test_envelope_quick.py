@@ -70,14 +70,24 @@ def test_event_json_gains_uncertainty_and_still_reads_old_lines():
     assert math.isnan(BridgeEvent.from_json(old).uncertainty_m)
 
 
-@pytest.mark.parametrize("seed", [0, 4])
+@pytest.mark.parametrize("seed", [0, 4, 44, 53])
 def test_a_snippet_is_found_against_a_full_pass_reference(seed):
     """A recording [entry - 10..15 m, exit + 10..20 m] against a reference from a full pass: the
-    road fingerprint over the whole snippet (the deck included) places it, within 0.1 m."""
+    road fingerprint over the whole snippet (the deck included) places it, within 0.1 m (44, 53:
+    fingerprints of peak 0.78 / 0.71 and clarity 2.3 / 2.2 with no kink to confirm them)."""
     o = ev.run_case("snippet", seed)
     assert o.found == 1, (o.label, o.reasons)
     assert all(abs(e.error_m) <= 0.1 for e in o.events), o.events
     _check_targets(o)
+
+
+@pytest.mark.parametrize("seed", [56, 85])
+def test_a_snippet_of_a_resurfaced_road_gives_no_event(seed):
+    """No road to match: the snippet's fingerprint is a chance peak (56: 0.48 at x1.16; 85: 0.57
+    at x1.58, the clearest of 280 such snippets on the bench), which must not decide alone."""
+    o = ev.run_case("snippet_resurfaced", seed)
+    _check_targets(o)
+    assert not o.events, o.events
 
 
 def test_an_untold_vehicle_mismatch_widens_the_uncertainty():

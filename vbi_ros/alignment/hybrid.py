@@ -43,8 +43,6 @@ from vbi_ros.params import VehicleParams
 
 __all__ = ["Evidence", "align_signals", "hybrid_align"]
 
-SNIPPET_ALONE_PEAK = 0.8     # a snippet's fingerprint decides alone only at this peak (and x1.7)
-
 
 def hybrid_align(reference, window: DistanceWindow, config: AlignConfig,
                  cache: ReferenceCache | None = None) -> Alignment:
@@ -264,16 +262,26 @@ def _fingerprint_stands(ev: Evidence, fits: dict, dev: float, p: AlignParams) ->
     return ""
 
 
+def _snippet_fingerprint_stands_alone(fp, p: AlignParams) -> bool:
+    """A snippet's fingerprint decides alone at ``fp_snippet_alone_peak`` and
+    ``fp_snippet_alone_clarity``, or at a lower peak (down to ``fp_snippet_min_peak``) with a
+    clarity higher by ``fp_snippet_clarity_per_peak`` per unit of peak below: a snippet has few
+    independent road samples, so chance peaks run high, but they have close rivals."""
+    needed = p.fp_snippet_alone_clarity + p.fp_snippet_clarity_per_peak * max(0.0, p.fp_snippet_alone_peak - fp.peak)
+    return bool(fp.peak >= p.fp_snippet_min_peak and fp.clarity >= needed)
+
+
 def _without_kinks(reference, test: WindowSignals, ev: Evidence, method: str, reason: str, p: AlignParams,
                    details: dict) -> Alignment:
     """No kink candidate: the accepted fingerprint alone (auto), with bridge energy on the span
     unless strong; otherwise no alignment."""
     fp = ev.fp
     if ev.fp_ok and method == "auto" and details.get("fp_snippet"):
-        # a snippet: fewer independent road samples, so alone only at a high, clear peak; the
+        # a snippet: fewer independent road samples, so alone only at a higher, clearer peak
+        # (fp_snippet_alone_*: above the chance peaks of snippets of a resurfaced road); the
         # road then places the vehicle on the reference's deck (no span-energy test: a light
         # vehicle's du barely rises on a stiff deck, and the snippet has little road to compare)
-        if not (fp.peak >= SNIPPET_ALONE_PEAK and fp.clarity >= p.fp_strong_clarity):
+        if not _snippet_fingerprint_stands_alone(fp, p):
             return Alignment(False, method="transient", details=details,
                              reason=f"bridge transient not convincing ({reason}); a snippet's fingerprint "
                                     f"(peak {fp.peak:.2f} / rival {fp.rival:.2f}) is not strong enough alone")

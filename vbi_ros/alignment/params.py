@@ -21,6 +21,11 @@ class AlignParams:
     env_veto_peak: float = 0.7           # ... when that envelope correlation is at least this
     fp_strong_peak: float = 0.65         # a strong fingerprint (same road, same path) is never
     fp_strong_clarity: float = 1.7       # overruled by the bridge signal, only refined by it
+    fp_snippet_alone_peak: float = 0.65   # a snippet's fingerprint decides alone at this peak and
+    fp_snippet_alone_clarity: float = 1.6  # clarity, or down to fp_snippet_min_peak at a clarity
+    fp_snippet_clarity_per_peak: float = 2.0  # higher by this per unit of peak below (chance peaks
+    fp_snippet_min_peak: float = 0.55    # of snippets of a resurfaced road, 280 on the envelope
+                                         # bench, spans 10-45 m: peak <= 0.62, clarity <= 1.58)
     fp_edge_m: float = 8.0               # window edges down-weighted (deconvolution start-up)
     fp_span_margin_m: float = 3.0        # bridge span +- this masked out of the road fingerprint
     fp_min_span_energy: float = 1.25     # fingerprint alone: du on the span / du on the road
