@@ -52,8 +52,10 @@ def test_wrong_locks_found_on_seeds_20_to_54_give_no_event(cond, seed):
     assert not o.events, o.events
 
 
-@pytest.mark.parametrize("seed", [0, 1, 5, 39])   # 39: a reference too short to measure its road beside the bridge
+@pytest.mark.parametrize("seed", [0, 1, 5, 9, 39])
 def test_a_snippet_finds_itself_within_5_cm(seed):
+    """39: a reference too short to measure its road beside the bridge; 9: a flat exit kink
+    0.17 m off the (perfect) fingerprint, which now places that end."""
     o = ev.run_case("snippet_self", seed)
     assert o.found == 1, (o.label, o.reasons)
     assert all(abs(e.error_m) <= 0.05 for e in o.events), o.events

@@ -3,7 +3,8 @@
 
 Evidence (road fingerprint, bridge envelope) gives coarse guesses of the shift; kinks are
 sought around every guess and the accepted candidates compared (:mod:`.decision`). Kinks when
-accepted (resolved kinks overrule a fingerprint that is not strong more than 0.3 m away; a
+accepted, at the ends of an accepted fingerprint they confirm (:func:`_transient_result`;
+resolved kinks overrule a fingerprint that is not strong more than 0.3 m away; a
 strong fingerprint stands against kinks more than 0.2 m away, and any fingerprint against
 unresolved kinks more than 0.3 m away: :func:`_fingerprint_stands`); otherwise
 the accepted fingerprint alone (when not strong, only with bridge energy on the predicted span,
@@ -235,19 +236,24 @@ def align_signals(reference, test: WindowSignals, ref: WindowSignals, ref_fits: 
 
 def _transient_result(reference, fits: dict, ref_fits: dict, span: float, ev: Evidence, p: AlignParams,
                       details: dict) -> Alignment:
-    e, x = fits["entry"].position_m, fits["exit"].position_m
-    shift = 0.5 * ((e - reference.entry_m) + (x - reference.exit_m))
+    """The kinks' ends; with an accepted fingerprint they agree with (within
+    ``fp_transient_tol_m``), the fingerprint's: the kinks then confirm the bridge, the road
+    places it. On the envelope suite (seeds 0-59, 778 such ends) the fingerprint's ends were
+    0.009 / 0.040 / 0.120 m off (median / P95 / max), the kinks' 0.021 / 0.120 / 0.263 m."""
     score = transient_score(fits, ref_fits, span, p)
-    name = "transient"
-    if ev.fp_ok:
-        score = max(score, fingerprint_score(ev.fp, p))
-        name = "fingerprint+transient"
-    return accepted(reference, shift, e, x, score, name, details)
+    if not ev.fp_ok:
+        e, x = fits["entry"].position_m, fits["exit"].position_m
+        return accepted(reference, 0.5 * ((e - reference.entry_m) + (x - reference.exit_m)), e, x, score,
+                        "transient", details)
+    details["tr_ends_from_fingerprint"] = ["entry", "exit"]
+    shift = ev.fp.shift_m
+    return accepted(reference, shift, reference.entry_m + shift, reference.exit_m + shift,
+                    max(score, fingerprint_score(ev.fp, p)), "fingerprint+transient", details)
 
 
 def _fingerprint_stands(ev: Evidence, fits: dict, dev: float, p: AlignParams) -> str:
     """Why an accepted fingerprint stands against kinks ``dev`` metres from its ends ("" when
-    it does not). Kinks refine a fingerprint, they overrule it only as evidence of the bridge:
+    it does not). Kinks confirm a fingerprint, they overrule it only as evidence of the bridge:
     a STRONG fingerprint (same road, same path) is never overruled, kinks more than
     ``fp_strong_kink_tol_m`` from it are biased (a vehicle accelerating over the deck, a second
     vehicle's load on it); kinks further than ``fp_transient_tol_m`` that are not resolved

@@ -13,7 +13,8 @@ Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live 
     (``min_kink_sharpness``, :func:`vbi_ros.alignment.kinks.single_end`), else 0.5 m (no event);
     the signature correlation's (``sig_sigma_m``) when it decided;
     the fingerprint's (``fp_sigma_base_m`` + ``fp_sigma_slope_m`` (1 - peak correlation)) when
-    the fingerprint alone decided;
+    the fingerprint alone decided, or placed the ends the kinks confirmed
+    (``tr_ends_from_fingerprint``, :func:`vbi_ros.alignment.hybrid._transient_result`);
   - the sampling resolution: the distance between two IMU samples, v / fs, over sqrt(12);
   - the span disagreement: the fitted span minus the reference's (split over both ends);
   - the disagreement of independent evidence: the kinks' shift minus the accepted fingerprint's
@@ -209,7 +210,14 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         span_fit = float(alignment.exit_m - alignment.entry_m)
         dspan = abs(span_fit - span_ref * k)             # the reference's span in the window's metres
         ok_e, ok_x = _resolved(d, "entry", se, method, c), _resolved(d, "exit", sx, method, c)
-        if not (ok_e or ok_x):
+        from_fp = d.get("tr_ends_from_fingerprint") or ()
+        if from_fp:
+            # ends placed by the accepted fingerprint the kinks confirmed: the fingerprint's
+            # sigma (an end left to its kink: its own, 0.5 m unless resolved)
+            s_fp = c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0)))
+            se = s_fp if "entry" in from_fp else (se if ok_e else 0.5)
+            sx = s_fp if "exit" in from_fp else (sx if ok_x else 0.5)
+        elif not (ok_e or ok_x):
             se = sx = 0.5
         elif not (ok_e and ok_x):
             single = True
