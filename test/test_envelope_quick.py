@@ -83,6 +83,15 @@ def test_a_snippet_is_found_against_a_full_pass_reference(seed):
     _check_targets(o)
 
 
+def test_a_clear_fingerprint_is_not_vetoed_by_a_biased_bridge_envelope():
+    """accelerating 43 (5 -> 20 m/s, ISO B): the fingerprint (peak 0.61, clarity 2.35) was within
+    0.01 m, the bridge envelope (peak 0.84) 4 m off, and the envelope's veto left no event."""
+    o = ev.run_case("accelerating", 43)
+    assert o.found == 1, (o.label, o.reasons)
+    assert all(abs(e.error_m) <= 0.1 for e in o.events), o.events
+    _check_targets(o)
+
+
 @pytest.mark.parametrize("seed", [56, 85])
 def test_a_snippet_of_a_resurfaced_road_gives_no_event(seed):
     """No road to match: the snippet's fingerprint is a chance peak (56: 0.48 at x1.16; 85: 0.57

@@ -126,7 +126,7 @@ def gather_evidence(reference, test: WindowSignals, ref: WindowSignals, prior: f
     details.update(env_shift_m=co.shift_m, env_peak=co.peak, env_rival=co.rival, env_ok=co_ok)
     fp_strong = bool(fp_ok and not snippet and fp.peak >= p.fp_strong_peak and fp.clarity >= p.fp_strong_clarity)
     details["fp_strong"] = fp_strong
-    if (fp_ok and not fp_strong and co.peak >= p.env_veto_peak
+    if (fp_ok and not fp_strong and co.peak >= p.env_veto_peak and fp.clarity < p.env_veto_max_clarity
             and abs(fp.shift_m - co.shift_m) > p.fp_env_tol_m):
         fp_ok = False
         details["fp_ok"] = False

@@ -19,6 +19,9 @@ class AlignParams:
     fp_min_clarity: float = 1.4          # ... and peak / best rival beyond 1.5 m
     fp_env_tol_m: float = 1.5            # ... and within this of the bridge-signal coarse shift
     env_veto_peak: float = 0.7           # ... when that envelope correlation is at least this
+    env_veto_max_clarity: float = 1.9    # ... and the fingerprint's clarity below this (chance
+                                         # fingerprints: <= 1.6; the envelope is metres off
+                                         # under braking and acceleration)
     fp_strong_peak: float = 0.65         # a strong fingerprint (same road, same path) is never
     fp_strong_clarity: float = 1.7       # overruled by the bridge signal, only refined by it
     fp_snippet_alone_peak: float = 0.65   # a snippet's fingerprint decides alone at this peak and
