@@ -92,6 +92,15 @@ def test_a_clear_fingerprint_is_not_vetoed_by_a_biased_bridge_envelope():
     _check_targets(o)
 
 
+def test_a_fingerprint_just_below_its_threshold_counts_where_the_bridge_envelope_agrees():
+    """rough_wander 21 (class C, 0.35 m wander): the fingerprint's peak 0.48 (< 0.5, clarity 1.5)
+    lay 0.07 m from a bridge envelope of peak 0.97, and its shift was right within 0.01 m."""
+    o = ev.run_case("rough_wander", 21)
+    assert o.found == 1, (o.label, o.reasons)
+    assert all(abs(e.error_m) <= 0.1 for e in o.events), o.events
+    _check_targets(o)
+
+
 @pytest.mark.parametrize("seed", [56, 85])
 def test_a_snippet_of_a_resurfaced_road_gives_no_event(seed):
     """No road to match: the snippet's fingerprint is a chance peak (56: 0.48 at x1.16; 85: 0.57

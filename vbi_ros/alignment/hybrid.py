@@ -124,6 +124,11 @@ def gather_evidence(reference, test: WindowSignals, ref: WindowSignals, prior: f
     co = coarse_envelope(test, ref, reference, prior, search, p)
     co_ok = bool(math.isfinite(co.shift_m) and co.peak >= p.env_min_peak)
     details.update(env_shift_m=co.shift_m, env_peak=co.peak, env_rival=co.rival, env_ok=co_ok)
+    if not fp_ok and _corroborated(fp, co, snippet, road_rms, p):
+        fp_ok = True
+        details["fp_ok"] = True
+        details["fp_corroborated"] = (f"peak {fp.peak:.2f} < {p.fp_min_peak}, {abs(fp.shift_m - co.shift_m):.2f} m "
+                                      f"from the bridge envelope (peak {co.peak:.2f})")
     fp_strong = bool(fp_ok and not snippet and fp.peak >= p.fp_strong_peak and fp.clarity >= p.fp_strong_clarity)
     details["fp_strong"] = fp_strong
     if (fp_ok and not fp_strong and co.peak >= p.env_veto_peak and fp.clarity < p.env_veto_max_clarity
@@ -132,6 +137,19 @@ def gather_evidence(reference, test: WindowSignals, ref: WindowSignals, prior: f
         details["fp_ok"] = False
         details["fp_rejected"] = f"fingerprint shift {fp.shift_m:.2f} m disagrees with the bridge signal's {co.shift_m:.2f} m"
     return Evidence(fp, fp_ok, fp_strong, co, co_ok, road_rms)
+
+
+def _corroborated(fp, co, snippet: bool, road_rms: float, p: AlignParams) -> bool:
+    """A fingerprint just below ``fp_min_peak`` (down to ``fp_corroborated_peak``, as clear as an
+    accepted one) that a strong bridge envelope (``env_veto_peak``) places within
+    ``fp_corroborated_env_m``: two independent measurements agree (a class C road with 0.2-0.4 m
+    of wander decorrelates the road to peaks of 0.43-0.50 on the envelope suite, every one within
+    0.08 m). A chance peak of a resurfaced road as clear (2 of 371 on the bench) lies anywhere in
+    the +-30 m search; a snippet's chance peaks run higher, so a snippet keeps its own rule."""
+    return bool(fp is not None and not snippet and math.isfinite(fp.shift_m) and math.isfinite(co.shift_m)
+                and fp.peak >= p.fp_corroborated_peak and fp.clarity >= p.fp_min_clarity
+                and road_rms >= p.fp_min_road_rms_m and co.peak >= p.env_veto_peak
+                and abs(fp.shift_m - co.shift_m) <= p.fp_corroborated_env_m)
 
 
 def coarse_guesses(ev: Evidence, p: AlignParams) -> list[tuple[str, float, float]]:

@@ -20,8 +20,11 @@ class AlignParams:
     fp_env_tol_m: float = 1.5            # ... and within this of the bridge-signal coarse shift
     env_veto_peak: float = 0.7           # ... when that envelope correlation is at least this
     env_veto_max_clarity: float = 1.9    # ... and the fingerprint's clarity below this (chance
-                                         # fingerprints: <= 1.6; the envelope is metres off
-                                         # under braking and acceleration)
+                                         # fingerprints of a resurfaced road on the bench: <= 1.65;
+                                         # the envelope is metres off under braking and acceleration)
+    fp_corroborated_peak: float = 0.4    # a fingerprint below fp_min_peak (clarity as above) is
+    fp_corroborated_env_m: float = 1.0   # accepted within this of a bridge envelope of peak >=
+                                         # env_veto_peak (not a snippet's: its chance peaks run higher)
     fp_strong_peak: float = 0.65         # a strong fingerprint (same road, same path) is never
     fp_strong_clarity: float = 1.7       # overruled by the bridge signal, only refined by it
     fp_snippet_alone_peak: float = 0.65   # a snippet's fingerprint decides alone at this peak and
