@@ -42,9 +42,10 @@ def test_envelope_cases_meet_the_event_targets(cond, seed):
     ("mixed", 31),         # GPS 39.4 m off, kinks on a cut bridge signal in the narrow search: 14.8 m off
     ("resurfaced", 51),    # the wide search inside the narrow range, on a kink with no residual minimum: 0.8 m off
     ("resurfaced", 43),    # the true pair refused by the exit's activity check, a pair 1.17 m early taken: score 0.94
+    ("mixed", 82),         # a fingerprint vetoed by an envelope 3.8 m off (braking), kinks there: 4.7 m off, score 0.94
 ])
-def test_wrong_locks_found_on_seeds_20_to_54_give_no_event(cond, seed):
-    """Seeds 20-54 were new on 2026-12-25: these passes gave confident wrong events (both ends);
+def test_wrong_locks_found_on_seeds_20_to_89_give_no_event(cond, seed):
+    """Seeds 20-89 were new on 2026-12-25: these passes gave confident wrong events (both ends);
     their rules (alignment/decision.py, detector/confidence.py, the detector's wide-search checks)
     leave them without an event and changed nothing else on the seeds run before each."""
     o = ev.run_case(cond, seed)

@@ -96,6 +96,7 @@ class Evidence:
     co: FingerprintResult
     co_ok: bool
     road_rms: float
+    conflict: bool = False           # an accepted fingerprint vetoed by a strong envelope elsewhere
 
     @property
     def fp_shift_m(self) -> float | None:
@@ -136,6 +137,7 @@ def gather_evidence(reference, test: WindowSignals, ref: WindowSignals, prior: f
         fp_ok = False
         details["fp_ok"] = False
         details["fp_rejected"] = f"fingerprint shift {fp.shift_m:.2f} m disagrees with the bridge signal's {co.shift_m:.2f} m"
+        return Evidence(fp, fp_ok, fp_strong, co, co_ok, road_rms, conflict=True)
     return Evidence(fp, fp_ok, fp_strong, co, co_ok, road_rms)
 
 
@@ -212,6 +214,8 @@ def align_signals(reference, test: WindowSignals, ref: WindowSignals, ref_fits: 
                              reason=fingerprint_reason(fp, p, ev.road_rms))
         return accepted(reference, fp.shift_m, reference.entry_m + fp.shift_m,
                         reference.exit_m + fp.shift_m, fingerprint_score(fp, p), "fingerprint", details)
+    if ev.conflict and method == "auto":
+        return _settle_conflict(reference, test, ref_fits, span, ev, p, details)
     guesses = coarse_guesses(ev, p)
     if not guesses:
         why = "no convincing alignment: " + fingerprint_reason(fp, p, ev.road_rms) + "; bridge signal " + (
@@ -250,6 +254,36 @@ def align_signals(reference, test: WindowSignals, ref: WindowSignals, ref_fits: 
     if tr_ok:
         return _transient_result(reference, fits, ref_fits, span, ev, p, details)
     return _without_kinks(reference, test, ev, method, "; ".join(reasons), p, details)
+
+
+def _settle_conflict(reference, test: WindowSignals, ref_fits: dict, span: float, ev: Evidence, p: AlignParams,
+                     details: dict) -> Alignment:
+    """An accepted road fingerprint and a strong bridge envelope more than ``fp_env_tol_m``
+    apart: either may be off (a chance fingerprint; an envelope metres off under braking or
+    acceleration), so kinks decide only around the fingerprint. Where they confirm it (within
+    ``fp_transient_tol_m``), its ends; otherwise no event. Kinks sought around the envelope
+    instead gave a pass 4.7 m off at score 0.81-0.94 (envelope suite seed 82, mixed: a light
+    truck braking 13 -> 6 m/s over a 60 m span; the fingerprint was within 0.02 m)."""
+    fp, co = ev.fp, ev.co
+    d: dict = {}
+    fits, reason = joint_kinks(test, reference, ref_fits, fp.shift_m, p.tr_search_fp_m, span, p, d)
+    if fits is not None:
+        fits, reason = check_ends(test, fits, ev.road_rms, p, d)
+    dev = (max(abs(fits["entry"].position_m - (reference.entry_m + fp.shift_m)),
+               abs(fits["exit"].position_m - (reference.exit_m + fp.shift_m))) if fits is not None else math.inf)
+    if fits is None or not dev <= p.fp_transient_tol_m:
+        why = reason if fits is None else f"kinks {dev:.2f} m from its ends"
+        details.update(d)
+        details["tr_ok"] = False
+        return Alignment(False, method="auto", details=details,
+                         reason=(f"the road fingerprint ({fp.shift_m:+.2f} m, peak {fp.peak:.2f}) and the bridge "
+                                 f"envelope ({co.shift_m:+.2f} m, peak {co.peak:.2f}) disagree and no kinks confirm "
+                                 f"the fingerprint ({why})"))
+    details.update(d)
+    details.update(tr_guess="fingerprint", tr_ok=True, tr_fp_dev_m=dev, fp_ok=True,
+                   fp_confirmed="by kinks against the bridge envelope")
+    ev.fp_ok = True
+    return _transient_result(reference, fits, ref_fits, span, ev, p, details)
 
 
 def _transient_result(reference, fits: dict, ref_fits: dict, span: float, ev: Evidence, p: AlignParams,
