@@ -2,11 +2,6 @@
 its numba loaded without the cffi and BLAS probes (physics/jit.py) still running every kernel."""
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import scipy.linalg
@@ -16,7 +11,7 @@ from vbi_ros.physics.beam import assemble_beam
 from vbi_ros.physics.eig import generalized_eigh
 from vbi_ros.physics.vehicle import vehicle_matrices
 
-REPO = Path(__file__).resolve().parents[1]
+from fresh_python import fresh_json
 
 
 @pytest.mark.parametrize("n_elements", [10, 30])
@@ -69,8 +64,7 @@ print(json.dumps({"loaded_before": hidden, "blas": numba.np.arraymath._HAVE_BLAS
 
 
 def test_numba_without_its_cffi_and_blas_probes_runs_every_kernel():
-    out = subprocess.run([sys.executable, "-c", PROBE], cwd=REPO, check=True, capture_output=True, text=True)
-    got = json.loads(out.stdout.strip().splitlines()[-1])
+    got = fresh_json(PROBE)
     assert got["loaded_before"] == {"cffi": False, "scipy.linalg": False}
     assert got["blas"] is False and got["cffi"] is False       # the probes' verdicts stay
     assert got["compiled"] == [True, True]
@@ -85,7 +79,6 @@ def test_a_plain_library_import_keeps_numbas_cffi_and_blas_support():
             "import numba.np.arraymath as am, numba.core.typing.cffi_utils as cu\n"
             "print(json.dumps({'blas': am._HAVE_BLAS, 'cffi': cu.SUPPORTED,\n"
             "                  'cffi_installed': importlib.util.find_spec('cffi') is not None}))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
-    got = json.loads(out.stdout.strip().splitlines()[-1])
+    got = fresh_json(code)
     assert got["blas"] is True
     assert got["cffi"] is got["cffi_installed"]

@@ -2,13 +2,10 @@
 by the CLI and the nodes, never by ``import vbi_ros``, and changes no result."""
 from __future__ import annotations
 
-import json
 import os
-import subprocess
-import sys
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from fresh_python import fresh_json, fresh_python, modules_after_command
+
 NOTE = "Array API Standard Support"
 
 PROBE = """
@@ -26,9 +23,7 @@ print(json.dumps({{"note": "{note}" in (scipy.signal.butter.__doc__ or ""),
 
 
 def _probe(pre: str, **env: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", PROBE.format(pre=pre, note=NOTE)], cwd=REPO, check=True,
-                         capture_output=True, text=True, env={**os.environ, **env})
-    return json.loads(out.stdout)
+    return fresh_json(PROBE.format(pre=pre, note=NOTE), {**os.environ, **env})
 
 
 def test_the_entry_points_skip_scipys_docstring_rewrite_and_change_no_result():
@@ -49,8 +44,7 @@ def test_the_entry_points_skip_scipys_docstring_rewrite_and_change_no_result():
 def test_the_cli_applies_it_before_any_command_imports_scipy():
     code = ("import sys; from vbi_ros import cli; cli.main(['--version']); "
             "from scipy._lib import _array_api; print(_array_api.FunctionDoc.__name__)")
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
-    assert out.stdout.split()[-1] == "_KeepDoc"
+    assert fresh_python(code).split()[-1] == "_KeepDoc"
 
 
 def test_only_a_checked_scipy_release_is_patched():
@@ -64,15 +58,13 @@ def test_only_a_checked_scipy_release_is_patched():
 def test_too_late_is_a_no_op():
     code = ("import scipy.signal; from vbi_ros._scipy_startup import skip_docstring_notes; "
             "print(skip_docstring_notes())")
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
-    assert out.stdout.strip() == "False"
+    assert fresh_python(code).strip() == "False"
 
 
 def test_a_command_that_needs_no_scipy_does_not_import_it():
     code = ("import sys; from vbi_ros import cli; cli.main(['--version']); "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'numba')))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
-    assert out.stdout.split("\n")[-2] == "[]"
+    assert fresh_python(code).split("\n")[-2] == "[]"
 
 
 def test_reading_an_mcap_bag_does_not_import_the_bag_writer():
@@ -81,22 +73,18 @@ def test_reading_an_mcap_bag_does_not_import_the_bag_writer():
     code = ("import sys; from vbi_ros.bag.reader import read_bag; "
             "b = read_bag('bags/sample_drive'); assert b.info.vbi_ros and b.topics; "
             "print(sorted(m for m in sys.modules if m.startswith('rosbags.rosbag2') or m == 'vbi_ros.bag.writer'))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
-    assert out.stdout.split("\n")[-2] == "[]"
+    assert fresh_python(code).split("\n")[-2] == "[]"
 
 
 def test_detect_needs_no_scipy_signal():
     """``vbi-ros detect`` on the sample drive runs without importing scipy.signal (and with it
     scipy.stats), scipy.interpolate or scipy.ndimage: its band-pass, FFT convolution, zoom DFT,
     cubic spline and running maximum come from vbi_ros.dsp.iir / fftconv / spline / indicators."""
-    code = ("import sys, io, contextlib; from vbi_ros.cli import main\n"
-            "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
-            "    rc = main(['detect', 'bags/sample_drive', '--references', 'bags/references'])\n"
-            "assert rc in (0, None) and out.getvalue().count('\"event\"') == 4, out.getvalue()[:300]\n"
-            "print(sorted(m for m in sys.modules if m in ('scipy.signal', 'scipy.stats', 'scipy.interpolate', "
-            "'scipy.ndimage', 'scipy.optimize')))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
-    assert out.stdout.split("\n")[-2] == "[]"
+    out, loaded = modules_after_command(["detect", "bags/sample_drive", "--references", "bags/references"],
+                                        "m in ('scipy.signal', 'scipy.stats', 'scipy.interpolate', "
+                                        "'scipy.ndimage', 'scipy.optimize')")
+    assert out.count('"event"') == 4, out[:300]
+    assert loaded == []
 
 
 def _blas_probe(pre: str, **env: str) -> list[str]:
@@ -105,9 +93,7 @@ def _blas_probe(pre: str, **env: str) -> list[str]:
             "print(os.environ.get('OPENBLAS_NUM_THREADS'), len(os.listdir('/proc/self/task')))")
     clean = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS",
                                                                 "OMP_NUM_THREADS")}
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True,
-                         env={**clean, **env})
-    return out.stdout.split()[-2:]
+    return fresh_python(code, {**clean, **env}).split()[-2:]
 
 
 def test_the_entry_points_run_openblas_on_one_thread_unless_told_otherwise():
@@ -125,13 +111,9 @@ def test_the_entry_points_run_openblas_on_one_thread_unless_told_otherwise():
         assert int(plain[1]) > 1                      # ... which it has otherwise, on this machine
 
 
-def test_simulate_does_not_load_the_rosbags_typestore():
+def test_simulate_does_not_load_the_rosbags_typestore(tmp_path):
     """The writer's message templates are written from the CDR layouts (vbi_ros.bag.cdr), so
     ``vbi-ros simulate`` loads none of rosbags' message stores (~0.1 s)."""
-    code = ("import sys, tempfile, io, contextlib; from vbi_ros.cli import main\n"
-            "with contextlib.redirect_stdout(io.StringIO()):\n"
-            "    rc = main(['simulate', '-o', tempfile.mkdtemp() + '/d'])\n"
-            "assert rc == 0\n"
-            "print(sorted(m for m in sys.modules if m.startswith('rosbags.typesys.stores.ros2')))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True, capture_output=True, text=True)
-    assert out.stdout.split("\n")[-2] == "[]"
+    _, loaded = modules_after_command(["simulate", "-o", str(tmp_path / "d")],
+                                      "m.startswith('rosbags.typesys.stores.ros2')")
+    assert loaded == []
