@@ -132,13 +132,13 @@ def gather_evidence(reference, test: WindowSignals, ref: WindowSignals, prior: f
                                       f"from the bridge envelope (peak {co.peak:.2f})")
     fp_strong = bool(fp_ok and not snippet and fp.peak >= p.fp_strong_peak and fp.clarity >= p.fp_strong_clarity)
     details["fp_strong"] = fp_strong
-    if (fp_ok and not fp_strong and co.peak >= p.env_veto_peak and fp.clarity < p.env_veto_max_clarity
-            and abs(fp.shift_m - co.shift_m) > p.fp_env_tol_m):
+    conflict = bool(fp_ok and not fp_strong and co.peak >= p.env_veto_peak and fp.clarity < p.env_veto_max_clarity
+                    and abs(fp.shift_m - co.shift_m) > p.fp_env_tol_m)
+    if conflict:
         fp_ok = False
         details["fp_ok"] = False
         details["fp_rejected"] = f"fingerprint shift {fp.shift_m:.2f} m disagrees with the bridge signal's {co.shift_m:.2f} m"
-        return Evidence(fp, fp_ok, fp_strong, co, co_ok, road_rms, conflict=True)
-    return Evidence(fp, fp_ok, fp_strong, co, co_ok, road_rms)
+    return Evidence(fp, fp_ok, fp_strong, co, co_ok, road_rms, conflict)
 
 
 def _corroborated(fp, co, snippet: bool, road_rms: float, p: AlignParams) -> bool:
@@ -231,8 +231,7 @@ def align_signals(reference, test: WindowSignals, ref: WindowSignals, ref_fits: 
         details.update(d)
         details["tr_guess"] = source
         if ev.fp_ok:
-            dev = max(abs(fits["entry"].position_m - (reference.entry_m + fp.shift_m)),
-                      abs(fits["exit"].position_m - (reference.exit_m + fp.shift_m)))
+            dev = _dev_from_fingerprint(fits, reference, fp.shift_m)
             details["tr_fp_dev_m"] = dev
             kept = _fingerprint_stands(ev, fits, dev, p)
             if kept:
@@ -265,14 +264,12 @@ def _settle_conflict(reference, test: WindowSignals, ref_fits: dict, span: float
     instead gave a pass 4.7 m off at score 0.81-0.94 (envelope suite seed 82, mixed: a light
     truck braking 13 -> 6 m/s over a 60 m span; the fingerprint was within 0.02 m)."""
     fp, co = ev.fp, ev.co
-    d: dict = {}
-    fits, reason = joint_kinks(test, reference, ref_fits, fp.shift_m, p.tr_search_fp_m, span, p, d)
-    if fits is not None:
-        fits, reason = check_ends(test, fits, ev.road_rms, p, d)
-    dev = (max(abs(fits["entry"].position_m - (reference.entry_m + fp.shift_m)),
-               abs(fits["exit"].position_m - (reference.exit_m + fp.shift_m))) if fits is not None else math.inf)
+    cands, reasons, failed, _ = kink_candidates(test, reference, ref_fits, [("fingerprint", fp.shift_m, p.tr_search_fp_m)],
+                                                ev.road_rms, p)
+    fits, d = (cands[0][1], cands[0][3]) if cands else (None, failed)
+    dev = _dev_from_fingerprint(fits, reference, fp.shift_m) if fits is not None else math.inf
     if fits is None or not dev <= p.fp_transient_tol_m:
-        why = reason if fits is None else f"kinks {dev:.2f} m from its ends"
+        why = reasons[0] if fits is None else f"kinks {dev:.2f} m from its ends"
         details.update(d)
         details["tr_ok"] = False
         return Alignment(False, method="auto", details=details,
@@ -284,6 +281,12 @@ def _settle_conflict(reference, test: WindowSignals, ref_fits: dict, span: float
                    fp_confirmed="by kinks against the bridge envelope")
     ev.fp_ok = True
     return _transient_result(reference, fits, ref_fits, span, ev, p, details)
+
+
+def _dev_from_fingerprint(fits: dict, reference, shift_m: float) -> float:
+    """The larger distance of the kinks from the ends a fingerprint shift puts on the reference's."""
+    return max(abs(fits["entry"].position_m - (reference.entry_m + shift_m)),
+               abs(fits["exit"].position_m - (reference.exit_m + shift_m)))
 
 
 def _transient_result(reference, fits: dict, ref_fits: dict, span: float, ev: Evidence, p: AlignParams,

@@ -157,6 +157,11 @@ def _carried(kink_sigma_m: float, entry_carried: bool, span_ref_m: float, refere
     return (carried, kink_sigma_m) if entry_carried else (kink_sigma_m, carried)
 
 
+def _fp_sigma(d: dict, c: ConfidenceConfig) -> float:
+    """1-sigma of the fingerprint's ends: ``fp_sigma_base_m`` + ``fp_sigma_slope_m`` (1 - peak)."""
+    return c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0)))
+
+
 def _fp_clear(d: dict) -> bool:
     """A fingerprint peak that would be accepted on its own (vbi_ros.alignment's thresholds)."""
     peak, rival = _num(d, "fp_peak", 0.0), _num(d, "fp_rival", 1.0)
@@ -212,11 +217,7 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         ok_e, ok_x = _resolved(d, "entry", se, method, c), _resolved(d, "exit", sx, method, c)
         from_fp = d.get("tr_ends_from_fingerprint") or ()
         if from_fp:
-            # ends placed by the accepted fingerprint the kinks confirmed: the fingerprint's
-            # sigma (an end left to its kink: its own, 0.5 m unless resolved)
-            s_fp = c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0)))
-            se = s_fp if "entry" in from_fp else (se if ok_e else 0.5)
-            sx = s_fp if "exit" in from_fp else (sx if ok_x else 0.5)
+            se = sx = _fp_sigma(d, c)    # the ends of the accepted fingerprint the kinks confirmed
         elif not (ok_e or ok_x):
             se = sx = 0.5
         elif not (ok_e and ok_x):
@@ -229,8 +230,7 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         span_term = 0.0
         parts.update(fit_entry_m=se, fit_exit_m=sx)
     else:                                   # the fingerprint alone
-        peak = float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0))
-        se = sx = c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - peak)
+        se = sx = _fp_sigma(d, c)
         span_term = 0.0
         parts.update(fit_entry_m=se, fit_exit_m=sx)
     dis = 0.0
@@ -255,11 +255,9 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
     sig_e = c.sigma_scale * math.sqrt(se ** 2 + common)
     sig_x = c.sigma_scale * math.sqrt(sx ** 2 + common)
     if "fingerprint+" in method and "fp_dev_m" in parts:
-        # the ends are the kinks'; an accepted fingerprint bounds them too: its own sigma plus
-        # how far the kinks moved from it (the better of the two bounds)
-        fp_peak = float(np.clip(_num(d, "fp_peak", 0.5), 0.0, 1.0))
-        s_fp = c.sigma_scale * math.hypot(c.fp_sigma_base_m + c.fp_sigma_slope_m * (1.0 - fp_peak),
-                                          parts["fp_dev_m"], res, veh, c.floor_m)
+        # an accepted fingerprint bounds the ends: its own sigma plus how far they lie from its
+        # ends (0 where it placed them; the better of the two bounds)
+        s_fp = c.sigma_scale * math.hypot(_fp_sigma(d, c), parts["fp_dev_m"], res, veh, c.floor_m)
         parts["fp_bound_m"] = s_fp
         sig_e, sig_x = min(sig_e, s_fp), min(sig_x, s_fp)
         if s_fp <= max(sig_e, sig_x):
