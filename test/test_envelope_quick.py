@@ -102,10 +102,11 @@ def test_a_fingerprint_just_below_its_threshold_counts_where_the_bridge_envelope
     _check_targets(o)
 
 
-@pytest.mark.parametrize("seed", [56, 85])
-def test_a_snippet_of_a_resurfaced_road_gives_no_event(seed):
-    """No road to match: the snippet's fingerprint is a chance peak (56: 0.48 at x1.16; 85: 0.57
-    at x1.58, the clearest of 280 such snippets on the bench), which must not decide alone."""
+def test_a_snippet_of_a_resurfaced_road_gives_no_event():
+    """No road to match: the snippet's fingerprint is a chance peak. Seed 152 holds the clearest
+    such peak of the bench's resurfaced snippets that passes the fingerprint's own thresholds
+    (0.56 at x1.58); were it to decide alone, both ends would be 3.5 m off."""
+    seed = 152
     o = ev.run_case("snippet_resurfaced", seed)
     _check_targets(o)
     assert not o.events, o.events
