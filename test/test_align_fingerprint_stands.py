@@ -72,13 +72,13 @@ def test_a_narrow_search_answer_at_its_edge_is_widened():
     from types import SimpleNamespace
 
     from vbi_ros.detector.config import DetectorConfig
-    from vbi_ros.detector.decision import _inside_search
+    from vbi_ros.detector.decision import Attempt, _inside_search
     c = DetectorConfig()
-    inside = (SimpleNamespace(entry_m=100.0 + 24.0), None, None)
+    inside = Attempt("", SimpleNamespace(entry_m=100.0 + 24.0))
     assert _inside_search(inside, 100.0, 30.0, c) is inside
-    edge = (SimpleNamespace(entry_m=100.0 - 31.6), None, None)
-    assert "widened" in _inside_search(edge, 100.0, 30.0, c)
-    assert "widened" in _inside_search((SimpleNamespace(entry_m=100.0 + 25.5), None, None), 100.0, 30.0, c)
+    edge = Attempt("", SimpleNamespace(entry_m=100.0 - 31.6))
+    assert "widened" in _inside_search(edge, 100.0, 30.0, c).reason
+    assert "widened" in _inside_search(Attempt("", SimpleNamespace(entry_m=100.0 + 25.5)), 100.0, 30.0, c).reason
 
 
 def test_a_gps_error_beyond_the_narrow_search_is_found_by_the_wide_one():

@@ -4,9 +4,11 @@ search's ends lie within the kink search's reach of its edge), and turned into a
 exit :class:`~vbi_ros.detector.events.BridgeEvent` (or a counted, logged reason)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import traceback
 import uuid
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -22,7 +24,7 @@ from vbi_ros.detector.signature import signature_align
 from vbi_ros.dsp.indicators import IndicatorConfig, bridge_indicators
 from vbi_ros.dsp.window import DistanceWindow
 
-__all__ = ["PassDecider", "window_settings"]
+__all__ = ["Attempt", "PassDecider", "window_settings"]
 
 _PASS_NS = uuid.UUID("1b3f0a51-9c3e-5d0e-8a41-7661692d7061")
 
@@ -35,6 +37,28 @@ def window_settings(c: DetectorConfig) -> WindowSettings:
                           params=c.align)
 
 
+@dataclass(frozen=True)
+class Attempt:
+    """One alignment of a pass's window: convincing when ``reason`` is "", else why not.
+
+    ``alignment`` is the aligner's result whenever it ran, convincing or not (a failed wide
+    search's bridge envelope still tells :meth:`PassDecider._confirmed_wide` something);
+    ``live`` (the window in live odometer metres) and ``confidence`` are set when convincing."""
+
+    reason: str = ""
+    alignment: Alignment | None = None
+    live: DistanceWindow | None = None
+    confidence: Confidence | None = None
+
+    @property
+    def ok(self) -> bool:
+        return not self.reason
+
+    def refused(self, reason: str) -> "Attempt":
+        """The same attempt, not trusted for ``reason``."""
+        return dataclasses.replace(self, reason=reason)
+
+
 class PassDecider:
     """Decides passes (see the module docstring); writes its counters to ``record``."""
 
@@ -44,7 +68,6 @@ class PassDecider:
             config, align, indicator, record, log)
         self.vehicle_check = vehicle_check     # issue 14: configured vehicle vs the axles, or None
         self.settings = window_settings(config)
-        self.last_alignment: Alignment | None = None   # of the last attempt, convincing or not
 
     def reject(self, p: Pass, reason: str) -> list[BridgeEvent]:
         self.record.count("passes_rejected")
@@ -74,11 +97,11 @@ class PassDecider:
         if why:
             return self.reject(p, why)
         got, wide = self._align_narrow_then_wide(p, win, pred)
-        if isinstance(got, str):
-            return self.reject(p, got)
+        if not got.ok:
+            return self.reject(p, got.reason)
         if wide:
             self.record.count("passes_wide_search")
-        al, live, conf = got
+        al, live, conf = got.alignment, got.live, got.confidence
         if conf.abstain_reason:                         # issue 14: per-end sigma, score, abstention
             self.record.count("passes_abstained")
             return self.reject(p, f"abstained: {conf.abstain_reason}")
@@ -96,8 +119,9 @@ class PassDecider:
                 return "vehicle crosses the bridge in the opposite direction to the reference"
         return ""
 
-    def _align_narrow_then_wide(self, p: Pass, win: DistanceWindow, pred: float):
-        """((Alignment, live window) or the reason, whether the wide search found it)."""
+    def _align_narrow_then_wide(self, p: Pass, win: DistanceWindow, pred: float) -> tuple[Attempt, bool]:
+        """(The convincing attempt or, not ok, every search's reason; whether the wide search
+        found it)."""
         c = self.config
         searches = [c.search_m]
         if 0 < c.search_narrow_m < c.search_m:
@@ -108,24 +132,25 @@ class PassDecider:
             hi = pred + p.ref.span_m + search_m + c.context_m
             sub = win if search_m == c.search_m else win.slice_m(max(win.x0_m, lo), min(win.x_end_m, hi))
             got = self._attempt(p, sub, pred, search_m)
-            if not isinstance(got, str) and search_m != searches[-1]:
+            if got.ok and search_m != searches[-1]:
                 got = _inside_search(got, pred, search_m, c)
-                if not isinstance(got, str) and _needs_confirmation(got, c):
+                if got.ok and _needs_confirmation(got, c):
                     got = self._confirmed_wide(p, win, pred, got, search_m)
-                    if isinstance(got, str):
+                    if not got.ok:
                         return got, False
-            if not isinstance(got, str) and search_m != searches[0]:
+            if got.ok and search_m != searches[0]:
                 got = _new_to_the_wide_search(got, pred, searches[0], c)
-            if not isinstance(got, str):
-                return got, len(searches) > 1 and search_m != searches[0]
-            reasons.append(got if len(searches) == 1 else f"within +-{search_m:g} m: {got}")
-            if got.startswith("alignment failed"):
+            if got.ok:
+                return got, search_m != searches[0]
+            reasons.append(got.reason if len(searches) == 1 else f"within +-{search_m:g} m: {got.reason}")
+            if got.reason.startswith("alignment failed"):
                 break                 # an exception: do not retry the same data wider
         if any("data gap" in r for r in reasons):
             self.record.count("passes_rejected_gap")
-        return "; ".join(reasons), False
+        return Attempt("; ".join(reasons)), False
 
-    def _confirmed_wide(self, p: Pass, win: DistanceWindow, pred: float, got: tuple, narrow_m: float):
+    def _confirmed_wide(self, p: Pass, win: DistanceWindow, pred: float, got: Attempt,
+                        narrow_m: float) -> Attempt:
         """A narrow search's weakly supported result (:func:`_needs_confirmation`) checked by the
         wide search, which sees more of the road: other ends (further apart than 3 sigma of both,
         at least ``align.tr_rival_m``), or -- nothing convincing there -- a bridge envelope at
@@ -133,16 +158,16 @@ class PassDecider:
         of it, contradict it (a reason, counted); the same ends or no such envelope keep it."""
         c = self.config
         wide = self._attempt(p, win, pred, c.search_m)
-        al, conf = got[0], got[2]
-        if not isinstance(wide, str):
-            apart = abs(float(wide[0].entry_m) - float(al.entry_m))
-            tol = max(c.align.tr_rival_m, 3.0 * math.hypot(conf.entry_sigma_m, wide[2].entry_sigma_m))
+        al, conf = got.alignment, got.confidence
+        if wide.ok:
+            apart = abs(float(wide.alignment.entry_m) - float(al.entry_m))
+            tol = max(c.align.tr_rival_m, 3.0 * math.hypot(conf.entry_sigma_m, wide.confidence.entry_sigma_m))
             if apart <= tol:
                 return got
             why = f"put the entry {apart:.2f} m apart (> {tol:.2f} m)"
         else:
             narrow_env = _envelope(al)
-            wide_env = _envelope(self.last_alignment)
+            wide_env = _envelope(wide.alignment)
             reach = _kink_reach_m(c)
             if wide_env is None or narrow_env is None or wide_env[1] < narrow_env[1] \
                     or abs(wide_env[0] - narrow_env[0]) <= reach:
@@ -150,7 +175,8 @@ class PassDecider:
             why = (f"disagree: the wide search's bridge envelope (peak {wide_env[1]:.2f}) lies "
                    f"{abs(wide_env[0] - narrow_env[0]):.1f} m from the narrow one's ({narrow_env[1]:.2f})")
         self.record.count("search_disagreements")
-        return f"kinks alone on a weak bridge envelope: the +-{narrow_m:g} m and +-{c.search_m:g} m searches {why}"
+        return got.refused(f"kinks alone on a weak bridge envelope: the +-{narrow_m:g} m and "
+                           f"+-{c.search_m:g} m searches {why}")
 
     def _events(self, p: Pass, al: Alignment, win: DistanceWindow, pred: float,
                 conf: Confidence) -> list[BridgeEvent]:
@@ -179,21 +205,19 @@ class PassDecider:
                       self.record.value("last_road_cancellation_plain_db", float("nan")))
         return out
 
-    def _attempt(self, p: Pass, win: DistanceWindow, pred: float, search_m: float):
-        """Align ``win`` with the pass's reference searching +- ``search_m`` around ``pred``:
-        (Alignment, live window, Confidence) when convincing, else the reason (str)."""
+    def _attempt(self, p: Pass, win: DistanceWindow, pred: float, search_m: float) -> Attempt:
+        """Align ``win`` with the pass's reference searching +- ``search_m`` around ``pred``."""
         c = self.config
         ref = p.ref
-        self.last_alignment = None
         prep = prepare_window(ref, win, pred, search_m, self.settings)
         if isinstance(prep, str):
-            return prep
+            return Attempt(prep)
         if prep.mapping.lag_measured:
             self.record.note(last_wheelbase_residual_m=prep.mapping.residual_m)
         if prep.mapping.rear_shift_m != 0.0:
             self.record.count("wheelbase_lag_corrected")
         if prep.reason:
-            return prep.reason
+            return Attempt(prep.reason)
         win = prep.live
         try:
             al = self.align(ref, prep.window, prep.config)
@@ -206,18 +230,17 @@ class PassDecider:
         except Exception as exc:  # a bug or a degenerate window must not kill the service
             self.record.count("alignment_errors")
             self.log.error("alignment of bridge %s failed: %s", ref.bridge_id, traceback.format_exc(limit=4))
-            return f"alignment failed: {type(exc).__name__}: {exc}"
+            return Attempt(f"alignment failed: {type(exc).__name__}: {exc}")
         self.record.count("alignments")
         self.record.note(last_score=float(al.score), last_method=al.method, **_cancellation(al))
-        self.last_alignment = al
         if not al.ok:
-            return f"alignment not convincing ({al.method}): {al.reason}"
+            return Attempt(f"alignment not convincing ({al.method}): {al.reason}", al)
         if not (al.score >= c.min_score):
-            return f"alignment score {al.score:.3f} below {c.min_score} ({al.method})"
+            return Attempt(f"alignment score {al.score:.3f} below {c.min_score} ({al.method})", al)
         if not (math.isfinite(al.entry_m) and math.isfinite(al.exit_m)
                 and win.x0_m <= al.entry_m < al.exit_m <= win.x_end_m):
-            return f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window"
-        return al, win, conf
+            return Attempt(f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window", al)
+        return Attempt("", al, win, conf)
 
     def _indicator(self, win: DistanceWindow, al: Alignment, bridge_id: str) -> dict:
         """Bridge indicators of the exit event over the aligned on-bridge stretch of the live
@@ -236,27 +259,26 @@ def _kink_reach_m(c: DetectorConfig) -> float:
     return (c.align.tr_coarse_steps_weak + 1) * c.align.tr_search_coarse_m
 
 
-def _inside_search(got: tuple, pred: float, search_m: float, c: DetectorConfig):
+def _inside_search(got: Attempt, pred: float, search_m: float, c: DetectorConfig) -> Attempt:
     """A narrow search's alignment, or why it is not trusted: ends found within the reach of the
     kink search of the range's edge ((``tr_coarse_steps_weak`` + 1) x ``tr_search_coarse_m``
     beyond the envelope's shift, which the range bounds) may belong to a bridge signal cut by the
     edge (a GPS error beyond ``search_narrow_m``): the wider search decides, with the whole of it."""
-    al = got[0]
     reach = _kink_reach_m(c)
-    off = float(al.entry_m) - pred
+    off = float(got.alignment.entry_m) - pred
     if abs(off) > search_m - reach:
-        return (f"ends {off:+.2f} m from the GPS prediction, within {reach:g} m of the search's "
-                f"edge: widened")
+        return got.refused(f"ends {off:+.2f} m from the GPS prediction, within {reach:g} m of the "
+                           f"search's edge: widened")
     return got
 
 
-def _new_to_the_wide_search(got: tuple, pred: float, narrow_m: float, c: DetectorConfig):
+def _new_to_the_wide_search(got: Attempt, pred: float, narrow_m: float, c: DetectorConfig) -> Attempt:
     """A wide search's alignment, or why it is not trusted: ends on kinks alone, one of them no
     residual minimum at all (sharpness <= 0: the residual does not rise off it), well inside the narrow range
     (not within the kink search's reach of its edge) rest on road the narrow search saw and found
     nothing convincing on; the wider window adds no evidence there (envelope suite seed 51,
     resurfaced: GPS 4.2 m off, both ends 0.8 m off at score 0.93 from such a pair)."""
-    al = got[0]
+    al = got.alignment
     if al.method != "transient":
         return got
     reach = _kink_reach_m(c)
@@ -266,16 +288,16 @@ def _new_to_the_wide_search(got: tuple, pred: float, narrow_m: float, c: Detecto
     weakest = min(float(d.get("tr_entry_sharpness", math.inf)), float(d.get("tr_exit_sharpness", math.inf)))
     if abs(off) > narrow_m - reach or not weakest <= 0.0:
         return got
-    return (f"kinks alone, one no minimum (sharpness {weakest:.4f}), {off:+.2f} m from the GPS prediction: "
-            f"inside the +-{narrow_m:g} m search, which found nothing convincing there")
+    return got.refused(f"kinks alone, one no minimum (sharpness {weakest:.4f}), {off:+.2f} m from the GPS "
+                       f"prediction: inside the +-{narrow_m:g} m search, which found nothing convincing there")
 
 
-def _needs_confirmation(got: tuple, c: DetectorConfig) -> bool:
+def _needs_confirmation(got: Attempt, c: DetectorConfig) -> bool:
     """Whether a narrow search's event rests on kinks alone (no fingerprint) found around a weak
     bridge envelope (peak below ``align.env_veto_peak``): with the GPS error beyond the narrow
     range such kinks may lie on a part of the bridge signal the range cut (envelope suite seed
     31, mixed: GPS 39.4 m off, a 46 m span, both ends 14.8 m off at score 0.87-0.94)."""
-    al, conf = got[0], got[2]
+    al, conf = got.alignment, got.confidence
     if al.method != "transient" or conf.abstain_reason:
         return False
     d = al.details if isinstance(al.details, dict) else {}

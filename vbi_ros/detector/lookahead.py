@@ -134,8 +134,8 @@ class LookaheadDecider(PassDecider):
         finally:
             self.record, self.log = real_record, real_log
         ahead = _Ahead(key, pred, search, c, sub, result, record, log, mismatch_m=mismatch)
-        if isinstance(result, tuple) and not result[2].abstain_reason:   # the exit event's indicator too
-            al, live = result[0], result[1]
+        if result.ok and not result.confidence.abstain_reason:   # the exit event's indicator too
+            al, live = result.alignment, result.live
             irec, ilog = _CallLog(StreamRecord()), _CallLog()
             self.record, self.log = irec, ilog  # type: ignore[assignment]
             try:
