@@ -7,6 +7,7 @@ within 0.05 m.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -112,9 +113,13 @@ def test_a_snippet_of_a_resurfaced_road_gives_no_event():
     assert not o.events, o.events
 
 
-def test_an_untold_vehicle_mismatch_widens_the_uncertainty():
-    """The light car (wheelbase 3.0 m) with the detector left at the half-car's 3.75 m: the
-    vehicle check measures the wheelbase, and each event's sigma holds |W - W0| / sqrt(12)."""
+def test_an_untold_vehicle_mismatch_widens_the_uncertainty(monkeypatch):
+    """The light car (wheelbase 3.0 m) with the detector left at the half-car's 3.75 m and told
+    not to adopt the measured wheelbase: the vehicle check measures it, and each event's sigma
+    holds |W - W0| / sqrt(12) (adopting it: test_wheelbase_adoption)."""
+    made = ev.detector_config
+    monkeypatch.setattr(ev, "detector_config",
+                        lambda case: dataclasses.replace(made(case), adopt_measured_wheelbase=False))
     o = ev.run_case("car_not_told", 0)
     assert "wheelbase" in o.diagnostics["vehicle_mismatch"], o.diagnostics
     dw = abs(o.diagnostics["vehicle_measured"]["wheelbase_m"] - 3.75)

@@ -199,6 +199,11 @@ def test_health_levels_follow_the_counters():
     assert lvl == ERROR and "rear input silent for 2.5 s" in msg
     assert h.assess(base, {k: 30.0 for k in flowing}, 2) == (OK, "idle: no input")     # vehicle off
     assert h.assess(base, {k: None for k in flowing}, 0) == (WARN, "no references loaded")
+    wrong = {**base, "core.vehicle_mismatch": "the axles show a wheelbase of 6.00 m, configured 3.75 m"}
+    for _ in range(2):                       # a set-up to correct: it stays WARN, unlike a counter
+        lvl, msg = h.assess(wrong, flowing, 2)
+        assert lvl == WARN and "vehicle mismatch: the axles show a wheelbase of 6.00 m" in msg
+    assert h.assess({**base, "core.vehicle_mismatch": ""}, flowing, 2) == (OK, "running")
 
 
 def test_record_writes_bridge_events_and_diagnostics_with_qos_crcs_and_distro(ros_session, tmp_path):

@@ -38,7 +38,7 @@ def derive_reference(reference, wheelbase_m: float, vehicle: VehicleParams,
     measured on its wheel inputs (:func:`wheel_input_lag_m`); a lag above ``lag_min_m`` is
     removed from the rear channel and the axle identified again on the corrected pass."""
     bridge = (reference.entry_m, reference.exit_m)
-    rwin = reference.window
+    rwin = _synchronised_reference(reference, wheelbase_m)
     veh, cancel = identify_rear_axle(rwin, wheelbase_m, vehicle, p, bridge)
     lag, peak = (wheel_input_lag_m(rwin, wheelbase_m, veh, p, (bridge[0] - 5.0, bridge[1] + 5.0))
                  if p.lag_refine else (float("nan"), 0.0))
@@ -52,6 +52,17 @@ def derive_reference(reference, wheelbase_m: float, vehicle: VehicleParams,
     for side, x in (("entry", reference.entry_m), ("exit", reference.exit_m)):
         fits[side] = kink_fit(sig, side, x, 0.1, p)
     return DerivedReference(sig, fits)
+
+
+def _synchronised_reference(reference, wheelbase_m: float):
+    """The reference's window with its rear re-shifted from the wheelbase it was recorded with
+    (``meta["wheelbase_m"]``) to ``wheelbase_m`` when they differ (a detector that adopted a
+    measured wheelbase, :mod:`vbi_ros.detector.vehicle_check`): S2'(x) = S2(x + W - W_ref)."""
+    meta = getattr(reference, "meta", None) or {}
+    w_ref = meta.get("wheelbase_m")
+    if not isinstance(w_ref, (int, float)) or not math.isfinite(w_ref) or abs(wheelbase_m - w_ref) <= 1e-6:
+        return reference.window
+    return shift_rear(reference.window, -(float(wheelbase_m) - float(w_ref)))
 
 
 class ReferenceCache:

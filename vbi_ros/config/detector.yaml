@@ -9,6 +9,7 @@
     # vehicle_file: /etc/vbi/bus042.yaml   # the half-car (vbi_ros.vehicle_file); sets wheelbase_m to d1_m + d2_m
     wheelbase_m: 3.75          # d1 + d2 = 1.875 + 1.875 m
     step_m: 0.01               # distance grid, m
+    adopt_measured_wheelbase: true  # the axles show another wheelbase (> 2 % off wheelbase_m): synchronise with it
     search_m: 45.0             # look for a referenced bridge when GPS is within this, m (covers +-40 m GPS errors)
     search_narrow_m: 30.0      # align within this first; widen to search_m only if nothing convincing, m
     context_m: 20.0            # extra window on both sides for the road fingerprint, m

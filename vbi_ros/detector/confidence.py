@@ -26,7 +26,10 @@ Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live 
   - a vehicle mismatch the detector measured but was not told (:mod:`.vehicle_check`): a
     wheelbase W measured where W0 is configured leaves the rear axle's grid |W - W0| off, and
     the kinks of both axles take part in each end, so the end is biased by up to that much:
-    |W - W0| / sqrt(12) (uniform over the misregistration);
+    |W - W0| / sqrt(12) (uniform over the misregistration); when the detector synchronised
+    with the measured W instead (``adopt_measured_wheelbase``), ``adopted_wheelbase_sigma_m``:
+    the wheelbase is then right to centimetres, but the half-car model the wheel inputs are
+    computed with is still not this vehicle's;
   - a floor ``floor_m``;
   multiplied by ``sigma_scale`` (fitted on the envelope suite: |error| / sigma ~ N(0, 1)).
 * ``score`` = P(|error| <= 0.3 m) = erf(0.3 / (sqrt(2) sigma)) x (1 - ``p_gross``), ``p_gross``
@@ -70,6 +73,7 @@ class ConfidenceConfig:
     min_event_score: float = 0.5
     odometer_scale_sigma: float = 0.003  # one end carried by the span: the odometer scale's 1-sigma over it
     reference_span_sigma_m: float = 0.005  # ... and the reference span's (surveyed: a few mm)
+    adopted_wheelbase_sigma_m: float = 0.1  # synchronised with a measured wheelbase (vehicle not told)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first invalid field."""
@@ -78,7 +82,8 @@ class ConfidenceConfig:
         require_non_negative(self, where, ("floor_m", "fp_sigma_base_m", "fp_sigma_slope_m", "span_weight",
                                            "min_kink_sharpness", "min_smooth_kink_sharpness",
                                            "textured_road_rms_m", "min_slope_ratio",
-                                           "odometer_scale_sigma", "reference_span_sigma_m"))
+                                           "odometer_scale_sigma", "reference_span_sigma_m",
+                                           "adopted_wheelbase_sigma_m"))
         for name in ("p_gross_base", "p_gross_single_end", "min_event_score"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
@@ -198,10 +203,11 @@ def _resolution_m(window, entry_m: float, exit_m: float) -> float:
 
 
 def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceConfig(),
-           wheelbase_mismatch_m: float = 0.0) -> Confidence:
+           wheelbase_mismatch_m: float = 0.0, wheelbase_adopted: bool = False) -> Confidence:
     """Per-end sigma, score and the abstention verdict of an accepted alignment
     (``wheelbase_mismatch_m``: measured minus configured wheelbase, when the detector measured
-    one that does not match)."""
+    one that does not match; ``wheelbase_adopted``: the alignment synchronised with the
+    measured one)."""
     c = config
     d = alignment.details if isinstance(alignment.details, dict) else {}
     method = str(alignment.method)
@@ -248,7 +254,10 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         parts["env_dev_m"] = abs(shift - _num(d, "env_shift_m"))   # recorded, not used (see above)
     res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m))
     parts["resolution_m"] = res
-    veh = abs(float(wheelbase_mismatch_m)) / math.sqrt(12.0) if math.isfinite(wheelbase_mismatch_m) else 0.0
+    if wheelbase_adopted:
+        veh = c.adopted_wheelbase_sigma_m
+    else:
+        veh = abs(float(wheelbase_mismatch_m)) / math.sqrt(12.0) if math.isfinite(wheelbase_mismatch_m) else 0.0
     if veh > 0.0:
         parts["vehicle_mismatch_m"] = veh
     common = span_term ** 2 + dis ** 2 + res ** 2 + veh ** 2 + c.floor_m ** 2

@@ -32,6 +32,13 @@ class DetectorConfig:
     ``correct_wheelbase_lag``: when the front/rear correlation on the road before the bridge
     shows the wheelbase shift off by r (odometer scale error x wheelbase), re-shift the rear
     by r in the window handed to the alignment.
+    ``adopt_measured_wheelbase``: when the vehicle check (:mod:`.vehicle_check`) finds, on the road
+    before and after a bridge, a wheelbase that differs from ``wheelbase_m`` by more than 2 %,
+    the alignment synchronises the front and rear with the measured one instead (the ring keeps
+    ``wheelbase_m``; the window's rear is re-shifted by the difference, the reference's likewise)
+    and the events' uncertainty carries ``confidence.adopted_wheelbase_sigma_m``; False keeps
+    ``wheelbase_m`` and widens the uncertainty by the mismatch instead (issue 14: a detector
+    not told the vehicle).
     Stream breaks (a sensor or clock restarted; 0 turns a rule off): a stream's stamps going
     back by more than ``break_backjump_s``, an IMU or odometry hole longer than ``break_gap_s``
     (GPS dropouts are not breaks), the odometer going back by more than ``break_odom_drop_m``
@@ -64,6 +71,7 @@ class DetectorConfig:
     min_speed_mps: float = 0.5
     stuck_samples: int = 0
     correct_wheelbase_lag: bool = True
+    adopt_measured_wheelbase: bool = True
     saturation_mps2: float = 0.0
     break_backjump_s: float = 0.5
     break_gap_s: float = 2.0

@@ -186,6 +186,11 @@ class Detector:
         windows run first; 0 when the data match the configured vehicle)."""
         return self._deferred_check.wheelbase_mismatch_m()
 
+    def adopted_wheelbase_m(self) -> float | None:
+        """The measured wheelbase the alignment synchronises with, or None (see
+        ``DetectorConfig.adopt_measured_wheelbase``)."""
+        return self._deferred_check.adopted_wheelbase_m()
+
     def run_deferred(self) -> None:
         """Run the work kept off the decision path (the vehicle check of decided windows); the
         live node calls it after publishing a cycle's events, ``flush()`` and ``diagnostics()``

@@ -14,6 +14,7 @@ from typing import Callable
 import numpy as np
 
 from vbi_ros.alignment import Alignment, WindowSettings, prepare_window, to_live
+from vbi_ros.alignment.odometer import shift_rear
 from vbi_ros.detector.confidence import Confidence
 from vbi_ros.detector.confidence import assess as assess_confidence
 from vbi_ros.detector.config import DetectorConfig
@@ -93,6 +94,7 @@ class PassDecider:
             return self.reject(p, "distance window around the bridge is incomplete")
         if self.vehicle_check is not None:
             self.vehicle_check.observe(win, (pred - c.search_m, pred + ref.span_m + c.search_m))
+            self.vehicle_check.observe_reference(ref)
         why = self._track_check(p)
         if why:
             return self.reject(p, why)
@@ -209,7 +211,8 @@ class PassDecider:
         """Align ``win`` with the pass's reference searching +- ``search_m`` around ``pred``."""
         c = self.config
         ref = p.ref
-        prep = prepare_window(ref, win, pred, search_m, self.settings)
+        settings, win, adopted = self._synchronised(win)
+        prep = prepare_window(ref, win, pred, search_m, settings)
         if isinstance(prep, str):
             return Attempt(prep)
         if prep.mapping.lag_measured:
@@ -224,8 +227,8 @@ class PassDecider:
             if not al.ok and c.align_method == "auto":    # issue 14: short recordings
                 al = signature_align(ref, prep.window, prep.config, al)
             dw = self.vehicle_check.wheelbase_mismatch_m() if self.vehicle_check is not None else 0.0
-            conf = (assess_confidence(al, ref, prep.window, c.confidence, wheelbase_mismatch_m=dw)
-                    if al.ok else None)
+            conf = (assess_confidence(al, ref, prep.window, c.confidence, wheelbase_mismatch_m=dw,
+                                      wheelbase_adopted=adopted) if al.ok else None)
             al = to_live(al, prep, ref)
         except Exception as exc:  # a bug or a degenerate window must not kill the service
             self.record.count("alignment_errors")
@@ -241,6 +244,19 @@ class PassDecider:
                 and win.x0_m <= al.entry_m < al.exit_m <= win.x_end_m):
             return Attempt(f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window", al)
         return Attempt("", al, win, conf)
+
+    def _synchronised(self, win: DistanceWindow) -> tuple[WindowSettings, DistanceWindow, bool]:
+        """The settings and window the alignment uses: with the wheelbase the vehicle check
+        adopted (``adopt_measured_wheelbase``), the window's rear re-shifted from the ring's
+        configured wheelbase W0 to it (the ring's rear at x is the road at x + W0 - W:
+        S2'(x) = S2(x + W - W0)), and whether it was adopted."""
+        wa = self.vehicle_check.adopted_wheelbase_m() if self.vehicle_check is not None else None
+        if wa is None:
+            return self.settings, win, False
+        self.record.count("alignments_wheelbase_adopted")
+        self.record.note(wheelbase_adopted_m=float(wa))
+        return (dataclasses.replace(self.settings, wheelbase_m=float(wa)),
+                shift_rear(win, -(float(wa) - self.config.wheelbase_m)), True)
 
     def _indicator(self, win: DistanceWindow, al: Alignment, bridge_id: str) -> dict:
         """Bridge indicators of the exit event over the aligned on-bridge stretch of the live

@@ -91,7 +91,7 @@ _COUNTS = ("gps_dropouts", "gps_no_fix", "stream_breaks", "passes_dropped_at_bre
 _PASS_COUNTS = ("passes_opened", "passes_detected", "passes_dead_reckoned", "passes_wide_search",
                 "passes_abandoned", "streams_restarted", "wheelbase_lag_corrected", "passes_rejected", "events",
                 "passes_abstained", "search_disagreements", "alignment_errors", "alignments_ahead_used",
-                "alignments_ahead_redone")
+                "alignments_ahead_redone", "alignments_wheelbase_adopted")
 _NAN = float("nan")
 
 

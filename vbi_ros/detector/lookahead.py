@@ -28,6 +28,7 @@ from vbi_ros.dsp.window import DistanceWindow
 __all__ = ["DeferredCheck", "LookaheadDecider"]
 
 MAX_AHEAD_PER_PASS = 2      # attempts ahead per pass (a new predicted entry after the first)
+REFERENCE_BRIDGE_MARGIN_M = 5.0   # a reference's road for the vehicle check: this far off its ends
 
 
 class _CallLog:
@@ -194,9 +195,20 @@ class DeferredCheck:
     def __init__(self, check) -> None:
         self.check = check
         self._pending: list[tuple] = []
+        self._references_seen: dict[int, object] = {}   # (held, so that no id is reused)
 
     def observe(self, win, bridge_m=None) -> None:
         self._pending.append((win, bridge_m))
+
+    def observe_reference(self, ref) -> None:
+        """The reference pass's road too, once per reference: it was recorded with this set-up
+        (the detector refuses a reference of another wheelbase) and usually holds more road
+        around the bridge than a snippet does."""
+        if id(ref) in self._references_seen:
+            return
+        self._references_seen[id(ref)] = ref
+        margin = REFERENCE_BRIDGE_MARGIN_M
+        self._pending.append((ref.window, (float(ref.entry_m) - margin, float(ref.exit_m) + margin)))
 
     def wheelbase_mismatch_m(self) -> float:
         """The check's wheelbase mismatch over every window observed so far (the pending ones are
@@ -204,6 +216,11 @@ class DeferredCheck:
         by every decision, so the check is deferred only for what no decision needs."""
         self.run_pending()
         return float(self.check.wheelbase_mismatch_m())
+
+    def adopted_wheelbase_m(self) -> float | None:
+        """The check's adopted wheelbase over every window observed so far (pending ones first)."""
+        self.run_pending()
+        return self.check.adopted_wheelbase_m()
 
     def run_pending(self) -> None:
         pending, self._pending = self._pending, []

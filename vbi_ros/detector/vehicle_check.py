@@ -1,8 +1,9 @@
 """Does the configured vehicle match what the axles show? (issue 14: a detector not told the vehicle)
 
 On every window the detector hands to the alignment, off the stretch where the bridge may be,
-the front/rear lag of the road response (and, when that road lasted >= 8 s, the axle-hop
-frequencies) are measured as ``vbi-ros vehicle identify`` does
+and once on each reference pass it aligns with (recorded with the same set-up, it often holds
+more road than a snippet), the front/rear lag of the road response (and, when that road
+lasted >= 8 s and gave a confident wheelbase, the axle-hop frequencies) are measured as ``vbi-ros vehicle identify`` does
 (:mod:`vbi_ros.identify`) and compared with the configured ``wheelbase_m`` and the half-car's
 axle-hop eigenfrequencies. The rear grid is already shifted by the configured wheelbase W0, so
 the lag found is W - W0. Windows whose road is too smooth (correlation peak < ``min_peak``) give
@@ -14,7 +15,9 @@ half-car's 3.75 m). Only confident windows judge the wheelbase: a mismatch beyon
 diagnostics, ``vehicle_mismatch`` (the reason, "" when none), and enters
 :meth:`VehicleCheck.wheelbase_mismatch_m`, which the confidence turns into uncertainty.
 ``vehicle_measured`` holds the median over all windows with a verdict and how many were
-confident.
+confident. With ``adopt_measured_wheelbase`` the confident mismatch is also what
+:meth:`VehicleCheck.adopted_wheelbase_m` hands the alignment to synchronise with
+(``wheelbase_adopted_m`` in the diagnostics).
 """
 from __future__ import annotations
 
@@ -92,11 +95,14 @@ class VehicleCheck:
             return                        # too smooth (or no road) for a verdict
         self.wheelbases.append(w0 + lag)
         self.peaks.append(float(peak))
-        self.confident.append(self._pieces_agree(f, r, pieces, lag, win.step_m, v, fs_grid, cfg, cfg_lag))
-        # axle hops on a uniform time grid (the grid's stamps) when the road lasted >= 8 s
+        confident = self._pieces_agree(f, r, pieces, lag, win.step_m, v, fs_grid, cfg, cfg_lag)
+        self.confident.append(confident)
+        # axle hops on a uniform time grid (the grid's stamps) when the road lasted >= 8 s and
+        # excites the axles (a confident wheelbase: on a smooth road the PSD fit finds the body's
+        # transients, e.g. 2.1 Hz for the half-car's 10.2 Hz axle hop)
         ts = (t[road] - t[road][0]) * 1e-9
         keep = np.concatenate([[True], np.diff(ts) > 0])
-        if np.count_nonzero(road) * win.step_m / v > 8.0:
+        if confident and np.count_nonzero(road) * win.step_m / v > 8.0:
             tu = np.arange(0.0, ts[keep][-1], 1.0 / 200.0)
             hf = fit_axle_hop(np.interp(tu, ts[keep], f[road][keep]), 200.0, cfg)[0]
             hr = fit_axle_hop(np.interp(tu, ts[keep], r[road][keep]), 200.0, cfg)[0]
@@ -134,8 +140,10 @@ class VehicleCheck:
         self.mismatch = "; ".join(why)
         if self.mismatch and not self._warned:
             self._warned = True
-            self.log.warning("vehicle mismatch: %s (set the detector up with --vehicle / vehicle_file, or "
-                             "run vbi-ros vehicle identify)", self.mismatch)
+            adopted = self.adopted_wheelbase_m()
+            self.log.warning("vehicle mismatch: %s (%sset the detector up with --vehicle / vehicle_file, or "
+                             "run vbi-ros vehicle identify)", self.mismatch,
+                             f"synchronising with the measured {adopted:.2f} m; " if adopted is not None else "")
 
     def _confident_wheelbases(self) -> list[float]:
         return [w for w, ok in zip(self.wheelbases, self.confident) if ok]
@@ -150,6 +158,14 @@ class VehicleCheck:
         d = float(np.median(sure)) - w0
         return d if abs(d) > WHEELBASE_TOL * w0 else 0.0
 
+    def adopted_wheelbase_m(self) -> float | None:
+        """The measured wheelbase the alignment synchronises with (``adopt_measured_wheelbase``),
+        when the confident windows show a mismatch; else None (the configured one holds)."""
+        if not getattr(self.config, "adopt_measured_wheelbase", False):
+            return None
+        d = self.wheelbase_mismatch_m()
+        return float(self.config.wheelbase_m) + d if d != 0.0 else None
+
     def diagnostics(self) -> dict:
         meas = {}
         if self.wheelbases:
@@ -159,4 +175,6 @@ class VehicleCheck:
         if self.hops:
             hm = np.median(np.asarray(self.hops), axis=0)
             meas.update(hop_front_hz=float(hm[0]), hop_rear_hz=float(hm[1]))
-        return {"vehicle_mismatch": self.mismatch, "vehicle_measured": meas}
+        adopted = self.adopted_wheelbase_m()
+        return {"vehicle_mismatch": self.mismatch, "vehicle_measured": meas,
+                "wheelbase_adopted_m": adopted}

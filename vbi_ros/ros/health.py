@@ -6,7 +6,9 @@
 * WARN: since the previous report, samples were lost (holes in the stamps, full queues,
   undecodable or NaN messages), an IMU/odometry gap split the signal or broke the stream, GPS
   was lost (no fix, dropout, silent) or a reference did not fit a pass (rejected alignment);
-  also when no reference is loaded (no events possible).
+  also when no reference is loaded (no events possible), and for as long as the vehicle check
+  finds the configured vehicle not the one the axles show (``core.vehicle_mismatch``: a
+  set-up to correct, even where the detector synchronises with the measured wheelbase).
 * OK otherwise (also when every input is silent: the vehicle is off, the drive ended).
 
 Counters are cumulative; a WARN lasts for the report in which its counter grew.
@@ -59,6 +61,9 @@ class Health:
             warns += [f"{text} (+{grown[key]:g})" for key, text in keys if key in grown]
         if references_loaded == 0:
             warns.append("no references loaded")
+        mismatch = values.get("core.vehicle_mismatch")
+        if isinstance(mismatch, str) and mismatch:
+            warns.append(f"vehicle mismatch: {mismatch}")
         if errors:
             return ERROR, "; ".join(errors + warns)
         if warns:

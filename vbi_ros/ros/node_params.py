@@ -60,6 +60,8 @@ CORE_PARAMS: dict[str, ParamSpec] = {
     "stuck_samples": ParamSpec("drop runs of identical IMU readings longer than this (0 = off)", (0, 100_000)),
     "correct_wheelbase_lag": ParamSpec("re-shift the rear axle by the measured wheelbase lag residual",
                                        None, True),
+    "adopt_measured_wheelbase": ParamSpec("synchronise with the wheelbase the axles show on the road when it "
+                                          "differs from wheelbase_m by more than 2 %", None, True),
     "saturation_mps2": ParamSpec("drop IMU readings at or beyond this |specific force| (0 = off), m/s^2",
                                  (0.0, 1000.0)),
     "break_backjump_s": ParamSpec("stamps going back more than this break the stream, s (0 = off)",

@@ -60,6 +60,18 @@ VEHICLES: dict[str, VehicleParams] = {
 }
 
 
+# vehicles outside the issue's three, drawn only by name (never by "any" / "between", whose
+# draws stay those of the three): a two-axle city bus, 6 m wheelbase, with tyre damping
+OTHER_VEHICLES: dict[str, VehicleParams] = {
+    "bus": VehicleParams(
+        body_mass_kg=13000.0, pitch_inertia_kgm2=1.1e5, axle_mass_front_kg=800.0, axle_mass_rear_kg=1200.0,
+        tyre_stiffness_front_npm=1.8e6, tyre_stiffness_rear_npm=3.5e6,
+        suspension_stiffness_front_npm=0.35e6, suspension_stiffness_rear_npm=0.7e6,
+        suspension_damping_front_nspm=15e3, suspension_damping_rear_nspm=25e3,
+        tyre_damping_front_nspm=2000.0, tyre_damping_rear_nspm=3000.0, d1_m=3.6, d2_m=2.4),
+}
+
+
 def vehicle_between(a: VehicleParams, b: VehicleParams, w: float) -> VehicleParams:
     """A vehicle between ``a`` (w = 0) and ``b`` (w = 1): masses, stiffnesses and dampings
     geometrically, lengths linearly."""
@@ -77,7 +89,7 @@ def vehicle_between(a: VehicleParams, b: VehicleParams, w: float) -> VehiclePara
 def draw_vehicle(rng: np.random.Generator, kind: str | None = None) -> tuple[str, VehicleParams]:
     kind = kind or str(rng.choice(["paper", "light_truck", "light_car", "between"]))
     if kind != "between":
-        return kind, VEHICLES[kind]
+        return kind, VEHICLES[kind] if kind in VEHICLES else OTHER_VEHICLES[kind]
     a, b = rng.choice(list(VEHICLES), 2, replace=False)
     return f"{a}~{b}", vehicle_between(VEHICLES[a], VEHICLES[b], float(rng.uniform(0.2, 0.8)))
 
@@ -287,6 +299,12 @@ CONDITIONS: dict[str, Condition] = dict([
        vehicle="light_truck", told=False),
     _c("car_not_told", "light car, detector left at the paper's half-car", targeted=False,
        vehicle="light_car", told=False),
+    _c("bus_told", "a city bus (13 t body, wheelbase 6.0 m, tyre damping), detector told", targeted=False,
+       vehicle="bus"),
+    _c("bus_not_told", "the city bus, detector left at the paper's half-car (wheelbase 3.75 m)",
+       targeted=False, vehicle="bus", told=False),
+    _c("bus_snippet_not_told", "snippets of the city bus, the detector left at the half-car (its wheelbase "
+       "measured on the reference pass's road)", targeted=False, vehicle="bus", told=False, recording="snippet"),
 ])
 
 
@@ -371,8 +389,10 @@ def _recording_align(log: list, drive: Drive | None = None, detector_box: list |
         al = align(reference, window, config)
         det = detector_box[0] if detector_box else None
         dw = det.wheelbase_mismatch_m() if det is not None else 0.0   # as the decision asks it
+        adopted = det is not None and det.adopted_wheelbase_m() is not None
         constants = det.config.confidence if det is not None else ConfidenceConfig()
-        conf = assess(al, reference, window, constants, wheelbase_mismatch_m=dw) if al.ok else None
+        conf = (assess(al, reference, window, constants, wheelbase_mismatch_m=dw, wheelbase_adopted=adopted)
+                if al.ok else None)
         parts = dict(conf.parts or {}, sigma_entry_m=conf.entry_sigma_m, sigma_exit_m=conf.exit_sigma_m,
                      p_gross=conf.p_gross) if conf is not None else {}
         if conf is not None and drive is not None:

@@ -1,0 +1,106 @@
+"""A detector not told the vehicle synchronises with the wheelbase the axles show (issue 14):
+``DetectorConfig.adopt_measured_wheelbase``, :meth:`VehicleCheck.adopted_wheelbase_m`, the
+window's and the reference's rear re-shifted to it."""
+from __future__ import annotations
+
+import dataclasses
+import logging
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from vbi_ros.alignment.cache import _synchronised_reference
+from vbi_ros.detector.config import DetectorConfig
+from vbi_ros.detector.vehicle_check import VehicleCheck
+from vbi_ros.dsp.window import DistanceWindow
+from vbi_ros.suites import envelope as ev
+
+LOG = logging.getLogger("test_wheelbase_adoption")
+
+
+def _check(wheelbases, confident, **cfg) -> VehicleCheck:
+    chk = VehicleCheck(DetectorConfig(**cfg), LOG)
+    chk.wheelbases, chk.confident = list(wheelbases), list(confident)
+    chk.peaks = [0.9] * len(chk.wheelbases)
+    return chk
+
+
+def test_a_confident_mismatch_is_adopted_and_nothing_else():
+    assert _check([6.01, 5.99, 6.0], [True, True, True]).adopted_wheelbase_m() == pytest.approx(6.0)
+    # within the 2 % tolerance, only unconfident windows, or adoption off: the configured one holds
+    assert _check([3.80], [True]).adopted_wheelbase_m() is None
+    assert _check([6.0, 6.0], [False, False]).adopted_wheelbase_m() is None
+    assert _check([6.0], [True], adopt_measured_wheelbase=False).adopted_wheelbase_m() is None
+
+
+def _road(x: np.ndarray) -> np.ndarray:
+    rng = np.random.default_rng(3)
+    k = rng.uniform(0.5, 6.0, 40)
+    ph = rng.uniform(0, 2 * np.pi, 40)
+    return np.sin(np.outer(x, k) + ph).sum(axis=1)
+
+
+def test_the_references_rear_is_reshifted_to_the_adopted_wheelbase():
+    """A reference recorded at W0 = 3.75 m of a vehicle whose wheelbase is 6.0 m holds the rear
+    misregistered by W - W0 (rear(x) = front(x - 2.25)); synchronised with 6.0 m it lines up."""
+    step = 0.01
+    x = np.arange(0.0, 100.0, step)
+    front = _road(x)
+    rear = _road(x - 2.25)
+    win = DistanceWindow(0.0, step, front, rear, np.full(x.size, 10.0), (x / 10.0 * 1e9).astype(np.int64))
+    ref = SimpleNamespace(window=win, meta={"wheelbase_m": 3.75})
+    assert _synchronised_reference(ref, 3.75) is win                  # recorded wheelbase: untouched
+    out = _synchronised_reference(ref, 6.0).rear_mps2
+    inner = (x > 5.0) & (x < 95.0)
+    assert np.max(np.abs(out[inner] - front[inner])) < 1e-3 * np.max(np.abs(front))
+    wrong_way = _synchronised_reference(ref, 1.5).rear_mps2          # the other sign misregisters it more
+    assert np.max(np.abs(wrong_way[inner] - front[inner])) > 0.5 * np.max(np.abs(front))
+
+
+def _without_adoption(monkeypatch) -> None:
+    made = ev.detector_config
+    monkeypatch.setattr(ev, "detector_config",
+                        lambda case: dataclasses.replace(made(case), adopt_measured_wheelbase=False))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_an_untold_bus_is_found_with_the_wheelbase_its_axles_show(seed, monkeypatch):
+    """A 6.0 m bus, the detector left at the half-car's 3.75 m: with its measured wheelbase the
+    ends are within 0.3 m; left at 3.75 m there is no event (the uncertainty, |W - W0| / sqrt(12)
+    = 0.65 m, makes it abstain, or the misregistered rear hides the bridge)."""
+    o = ev.run_case("bus_not_told", seed)
+    assert o.found == 1, o.reasons
+    assert o.diagnostics["vehicle_measured"]["wheelbase_m"] == pytest.approx(6.0, abs=0.06)
+    assert o.diagnostics.get("alignments_wheelbase_adopted", 0) >= 1, o.diagnostics
+    for e in o.events:
+        assert abs(e.error_m) <= 0.3, e
+        assert e.uncertainty_m >= DetectorConfig().confidence.adopted_wheelbase_sigma_m, e
+    _without_adoption(monkeypatch)
+    o = ev.run_case("bus_not_told", seed)
+    assert o.found == 0 and not o.events, o.events
+
+
+def test_an_untold_light_car_is_synchronised_with_its_3_m_wheelbase():
+    """The light car (3.0 m) left at 3.75 m: the adopted wheelbase is the car's, the mismatch
+    is still reported, and the ends stay within 0.3 m with the adopted wheelbase's sigma."""
+    o = ev.run_case("car_not_told", 0)
+    assert "wheelbase" in o.diagnostics["vehicle_mismatch"], o.diagnostics
+    assert o.diagnostics["wheelbase_adopted_m"] == pytest.approx(3.0, abs=0.03)
+    assert o.diagnostics["alignments_wheelbase_adopted"] >= 1, o.diagnostics
+    assert o.found == 1, o.reasons
+    for e in o.events:
+        assert abs(e.error_m) <= 0.3 and e.uncertainty_m >= 0.1, e
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_an_untold_buss_snippet_takes_its_wheelbase_from_the_reference_pass(seed):
+    """A snippet (10-15 m before the bridge) holds too little road for a confident wheelbase;
+    the reference pass, recorded with the same set-up, holds enough: the vehicle check measures
+    it there and the snippet is synchronised with 6.0 m."""
+    o = ev.run_case("bus_snippet_not_told", seed)
+    assert o.diagnostics["wheelbase_adopted_m"] == pytest.approx(6.0, abs=0.06), o.diagnostics
+    assert o.diagnostics["alignments_wheelbase_adopted"] >= 1
+    assert o.found == 1, o.reasons
+    for e in o.events:
+        assert abs(e.error_m) <= 0.3, e
