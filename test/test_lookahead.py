@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -85,13 +86,18 @@ def test_deferred_check_waits_for_run_pending():
     seen = []
 
     class Check:
-        def observe(self, win, bridge_m=None):
-            seen.append((win, bridge_m))
+        def observe(self, win, bridge_m=None, hops=True):
+            seen.append((win, bridge_m, hops))
     d = lookahead.DeferredCheck(Check())
     d.observe("w1", (1.0, 2.0))
-    assert seen == [] and d.pending == 1
+    ref = SimpleNamespace(window="r1", entry_m=10.0, exit_m=40.0)
+    d.observe_reference(ref)
+    d.observe_reference(ref)              # once per reference
+    assert seen == [] and d.pending == 2
     d.run_pending()
-    assert seen == [("w1", (1.0, 2.0))] and d.pending == 0
+    # the reference pass's road off its ends by the margin, without the axle-hop fit
+    m = lookahead.REFERENCE_BRIDGE_MARGIN_M
+    assert seen == [("w1", (1.0, 2.0), True), ("r1", (10.0 - m, 40.0 + m), False)] and d.pending == 0
 
 
 def test_next_decision_in_m_counts_down_to_each_decision(refs):

@@ -197,8 +197,8 @@ class DeferredCheck:
         self._pending: list[tuple] = []
         self._references_seen: dict[int, object] = {}   # (held, so that no id is reused)
 
-    def observe(self, win, bridge_m=None) -> None:
-        self._pending.append((win, bridge_m))
+    def observe(self, win, bridge_m=None, hops: bool = True) -> None:
+        self._pending.append((win, bridge_m, hops))
 
     def observe_reference(self, ref) -> None:
         """The reference pass's road too, once per reference: it was recorded with this set-up
@@ -208,7 +208,7 @@ class DeferredCheck:
             return
         self._references_seen[id(ref)] = ref
         margin = REFERENCE_BRIDGE_MARGIN_M
-        self._pending.append((ref.window, (float(ref.entry_m) - margin, float(ref.exit_m) + margin)))
+        self._pending.append((ref.window, (float(ref.entry_m) - margin, float(ref.exit_m) + margin), False))
 
     def wheelbase_mismatch_m(self) -> float:
         """The check's wheelbase mismatch over every window observed so far (the pending ones are
@@ -224,8 +224,8 @@ class DeferredCheck:
 
     def run_pending(self) -> None:
         pending, self._pending = self._pending, []
-        for win, bridge_m in pending:
-            self.check.observe(win, bridge_m)
+        for win, bridge_m, hops in pending:
+            self.check.observe(win, bridge_m, hops)
 
     @property
     def pending(self) -> int:

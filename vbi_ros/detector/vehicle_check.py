@@ -54,15 +54,17 @@ class VehicleCheck:
         except (ValueError, np.linalg.LinAlgError):  # a degenerate vehicle: the config's problem
             self.expected_hops = (float("nan"), float("nan"))
 
-    def observe(self, win, bridge_m: tuple[float, float] | None = None) -> None:
+    def observe(self, win, bridge_m: tuple[float, float] | None = None, hops: bool = True) -> None:
         """Measure one window off ``bridge_m`` (where the bridge may be: its vibration, felt by
-        both axles, would fake a lag); never raises (a check must not cost an event)."""
+        both axles, would fake a lag); ``hops``: also fit the axle hops (not on a reference pass:
+        on its 13 s of class A road the paper's half-car's 10.2 Hz fitted as 10.8 Hz, beyond the
+        6 % tolerance). Never raises (a check must not cost an event)."""
         try:
-            self._observe(win, bridge_m)
+            self._observe(win, bridge_m, hops)
         except (IdentifyError, ValueError, FloatingPointError, np.linalg.LinAlgError):
             return
 
-    def _observe(self, win, bridge_m) -> None:
+    def _observe(self, win, bridge_m, hops: bool = True) -> None:
         cfg = IdentifyConfig()
         x = win.x_m
         f, r = np.asarray(win.front_mps2, float), np.asarray(win.rear_mps2, float)
@@ -102,7 +104,7 @@ class VehicleCheck:
         # transients, e.g. 2.1 Hz for the half-car's 10.2 Hz axle hop)
         ts = (t[road] - t[road][0]) * 1e-9
         keep = np.concatenate([[True], np.diff(ts) > 0])
-        if confident and np.count_nonzero(road) * win.step_m / v > 8.0:
+        if hops and confident and np.count_nonzero(road) * win.step_m / v > 8.0:
             tu = np.arange(0.0, ts[keep][-1], 1.0 / 200.0)
             hf = fit_axle_hop(np.interp(tu, ts[keep], f[road][keep]), 200.0, cfg)[0]
             hr = fit_axle_hop(np.interp(tu, ts[keep], r[road][keep]), 200.0, cfg)[0]
