@@ -86,6 +86,8 @@ def test_deferred_check_waits_for_run_pending():
     seen = []
 
     class Check:
+        confident_windows = 0
+
         def observe(self, win, bridge_m=None, hops=True):
             seen.append((win, bridge_m, hops))
     d = lookahead.DeferredCheck(Check())
@@ -98,6 +100,11 @@ def test_deferred_check_waits_for_run_pending():
     # the reference pass's road off its ends by the margin, without the axle-hop fit
     m = lookahead.REFERENCE_BRIDGE_MARGIN_M
     assert seen == [("w1", (1.0, 2.0), True), ("r1", (10.0 - m, 40.0 + m), False)] and d.pending == 0
+    # once the live road gave a confident wheelbase, another reference's pass is not read
+    d.check.confident_windows = 1
+    d.observe_reference(SimpleNamespace(window="r2", entry_m=0.0, exit_m=1.0))
+    d.run_pending()
+    assert len(seen) == 2 and d.pending == 0
 
 
 def test_next_decision_in_m_counts_down_to_each_decision(refs):

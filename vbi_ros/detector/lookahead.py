@@ -201,9 +201,9 @@ class DeferredCheck:
         self._pending.append((win, bridge_m, hops))
 
     def observe_reference(self, ref) -> None:
-        """The reference pass's road too, once per reference: it was recorded with this set-up
-        (the detector refuses a reference of another wheelbase) and usually holds more road
-        around the bridge than a snippet does."""
+        """The reference pass's road too, once per reference, while the live road has given no
+        confident wheelbase: it was recorded with this set-up (the detector refuses a reference
+        of another wheelbase) and usually holds more road around the bridge than a snippet does."""
         if id(ref) in self._references_seen:
             return
         self._references_seen[id(ref)] = ref
@@ -225,6 +225,8 @@ class DeferredCheck:
     def run_pending(self) -> None:
         pending, self._pending = self._pending, []
         for win, bridge_m, hops in pending:
+            if not hops and self.check.confident_windows > 0:
+                continue                 # a reference pass, not needed: the live road has spoken
             self.check.observe(win, bridge_m, hops)
 
     @property

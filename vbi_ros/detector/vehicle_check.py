@@ -147,6 +147,11 @@ class VehicleCheck:
                              "run vbi-ros vehicle identify)", self.mismatch,
                              f"synchronising with the measured {adopted:.2f} m; " if adopted is not None else "")
 
+    @property
+    def confident_windows(self) -> int:
+        """Windows whose road before and after the bridge agreed on the wheelbase."""
+        return int(sum(self.confident))
+
     def _confident_wheelbases(self) -> list[float]:
         return [w for w, ok in zip(self.wheelbases, self.confident) if ok]
 
