@@ -73,9 +73,10 @@ def test_an_untold_bus_is_found_with_the_wheelbase_its_axles_show(seed, monkeypa
     assert o.found == 1, o.reasons
     assert o.diagnostics["vehicle_measured"]["wheelbase_m"] == pytest.approx(6.0, abs=0.06)
     assert o.diagnostics.get("alignments_wheelbase_adopted", 0) >= 1, o.diagnostics
-    for e in o.events:
+    c = DetectorConfig().confidence
+    for e in o.events:            # the untold half-car's model delay: sigma >= v x 8 ms
         assert abs(e.error_m) <= 0.3, e
-        assert e.uncertainty_m >= DetectorConfig().confidence.adopted_wheelbase_sigma_m, e
+        assert e.uncertainty_m >= max(c.adopted_wheelbase_sigma_m, o.label["speed"] * c.adopted_model_sigma_s), e
     _without_adoption(monkeypatch)
     o = ev.run_case("bus_not_told", seed)
     assert o.found == 0 and not o.events, o.events
@@ -90,7 +91,8 @@ def test_an_untold_light_car_is_synchronised_with_its_3_m_wheelbase():
     assert o.diagnostics["alignments_wheelbase_adopted"] >= 1, o.diagnostics
     assert o.found == 1, o.reasons
     for e in o.events:
-        assert abs(e.error_m) <= 0.3 and e.uncertainty_m >= 0.1, e
+        assert abs(e.error_m) <= 0.3, e
+        assert e.uncertainty_m >= DetectorConfig().confidence.adopted_wheelbase_sigma_m, e
 
 
 @pytest.mark.parametrize("seed", [0, 7])

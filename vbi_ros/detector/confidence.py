@@ -27,9 +27,12 @@ Fed by the :class:`vbi_ros.dsp.window.Alignment` (its ``details``) and the live 
     wheelbase W measured where W0 is configured leaves the rear axle's grid |W - W0| off, and
     the kinks of both axles take part in each end, so the end is biased by up to that much:
     |W - W0| / sqrt(12) (uniform over the misregistration); when the detector synchronised
-    with the measured W instead (``adopt_measured_wheelbase``), ``adopted_wheelbase_sigma_m``:
-    the wheelbase is then right to centimetres, but the half-car model the wheel inputs are
-    computed with is still not this vehicle's;
+    with the measured W instead (``adopt_measured_wheelbase``), the wheelbase is right to
+    centimetres but the half-car model the wheel inputs are computed with is still not this
+    vehicle's: its axle response leads or lags the real one, which moves the end by the speed
+    on the bridge times that delay, max(``adopted_wheelbase_sigma_m``, v x
+    ``adopted_model_sigma_s``) (on the envelope's untold car, truck and bus the error grew with
+    speed: P90 0.06-0.08 m below 10 m/s, 0.16-0.19 m at 14-18 m/s);
   - a floor ``floor_m``;
   multiplied by ``sigma_scale`` (fitted on the envelope suite: |error| / sigma ~ N(0, 1)).
 * ``score`` = P(|error| <= 0.3 m) = erf(0.3 / (sqrt(2) sigma)) x (1 - ``p_gross``), ``p_gross``
@@ -73,7 +76,8 @@ class ConfidenceConfig:
     min_event_score: float = 0.5
     odometer_scale_sigma: float = 0.003  # one end carried by the span: the odometer scale's 1-sigma over it
     reference_span_sigma_m: float = 0.005  # ... and the reference span's (surveyed: a few mm)
-    adopted_wheelbase_sigma_m: float = 0.1  # synchronised with a measured wheelbase (vehicle not told)
+    adopted_wheelbase_sigma_m: float = 0.08  # synchronised with a measured wheelbase (vehicle not told) ...
+    adopted_model_sigma_s: float = 0.008     # ... at least the speed x this delay of the untold half-car
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first invalid field."""
@@ -83,7 +87,7 @@ class ConfidenceConfig:
                                            "min_kink_sharpness", "min_smooth_kink_sharpness",
                                            "textured_road_rms_m", "min_slope_ratio",
                                            "odometer_scale_sigma", "reference_span_sigma_m",
-                                           "adopted_wheelbase_sigma_m"))
+                                           "adopted_wheelbase_sigma_m", "adopted_model_sigma_s"))
         for name in ("p_gross_base", "p_gross_single_end", "min_event_score"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
@@ -196,10 +200,20 @@ def _resolution_m(window, entry_m: float, exit_m: float) -> float:
         if st.size < 3:
             return 0.0
         dt = float(np.median(np.diff(st))) * 1e-9
-        v = float(np.nanmedian(np.asarray(window.speed_mps)[sel]))
-        return max(v, 0.0) * dt / math.sqrt(12.0) if math.isfinite(v) else 0.0
+        return _bridge_speed_mps(window, entry_m, exit_m) * dt / math.sqrt(12.0)
     except (ValueError, IndexError, TypeError, AttributeError):  # the window is only a helper here
         return 0.0
+
+
+def _bridge_speed_mps(window, entry_m: float, exit_m: float) -> float:
+    """Median speed on the bridge (0 when unknown)."""
+    try:
+        x = window.x_m
+        sel = (x >= entry_m) & (x <= exit_m)
+        v = float(np.nanmedian(np.asarray(window.speed_mps)[sel])) if np.any(sel) else float("nan")
+    except (ValueError, IndexError, TypeError, AttributeError):
+        return 0.0
+    return max(v, 0.0) if math.isfinite(v) else 0.0
 
 
 def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceConfig(),
@@ -255,7 +269,8 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
     res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m))
     parts["resolution_m"] = res
     if wheelbase_adopted:
-        veh = c.adopted_wheelbase_sigma_m
+        v = _bridge_speed_mps(window, float(alignment.entry_m), float(alignment.exit_m))
+        veh = max(c.adopted_wheelbase_sigma_m, v * c.adopted_model_sigma_s)
     else:
         veh = abs(float(wheelbase_mismatch_m)) / math.sqrt(12.0) if math.isfinite(wheelbase_mismatch_m) else 0.0
     if veh > 0.0:
