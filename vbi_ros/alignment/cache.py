@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from vbi_ros.alignment.axle import identify_rear_axle
 from vbi_ros.alignment.kinks import kink_fit
-from vbi_ros.alignment.odometer import shift_rear, wheel_input_lag_m
+from vbi_ros.alignment.odometer import resynchronised, shift_rear, wheel_input_lag_m
 from vbi_ros.alignment.params import AlignParams
 from vbi_ros.alignment.wheel_inputs import WindowSignals, window_signals
 from vbi_ros.params import VehicleParams
@@ -57,12 +57,12 @@ def derive_reference(reference, wheelbase_m: float, vehicle: VehicleParams,
 def _synchronised_reference(reference, wheelbase_m: float):
     """The reference's window with its rear re-shifted from the wheelbase it was recorded with
     (``meta["wheelbase_m"]``) to ``wheelbase_m`` when they differ (a detector that adopted a
-    measured wheelbase, :mod:`vbi_ros.detector.vehicle_check`): S2'(x) = S2(x + W - W_ref)."""
+    measured wheelbase, :mod:`vbi_ros.detector.vehicle_check`): :func:`resynchronised`."""
     meta = getattr(reference, "meta", None) or {}
     w_ref = meta.get("wheelbase_m")
-    if not isinstance(w_ref, (int, float)) or not math.isfinite(w_ref) or abs(wheelbase_m - w_ref) <= 1e-6:
+    if not isinstance(w_ref, (int, float)) or not math.isfinite(w_ref):
         return reference.window
-    return shift_rear(reference.window, -(float(wheelbase_m) - float(w_ref)))
+    return resynchronised(reference.window, float(w_ref), wheelbase_m)
 
 
 class ReferenceCache:

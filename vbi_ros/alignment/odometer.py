@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 
 __all__ = ["LAG_MIN_PEAK", "LAG_STEADY_SPEED_FRAC", "OdometerMapping", "acceleration_lag_m", "correct_lag_and_scale",
            "odometer_scale_error",
-           "reference_scale_error", "refine_lag", "rescale_window", "rescaled_to_reference", "shift_rear",
+           "reference_scale_error", "refine_lag", "rescale_window", "rescaled_to_reference", "resynchronised", "shift_rear",
            "steady_tail", "wheel_input_lag_m"]
 
 LAG_STEADY_SPEED_FRAC = 0.05   # lag residual only over a stretch within 5 % of the last speed
@@ -153,6 +153,15 @@ def shift_rear(window: DistanceWindow, lag_m: float) -> DistanceWindow:
     rs[~ok] = np.nan
     return DistanceWindow(window.x0_m, window.step_m, window.front_mps2, rs, window.speed_mps,
                           window.stamp_ns)
+
+
+def resynchronised(window: DistanceWindow, recorded_wheelbase_m: float, wheelbase_m: float) -> DistanceWindow:
+    """A window whose rear was synchronised with ``recorded_wheelbase_m`` W0 (its rear at x is
+    the road at x + W0 - W), synchronised with ``wheelbase_m`` W instead: S2'(x) = S2(x + W - W0).
+    The window itself when the two agree (within 1 um)."""
+    if abs(float(wheelbase_m) - float(recorded_wheelbase_m)) <= 1e-6:
+        return window
+    return shift_rear(window, -(float(wheelbase_m) - float(recorded_wheelbase_m)))
 
 
 def rescale_window(window: DistanceWindow, k: float) -> DistanceWindow:

@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from vbi_ros.alignment import Alignment, WindowSettings, prepare_window, to_live
-from vbi_ros.alignment.odometer import shift_rear
+from vbi_ros.alignment.odometer import resynchronised
 from vbi_ros.detector.confidence import Confidence
 from vbi_ros.detector.confidence import assess as assess_confidence
 from vbi_ros.detector.config import DetectorConfig
@@ -247,16 +247,16 @@ class PassDecider:
 
     def _synchronised(self, win: DistanceWindow) -> tuple[WindowSettings, DistanceWindow, bool]:
         """The settings and window the alignment uses: with the wheelbase the vehicle check
-        adopted (``adopt_measured_wheelbase``), the window's rear re-shifted from the ring's
-        configured wheelbase W0 to it (the ring's rear at x is the road at x + W0 - W:
-        S2'(x) = S2(x + W - W0)), and whether it was adopted."""
+        adopted (``adopt_measured_wheelbase``), the window's rear re-synchronised from the ring's
+        configured wheelbase W0 to it (:func:`~vbi_ros.alignment.odometer.resynchronised`), and
+        whether it was adopted."""
         wa = self.vehicle_check.adopted_wheelbase_m() if self.vehicle_check is not None else None
         if wa is None:
             return self.settings, win, False
         self.record.count("alignments_wheelbase_adopted")
         self.record.note(wheelbase_adopted_m=float(wa))
         return (dataclasses.replace(self.settings, wheelbase_m=float(wa)),
-                shift_rear(win, -(float(wa) - self.config.wheelbase_m)), True)
+                resynchronised(win, self.config.wheelbase_m, float(wa)), True)
 
     def _indicator(self, win: DistanceWindow, al: Alignment, bridge_id: str) -> dict:
         """Bridge indicators of the exit event over the aligned on-bridge stretch of the live
