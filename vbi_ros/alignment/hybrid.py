@@ -268,15 +268,14 @@ def _settle_conflict(reference, test: WindowSignals, ref_fits: dict, span: float
                                                 ev.road_rms, p)
     fits, d = (cands[0][1], cands[0][3]) if cands else (None, failed)
     dev = _dev_from_fingerprint(fits, reference, fp.shift_m) if fits is not None else math.inf
+    details.update(d)
     if fits is None or not dev <= p.fp_transient_tol_m:
         why = reasons[0] if fits is None else f"kinks {dev:.2f} m from its ends"
-        details.update(d)
         details["tr_ok"] = False
         return Alignment(False, method="auto", details=details,
                          reason=(f"the road fingerprint ({fp.shift_m:+.2f} m, peak {fp.peak:.2f}) and the bridge "
                                  f"envelope ({co.shift_m:+.2f} m, peak {co.peak:.2f}) disagree and no kinks confirm "
                                  f"the fingerprint ({why})"))
-    details.update(d)
     details.update(tr_guess="fingerprint", tr_ok=True, tr_fp_dev_m=dev, fp_ok=True,
                    fp_confirmed="by kinks against the bridge envelope")
     ev.fp_ok = True

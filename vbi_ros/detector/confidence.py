@@ -190,8 +190,8 @@ def _frame(d: dict, window) -> tuple[float, float]:
     return k, x0
 
 
-def _resolution_m(window, entry_m: float, exit_m: float) -> float:
-    """Distance travelled between two IMU samples on the bridge, over sqrt(12)."""
+def _resolution_m(window, entry_m: float, exit_m: float, speed_mps: float) -> float:
+    """Distance travelled at ``speed_mps`` between two IMU samples on the bridge, over sqrt(12)."""
     try:
         x = window.x_m
         sel = (x >= entry_m) & (x <= exit_m)
@@ -200,7 +200,7 @@ def _resolution_m(window, entry_m: float, exit_m: float) -> float:
         if st.size < 3:
             return 0.0
         dt = float(np.median(np.diff(st))) * 1e-9
-        return _bridge_speed_mps(window, entry_m, exit_m) * dt / math.sqrt(12.0)
+        return speed_mps * dt / math.sqrt(12.0)
     except (ValueError, IndexError, TypeError, AttributeError):  # the window is only a helper here
         return 0.0
 
@@ -266,10 +266,10 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         parts["fp_overruled_dev_m"] = dis
     if math.isfinite(_num(d, "env_shift_m")):
         parts["env_dev_m"] = abs(shift - _num(d, "env_shift_m"))   # recorded, not used (see above)
-    res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m))
+    v = _bridge_speed_mps(window, float(alignment.entry_m), float(alignment.exit_m))
+    res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m), v)
     parts["resolution_m"] = res
     if wheelbase_adopted:
-        v = _bridge_speed_mps(window, float(alignment.entry_m), float(alignment.exit_m))
         veh = max(c.adopted_wheelbase_sigma_m, v * c.adopted_model_sigma_s)
     else:
         veh = abs(float(wheelbase_mismatch_m)) / math.sqrt(12.0) if math.isfinite(wheelbase_mismatch_m) else 0.0

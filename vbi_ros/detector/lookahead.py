@@ -197,8 +197,8 @@ class DeferredCheck:
         self._pending: list[tuple] = []
         self._references_seen: dict[int, object] = {}   # (held, so that no id is reused)
 
-    def observe(self, win, bridge_m=None, hops: bool = True) -> None:
-        self._pending.append((win, bridge_m, hops))
+    def observe(self, win, bridge_m=None) -> None:
+        self._pending.append((win, bridge_m, False))
 
     def observe_reference(self, ref) -> None:
         """The reference pass's road too, once per reference, while the live road has given no
@@ -208,7 +208,7 @@ class DeferredCheck:
             return
         self._references_seen[id(ref)] = ref
         margin = REFERENCE_BRIDGE_MARGIN_M
-        self._pending.append((ref.window, (float(ref.entry_m) - margin, float(ref.exit_m) + margin), False))
+        self._pending.append((ref.window, (float(ref.entry_m) - margin, float(ref.exit_m) + margin), True))
 
     def wheelbase_mismatch_m(self) -> float:
         """The check's wheelbase mismatch over every window observed so far (the pending ones are
@@ -224,10 +224,10 @@ class DeferredCheck:
 
     def run_pending(self) -> None:
         pending, self._pending = self._pending, []
-        for win, bridge_m, hops in pending:
-            if not hops and self.check.confident_windows > 0:
+        for win, bridge_m, reference in pending:
+            if reference and self.check.confident_windows > 0:
                 continue                 # a reference pass, not needed: the live road has spoken
-            self.check.observe(win, bridge_m, hops)
+            self.check.observe(win, bridge_m, hops=not reference)
 
     @property
     def pending(self) -> int:

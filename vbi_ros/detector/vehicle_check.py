@@ -102,9 +102,9 @@ class VehicleCheck:
         # axle hops on a uniform time grid (the grid's stamps) when the road lasted >= 8 s and
         # excites the axles (a confident wheelbase: on a smooth road the PSD fit finds the body's
         # transients, e.g. 2.1 Hz for the half-car's 10.2 Hz axle hop)
-        ts = (t[road] - t[road][0]) * 1e-9
-        keep = np.concatenate([[True], np.diff(ts) > 0])
         if hops and confident and np.count_nonzero(road) * win.step_m / v > 8.0:
+            ts = (t[road] - t[road][0]) * 1e-9
+            keep = np.concatenate([[True], np.diff(ts) > 0])
             tu = np.arange(0.0, ts[keep][-1], 1.0 / 200.0)
             hf = fit_axle_hop(np.interp(tu, ts[keep], f[road][keep]), 200.0, cfg)[0]
             hr = fit_axle_hop(np.interp(tu, ts[keep], r[road][keep]), 200.0, cfg)[0]
@@ -168,7 +168,7 @@ class VehicleCheck:
     def adopted_wheelbase_m(self) -> float | None:
         """The measured wheelbase the alignment synchronises with (``adopt_measured_wheelbase``),
         when the confident windows show a mismatch; else None (the configured one holds)."""
-        if not getattr(self.config, "adopt_measured_wheelbase", False):
+        if not self.config.adopt_measured_wheelbase:
             return None
         d = self.wheelbase_mismatch_m()
         return float(self.config.wheelbase_m) + d if d != 0.0 else None
@@ -178,7 +178,7 @@ class VehicleCheck:
         if self.wheelbases:
             meas["wheelbase_m"] = float(np.median(self.wheelbases))
             meas["wheelbase_peak"] = float(np.median(self.peaks))
-            meas["wheelbase_confident_windows"] = int(sum(self.confident))
+            meas["wheelbase_confident_windows"] = self.confident_windows
         if self.hops:
             hm = np.median(np.asarray(self.hops), axis=0)
             meas.update(hop_front_hz=float(hm[0]), hop_rear_hz=float(hm[1]))
