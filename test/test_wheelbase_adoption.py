@@ -27,11 +27,32 @@ def _check(wheelbases, confident, **cfg) -> VehicleCheck:
 
 
 def test_a_confident_mismatch_is_adopted_and_nothing_else():
-    assert _check([6.01, 5.99, 6.0], [True, True, True]).adopted_wheelbase_m() == pytest.approx(6.0)
+    # (the first confident value, held while the median stays within 1 cm of it)
+    assert _check([6.01, 5.99, 6.0], [True, True, True]).adopted_wheelbase_m() == pytest.approx(6.01)
+    assert _check([6.03, 5.97, 6.0], [True, True, True]).adopted_wheelbase_m() == pytest.approx(6.0)
     # within the 2 % tolerance, only unconfident windows, or adoption off: the configured one holds
     assert _check([3.80], [True]).adopted_wheelbase_m() is None
     assert _check([6.0, 6.0], [False, False]).adopted_wheelbase_m() is None
     assert _check([6.0], [True], adopt_measured_wheelbase=False).adopted_wheelbase_m() is None
+
+
+def test_an_adopted_wheelbase_is_held_against_millimetre_moves_of_the_median():
+    """Each new value would derive every reference again: the adopted wheelbase moves only when
+    the median leaves it by more than ADOPTED_HOLD_M, and it does not depend on when it is asked."""
+    values = [6.000, 6.004, 6.008, 6.011, 6.05, 6.05, 6.05, 6.05]
+    asked_each_time = _check([], [])
+    seen = []
+    for w in values:
+        asked_each_time.wheelbases.append(w)
+        asked_each_time.confident.append(True)
+        asked_each_time.peaks.append(0.9)
+        seen.append(asked_each_time.adopted_wheelbase_m())
+    # medians 6.000, 6.002, 6.004, 6.006, 6.008, 6.0095 stay within 1 cm of 6.000; then 6.011
+    # (adopted), 6.0305 (adopted)
+    assert seen == pytest.approx([6.0, 6.0, 6.0, 6.0, 6.0, 6.0, 6.011, 6.0305])
+    assert _check(values, [True] * len(values)).adopted_wheelbase_m() == pytest.approx(6.0305)
+    # a median back within the 2 % tolerance: the configured wheelbase holds again
+    assert _check([6.0, 3.75, 3.75], [True] * 3).adopted_wheelbase_m() is None
 
 
 def _road(x: np.ndarray) -> np.ndarray:

@@ -37,6 +37,7 @@ WHEELBASE_TOL = 0.02      # relative
 HOP_TOL = 0.06            # relative (the axle-hop fit on ~10 s of data: a few %)
 MIN_WINDOWS = 1
 CONFIDENT_TOL_M = 0.03     # the lags of the road before and after the bridge agree this well
+ADOPTED_HOLD_M = 0.01      # an adopted wheelbase is kept while the median stays this close
 
 
 class VehicleCheck:
@@ -49,6 +50,8 @@ class VehicleCheck:
         self.hops: list[tuple[float, float]] = []
         self.mismatch = ""
         self._warned = False
+        self._adopted_m: float | None = None     # adopted wheelbase over the first ...
+        self._adopted_seen = 0                   # ... this many confident wheelbases
         try:
             self.expected_hops = true_axle_hops_hz(config.vehicle)
         except (ValueError, np.linalg.LinAlgError):  # a degenerate vehicle: the config's problem
@@ -167,11 +170,26 @@ class VehicleCheck:
 
     def adopted_wheelbase_m(self) -> float | None:
         """The measured wheelbase the alignment synchronises with (``adopt_measured_wheelbase``),
-        when the confident windows show a mismatch; else None (the configured one holds)."""
+        when the confident windows show a mismatch; else None (the configured one holds).
+
+        Held: the first confident mismatch is adopted as measured, and a later median replaces
+        it only when more than ``ADOPTED_HOLD_M`` (1 cm) away. Every new window moves the median
+        by millimetres, and each new value would derive every reference again (its rear
+        re-shifted, its rear axle fitted: about 1 s of CPU per reference) for a change far below
+        the lag the alignment re-measures on each window's wheel inputs. A function of the
+        sequence of confident windows only, so live and offline adopt the same values."""
         if not self.config.adopt_measured_wheelbase:
             return None
-        d = self.wheelbase_mismatch_m()
-        return float(self.config.wheelbase_m) + d if d != 0.0 else None
+        sure = self._confident_wheelbases()
+        w0 = float(self.config.wheelbase_m)
+        for n in range(self._adopted_seen + 1, len(sure) + 1):
+            d = float(np.median(sure[:n])) - w0
+            if abs(d) <= WHEELBASE_TOL * w0:
+                self._adopted_m = None
+            elif self._adopted_m is None or abs(w0 + d - self._adopted_m) > ADOPTED_HOLD_M:
+                self._adopted_m = w0 + d
+        self._adopted_seen = len(sure)
+        return self._adopted_m
 
     def diagnostics(self) -> dict:
         meas = {}
