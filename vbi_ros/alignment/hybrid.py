@@ -86,9 +86,10 @@ def hybrid_align(reference, window: DistanceWindow, config: AlignConfig,
     return al
 
 
-@dataclass
+@dataclass(frozen=True)
 class Evidence:
-    """The coarse evidence of one window: road fingerprint and bridge envelope."""
+    """The coarse evidence of one window: road fingerprint and bridge envelope (a later step
+    that overrules the fingerprint makes a new one with ``dataclasses.replace``)."""
 
     fp: FingerprintResult | None
     fp_ok: bool
@@ -239,7 +240,7 @@ def align_signals(reference, test: WindowSignals, ref: WindowSignals, ref_fits: 
                 return _without_kinks(reference, test, ev, method, kept, p, details)
             if dev > p.fp_transient_tol_m:
                 # the bridge itself contradicts the road fingerprint: the road has changed
-                ev.fp_ok = False
+                ev = dataclasses.replace(ev, fp_ok=False)
                 details["fp_ok"] = False
                 details["fp_rejected"] = f"bridge kinks {dev:.2f} m from the fingerprint's ends"
     else:
@@ -278,8 +279,7 @@ def _settle_conflict(reference, test: WindowSignals, ref_fits: dict, span: float
                                  f"the fingerprint ({why})"))
     details.update(tr_guess="fingerprint", tr_ok=True, tr_fp_dev_m=dev, fp_ok=True,
                    fp_confirmed="by kinks against the bridge envelope")
-    ev.fp_ok = True
-    return _transient_result(reference, fits, ref_fits, span, ev, p, details)
+    return _transient_result(reference, fits, ref_fits, span, dataclasses.replace(ev, fp_ok=True), p, details)
 
 
 def _dev_from_fingerprint(fits: dict, reference, shift_m: float) -> float:
