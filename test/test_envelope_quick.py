@@ -85,6 +85,21 @@ def test_a_snippet_is_found_against_a_full_pass_reference(seed):
     _check_targets(o)
 
 
+@pytest.mark.parametrize("seed", [9, 11])
+def test_a_drive_shaped_like_the_sample_drives_is_found(seed):
+    """Reference and test passes both recorded from 40-46 m before the bridge to 30 m after it
+    (the independent simulator's sample drives), GPS 37 / 40 m off: the search window reaches
+    beyond both recordings and the vehicle check has no road of its own; found within 0.1 m."""
+    case = ev.case_for(ev.CONDITIONS["drive_like"], seed)
+    for rec in (case.test, case.reference):
+        assert -46.0 <= rec["start_m"] <= -40.0 and rec["end_m"] == rec["bridges"][0]["span_m"] + 30.0, rec
+    o = ev.run_case("drive_like", seed)
+    assert o.label["gps"] < -35.0, o.label
+    assert o.found == 1, (o.label, o.reasons)
+    assert all(abs(e.error_m) <= 0.1 for e in o.events), o.events
+    _check_targets(o)
+
+
 def test_a_clear_fingerprint_is_not_vetoed_by_a_biased_bridge_envelope():
     """accelerating 43 (5 -> 20 m/s, ISO B): the fingerprint (peak 0.61, clarity 2.35) was within
     0.01 m, the bridge envelope (peak 0.84) 4 m off, and the envelope's veto left no event."""

@@ -6,7 +6,8 @@ about 100/L Hz, damping 0-5 %, EI x 0.5-1.5, mass x 0.7-1.3, optionally a two-sp
 deck, a second heavy vehicle on it), a speed (5-25 m/s, constant, braking or accelerating over the bridge), a road (smooth or
 ISO A-C, 0-0.4 m wander, resurfaced since the reference pass), an IMU (100 Hz-1 kHz, sigma
 0.005-0.03 m/s^2), a GPS offset (up to +-40 m) and a recording (a snippet of [entry - 10..15 m,
-exit + 10..20 m] cut out of a continuous drive, the usual 230 m, or a long drive). Each
+exit + 10..20 m] cut out of a continuous drive, the usual 230 m, a long drive, or reference and
+test passes both recorded from 40-46 m before the bridge to 30 m after it). Each
 condition stretches one axis to its extreme and draws the others from moderate ranges; "mixed"
 draws everything from the whole envelope.
 
@@ -116,7 +117,7 @@ class Draw:
     fs_hz: tuple = (200.0, 500.0, 1000.0)
     sigma_mps2: tuple = (0.005, 0.02)
     gps_offset_m: tuple = (-30.0, 30.0)
-    recording: str = "usual"                 # usual | snippet | snippet_self | long
+    recording: str = "usual"                 # usual | snippet | snippet_self | long | drive_like
     bridge_free: bool = False
     traffic: bool = False                    # a second heavy vehicle on the deck during the test pass
 
@@ -211,11 +212,17 @@ def build_case(d: Draw, rng: np.random.Generator, seed: int) -> EnvCase:
     off = _u(rng, d.gps_offset_m)
     speed = _speed(rng, d, span)
     start, end = -140.0, span + 110.0
+    ref_start, ref_end = -140.0, span + 110.0
     if d.recording == "long":
         start, end = -float(rng.uniform(800.0, 1500.0)), span + float(rng.uniform(500.0, 1000.0))
+    if d.recording == "drive_like":
+        # shaped like the independent simulator's sample drives (../shared/reference-data/drives):
+        # reference and test passes each 40-46 m before the bridge to 30 m after it
+        start, end = -float(rng.uniform(40.0, 46.0)), span + 30.0
+        ref_start, ref_end = -float(rng.uniform(40.0, 46.0)), span + 30.0
     ref_road = _road(road_cls, road_seed)
     test_road = _road(road_cls, road_seed + 50_000) if d.resurfaced and road_cls != "smooth" else ref_road
-    ref = {"name": "envelope-ref", "seed": 2 * seed, "start_m": -140.0, "end_m": span + 110.0,
+    ref = {"name": "envelope-ref", "seed": 2 * seed, "start_m": ref_start, "end_m": ref_end,
            "vehicle": vdict, "bridges": [b], "road": ref_road, "speed": float(rng.uniform(8.0, 12.0)),
            "sensors": sensors(0.0)}
     test = {"name": "envelope-test", "seed": 2 * seed + 1, "start_m": start, "end_m": end,
@@ -293,6 +300,9 @@ CONDITIONS: dict[str, Condition] = dict([
     _c("snippet_resurfaced", "a snippet of a road resurfaced since the reference pass: no road to match, "
        "a stress row for chance fingerprints", targeted=False, recording="snippet", resurfaced=True),
     _c("long_drive", "1.3-2.5 km drive with the bridge in it", recording="long"),
+    _c("drive_like", "reference and test recorded from 40-46 m before the bridge to 30 m after it (the "
+       "shape of the independent simulator's sample drives), GPS +-40 m", recording="drive_like",
+       gps_offset_m=(-40.0, 40.0)),
     _c("bridge_free", "2 km bridge-free road, potholes/joints/patches, 4 referenced sites on it",
        quick=True, bridge_free=True, speed_mps=(8.0, 20.0)),
     _c("truck_not_told", "light truck, detector left at the paper's half-car", targeted=False,
