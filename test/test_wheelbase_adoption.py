@@ -103,6 +103,23 @@ def test_an_untold_bus_is_found_with_the_wheelbase_its_axles_show(seed, monkeypa
     assert o.found == 0 and not o.events, o.events
 
 
+def test_adoption_switched_off_live_takes_effect(monkeypatch):
+    """``adopt_measured_wheelbase`` is a live parameter (Detector.reconfigure, the node's
+    SetParameters): switched off on a running detector, the untold bus's pass is not synchronised
+    with its 6 m (no event, nothing adopted), as when it was off from the start."""
+    made = ev.Detector
+
+    def switched_off(*args, **kwargs):
+        det = made(*args, **kwargs)
+        det.reconfigure({"adopt_measured_wheelbase": False})
+        return det
+    monkeypatch.setattr(ev, "Detector", switched_off)
+    o = ev.run_case("bus_not_told", 0)
+    assert o.found == 0 and not o.events, o.events
+    assert not o.diagnostics.get("alignments_wheelbase_adopted") and o.diagnostics["wheelbase_adopted_m"] is None
+    assert o.diagnostics["vehicle_measured"]["wheelbase_m"] == pytest.approx(6.0, abs=0.06)   # still measured
+
+
 def test_an_untold_light_car_is_synchronised_with_its_3_m_wheelbase():
     """The light car (3.0 m) left at 3.75 m: the adopted wheelbase is the car's, the mismatch
     is still reported, and the ends stay within 0.3 m with the adopted wheelbase's sigma."""

@@ -135,6 +135,7 @@ class Detector:
                              f"than the buffer sized at start-up holds (restart the detector)")
         self.config = new
         self._router.reconfigure(new)
+        self.vehicle_check.config = new          # adopt_measured_wheelbase is live too
         return new
 
     def prepare(self) -> int:
