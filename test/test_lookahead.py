@@ -153,3 +153,88 @@ def test_the_vehicle_checks_cached_band_pass_is_scipys_sosfiltfilt():
         sosfiltfilt(identify._band(0.2 / 50.0, 3.0 / 50.0).sos, np.ones(27))
     with pytest.raises(ValueError):
         identify._band(0.1, 0.2).sos[0, 0] = 0.0
+
+
+def _untold_bus_drives(n: int):
+    """The envelope's untold city bus (6.0 m, the detector at 3.75 m): its reference and ``n``
+    test drives with 300 m of approach (so the narrow attempt runs ahead), other sensor seeds."""
+    from vbi_ros.scenario import scenario_from_dict
+    from vbi_ros.simulate import simulate
+    from vbi_ros.suites import envelope as ev
+    from vbi_ros.suites import real_world as rw
+
+    case = ev.case_for(ev.CONDITIONS["bus_not_told"], 0)
+    cfg = ev.detector_config(case)
+    refs = rw.build_references(simulate(scenario_from_dict(case.reference)), cfg)
+    for r in refs:
+        r.meta["wheelbase_m"] = cfg.wheelbase_m
+    drives = [simulate(scenario_from_dict(dict(case.test, seed=case.test["seed"] + 2 * i, start_m=-300.0)))
+              for i in range(n)]
+    return refs, cfg, drives
+
+
+def test_an_untold_vehicles_later_passes_use_their_attempt_ahead(monkeypatch):
+    """With a wheelbase adopted, an attempt ahead depends on the adopted (held) wheelbase, not
+    on the mismatch, which every new window moves by millimetres: the bus's second pass uses its
+    attempt ahead (the first is computed again: adopted only at its decision), and the events
+    are those of computing everything at the decision."""
+    from vbi_ros.detector.offline import detect_batches
+    from vbi_ros.suites import real_world as rw
+
+    refs, cfg, drives = _untold_bus_drives(2)
+
+    def run():
+        det = Detector(refs, cfg)
+        events = [dataclasses.asdict(e) for d in drives for e in detect_batches(rw.drive_batches(d), refs, detector=det)]
+        return events, det.diagnostics()
+    events, diag = run()
+    assert diag["wheelbase_adopted_m"] == pytest.approx(6.0, abs=0.03) and len(events) == 4, diag
+    assert diag["alignments_ahead_used"] == 1 and diag["alignments_ahead_redone"] == 1, diag
+    monkeypatch.setattr(lookahead.LookaheadDecider, "run_ahead", lambda self, p, end_m, ring: None)
+    plain_events, plain_diag = run()
+    assert events == plain_events
+    assert _without_ahead_keys(diag) == _without_ahead_keys(plain_diag)
+
+
+def test_an_adopted_wheelbase_is_prepared_for_the_next_bridge_on_its_approach(monkeypatch):
+    """Once the vehicle check adopted a wheelbase (the untold bus's first bridge), the next
+    bridge's reference is derived for it while its pass is open, before any attempt needs it
+    (live: that pass's event no longer waits ~1 s for the derivation)."""
+    from vbi_ros.alignment import cache
+    from vbi_ros.detector.offline import detect_batches
+    from vbi_ros.scenario import scenario_from_dict
+    from vbi_ros.simulate import simulate
+    from vbi_ros.suites import envelope as ev
+    from vbi_ros.suites import real_world as rw
+
+    case = ev.case_for(ev.CONDITIONS["bus_not_told"], 0)
+    b1 = case.test["bridges"][0]
+    b2 = dict(b1, bridge_id="B2", start_chainage_m=b1["start_chainage_m"] + 300.0)
+    two = lambda d, **kw: dict(d, bridges=[b1, b2], end_m=d["end_m"] + 300.0, **kw)
+    cfg = ev.detector_config(case)
+    refs = rw.build_references(simulate(scenario_from_dict(two(case.reference))), cfg)
+    for r in refs:
+        r.meta["wheelbase_m"] = cfg.wheelbase_m
+    drive = simulate(scenario_from_dict(two(case.test)))
+    calls, inside = [], []
+    real_derive, real_prepare = cache.derive_reference, Detector._prepare_reference
+
+    def derive(ref, w, vehicle, p):
+        calls.append((ref.bridge_id, w, "prepare" if inside else "attempt"))
+        return real_derive(ref, w, vehicle, p)
+
+    def prepare(self, ref, w):
+        inside.append(1)
+        try:
+            return real_prepare(self, ref, w)
+        finally:
+            inside.pop()
+    monkeypatch.setattr(cache, "derive_reference", derive)
+    monkeypatch.setattr(Detector, "_prepare_reference", prepare)
+    det = Detector(refs, cfg, reference_cache=cache.ReferenceCache())
+    events = detect_batches(rw.drive_batches(drive), refs, detector=det)
+    w = det.adopted_wheelbase_m()
+    assert w == pytest.approx(6.0, abs=0.03) and [(e.bridge_id, e.event) for e in events] == [
+        ("B1", "entry"), ("B1", "exit"), ("B2", "entry"), ("B2", "exit")], events
+    assert ("B2", w, "prepare") in calls, calls
+    assert [c for c in calls if c[0] == "B2"] == [("B2", w, "prepare")], calls    # nothing else derived

@@ -110,7 +110,8 @@ class Detector:
 
     def _new_state(self) -> StreamState:
         return StreamState(self.references, self.config, self._align, self.indicator_config, self.log,
-                           vehicle_check=self._deferred_check)
+                           vehicle_check=self._deferred_check,
+                           prepare=self._prepare_reference if self._default_align else None)
 
     def reconfigure(self, changes: dict) -> DetectorConfig:
         """Apply ``DetectorConfig`` changes live (the ROS node's parameter updates): the new config
@@ -145,15 +146,21 @@ class Detector:
         with another ``align``, or a library larger than the cache)."""
         if not self._default_align or len(self.references) > self.reference_cache.capacity:
             return 0
-        c = self.config
-        acfg = AlignConfig(search_m=c.search_m, context_m=c.context_m, min_score=c.min_score,
-                           method=c.align_method, wheelbase_m=c.wheelbase_m, vehicle=c.vehicle, params=c.align)
         for ref in self.references:
             try:
-                prepare_reference(ref, acfg, self.reference_cache)
+                self._prepare_reference(ref, self.config.wheelbase_m)
             except ValueError as exc:        # a degenerate reference: its alignments will say so
                 self.log.warning("reference %s: not prepared: %s", ref.bridge_id, exc)
         return len(self.references)
+
+    def _prepare_reference(self, ref, wheelbase_m: float) -> None:
+        """Derive ``ref``'s signals for ``wheelbase_m`` into the cache: at start-up the configured
+        wheelbase (:meth:`prepare`), and once a pass opens the one the vehicle check adopted
+        (:meth:`~vbi_ros.detector.lookahead.LookaheadDecider.run_ahead`)."""
+        c = self.config
+        acfg = AlignConfig(search_m=c.search_m, context_m=c.context_m, min_score=c.min_score,
+                           method=c.align_method, wheelbase_m=float(wheelbase_m), vehicle=c.vehicle, params=c.align)
+        prepare_reference(ref, acfg, self.reference_cache)
 
     # -- feeding ------------------------------------------------------------------------------
     def feed_imu(self, axle: str, stamp_ns, acc_z_mps2) -> list[BridgeEvent]:

@@ -12,10 +12,13 @@ signature window is complete (issue 12: latency) while every decision stays the 
   decided window when its wheelbase mismatch is asked for (the confidence of the next attempt,
   issue 14), else after the pass's events have been handed out (at the next input, at
   ``diagnostics()`` or ``flush()``). An attempt computed ahead records the mismatch it used and
-  is computed again at the decision when the mismatch has changed since.
+  is computed again at the decision when what it used of the check has changed since: the
+  adopted wheelbase when one is adopted (held against millimetre moves, so an untold vehicle's
+  later passes reuse their attempt), else the wheelbase mismatch.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,13 +72,13 @@ class _Ahead:
     record: _CallLog
     log: _CallLog
     indicator: tuple | None = None     # (live window, alignment, indicator dict, record, log)
-    mismatch_m: float = 0.0            # the vehicle check's wheelbase mismatch the attempt used
+    check_state: tuple = (None, 0.0)   # what the attempt used of the vehicle check (_check_state)
 
     def matches(self, p: Pass, win: DistanceWindow, pred: float, search_m: float, config,
-                mismatch_m: float) -> bool:
+                check_state: tuple) -> bool:
         w = self.window
         return (self.pass_id == id(p) and self.pred_m == pred and self.search_m == search_m
-                and self.config is config and self.mismatch_m == mismatch_m
+                and self.config is config and self.check_state == check_state
                 and w.x0_m == win.x0_m and w.step_m == win.step_m
                 and len(w) == len(win)
                 and all(np.array_equal(a, b, equal_nan=True) for a, b in (
@@ -84,10 +87,17 @@ class _Ahead:
 
 
 class LookaheadDecider(PassDecider):
-    """A PassDecider whose narrow attempt is computed ahead (see the module docstring)."""
+    """A PassDecider whose narrow attempt is computed ahead (see the module docstring).
 
-    def __init__(self, *args, **kwargs) -> None:
+    ``prepare(reference, wheelbase_m)`` (the detector's reference cache, or None): called once a
+    pass is open and the vehicle check has adopted a wheelbase, so that the reference's signals
+    for it are derived on the approach (about 1 s of CPU), not at the narrow attempt or the
+    decision; the configured wheelbase's were derived at start-up."""
+
+    def __init__(self, *args, prepare: Callable | None = None, **kwargs) -> None:
         super().__init__(*args, **kwargs)
+        self._prepare = prepare
+        self._prepared: dict[int, float] = {}       # pass -> adopted wheelbase prepared for
         self._ahead: dict[int, _Ahead] = {}
         self._indicators: dict[int, _Ahead] = {}    # until the pass's events are made
         self._tries: dict[int, int] = {}
@@ -104,6 +114,7 @@ class LookaheadDecider(PassDecider):
         """Compute ``p``'s narrow attempt now if its window is complete and it is not yet known
         for the current predicted entry (never raises: the decision computes it again)."""
         c = self.config
+        self._prepare_adopted(p)
         end_narrow = self.narrow_end_m(p)
         if end_narrow is None or end_m < end_narrow:
             return
@@ -123,8 +134,8 @@ class LookaheadDecider(PassDecider):
         search = c.search_narrow_m
         sub = win.slice_m(max(win.x0_m, pred - search - c.context_m),
                           min(win.x_end_m, pred + p.ref.span_m + search + c.context_m))
-        mismatch = self._mismatch_m()     # without this pass's window: the decision, with it,
-        # uses this attempt only when the mismatch is still the same (a told vehicle: 0 both times)
+        state = self._check_state()     # without this pass's window: the decision, with it,
+        # uses this attempt only when that is still the same (a told vehicle: no mismatch both times)
         record, log = _CallLog(StreamRecord()), _CallLog()
         real_record, real_log = self.record, self.log
         self.record, self.log = record, log  # type: ignore[assignment]  # (replayed at the decision)
@@ -134,7 +145,7 @@ class LookaheadDecider(PassDecider):
             return
         finally:
             self.record, self.log = real_record, real_log
-        ahead = _Ahead(key, pred, search, c, sub, result, record, log, mismatch_m=mismatch)
+        ahead = _Ahead(key, pred, search, c, sub, result, record, log, check_state=state)
         if result.ok and not result.confidence.abstain_reason:   # the exit event's indicator too
             al, live = result.alignment, result.live
             irec, ilog = _CallLog(StreamRecord()), _CallLog()
@@ -148,7 +159,7 @@ class LookaheadDecider(PassDecider):
 
     def _attempt(self, p: Pass, win: DistanceWindow, pred: float, search_m: float):
         got = self._ahead.pop(id(p), None)
-        if got is not None and got.matches(p, win, pred, search_m, self.config, self._mismatch_m()):
+        if got is not None and got.matches(p, win, pred, search_m, self.config, self._check_state()):
             self.ahead_used += 1
             self.record.count("alignments_ahead_used")
             got.record.replay(self.record)
@@ -159,8 +170,29 @@ class LookaheadDecider(PassDecider):
             self.record.count("alignments_ahead_redone")
         return super()._attempt(p, win, pred, search_m)
 
-    def _mismatch_m(self) -> float:
-        return float(self.vehicle_check.wheelbase_mismatch_m()) if self.vehicle_check is not None else 0.0
+    def _prepare_adopted(self, p: Pass) -> None:
+        """The reference's signals for the adopted wheelbase, once per pass and wheelbase (a
+        cache fill only: no decision depends on when it happens)."""
+        if self._prepare is None or self.vehicle_check is None:
+            return
+        w = self.vehicle_check.adopted_wheelbase_m()
+        if w is None or self._prepared.get(id(p)) == w:
+            return
+        self._prepared[id(p)] = w
+        try:
+            self._prepare(p.ref, float(w))
+        except ValueError:           # a degenerate reference: its alignment will say so
+            return
+
+    def _check_state(self) -> tuple[float | None, float]:
+        """What an attempt uses of the vehicle check: (the adopted wheelbase, 0) when one is
+        adopted (the confidence then ignores the mismatch), else (None, the wheelbase mismatch)."""
+        if self.vehicle_check is None:
+            return None, 0.0
+        adopted = self.vehicle_check.adopted_wheelbase_m()
+        if adopted is not None:
+            return float(adopted), 0.0
+        return None, float(self.vehicle_check.wheelbase_mismatch_m())
 
     def keep_only(self, passes: list[Pass]) -> None:
         """Drop what was computed ahead for passes no longer open (abandoned, dropped)."""
@@ -171,6 +203,8 @@ class LookaheadDecider(PassDecider):
             del self._tries[key]
         for key in [k for k in self._indicators if k not in ids]:
             del self._indicators[key]
+        for key in [k for k in self._prepared if k not in ids]:
+            del self._prepared[key]
 
     def _indicator(self, win: DistanceWindow, al, bridge_id: str) -> dict:
         for key, got in list(self._indicators.items()):
@@ -187,6 +221,7 @@ class LookaheadDecider(PassDecider):
         self._ahead.pop(id(p), None)
         self._indicators.pop(id(p), None)
         self._tries.pop(id(p), None)
+        self._prepared.pop(id(p), None)
 
 
 class DeferredCheck:

@@ -26,7 +26,7 @@ class StreamState:
     known, or GPS has been silent for ``gps_dropout_timeout_s`` of input time, or at the end."""
 
     def __init__(self, references: list, config: DetectorConfig, align, indicator, log,
-                 vehicle_check=None) -> None:
+                 vehicle_check=None, prepare=None) -> None:
         self.config, self.log = config, log
         self.record = StreamRecord()
         self.pipe = SpatialPipeline(step_m=config.step_m, wheelbase_m=config.wheelbase_m,
@@ -37,7 +37,7 @@ class StreamState:
         history_m = longest + 2 * (config.search_m + config.context_m) + 40.0
         self.ring = DistanceRing(int(np.ceil(history_m / config.step_m)), config.step_m)
         self.tracker = PassTracker(references, config, self.record, log)
-        self.decider = LookaheadDecider(config, align, indicator, self.record, log, vehicle_check)
+        self.decider = LookaheadDecider(config, align, indicator, self.record, log, vehicle_check, prepare=prepare)
         self._staged: list[JoinedChunk] = []
         self._fixes: collections.deque = collections.deque()
         self._in_dropout = False
