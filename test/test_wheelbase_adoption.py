@@ -144,3 +144,57 @@ def test_an_untold_buss_snippet_takes_its_wheelbase_from_the_reference_pass(seed
     assert o.found == 1, o.reasons
     for e in o.events:
         assert abs(e.error_m) <= 0.3, e
+
+
+def test_shift_rear_puts_a_gap_where_its_samples_now_lie():
+    """S2'(x) = S2(x - lag): a gap of the rear at 40-41 m lies at 37.75-38.75 m after a lag of
+    2.25 m; beyond the last finite sample its value is held; too few samples give an all-NaN rear."""
+    from vbi_ros.alignment.odometer import shift_rear
+
+    step = 0.01
+    x = np.arange(0.0, 100.0, step)
+    rear = np.sin(x)
+    rear[(x >= 40.0) & (x < 41.0)] = np.nan
+    win = DistanceWindow(0.0, step, np.sin(x), rear, np.full(x.size, 10.0), (x / 10.0 * 1e9).astype(np.int64))
+    out = shift_rear(win, -2.25).rear_mps2                         # S2'(x) = S2(x + 2.25)
+    gap = x[~np.isfinite(out)]
+    assert gap.min() == pytest.approx(37.75 - step, abs=1.01 * step) and gap.max() == pytest.approx(38.74, abs=1.01 * step)
+    inner = np.isfinite(out) & (x < 97.0)
+    assert np.max(np.abs(out[inner] - np.sin(x[inner] + 2.25))) < 1e-6
+    assert np.allclose(out[x > 97.76], rear[-1], rtol=0, atol=1e-12)    # held past the data
+    few = DistanceWindow(0.0, step, np.sin(x), np.where(x < 0.005, 1.0, np.nan), win.speed_mps, win.stamp_ns)
+    assert np.all(np.isnan(shift_rear(few, 1.0).rear_mps2))
+
+
+def test_a_dead_rear_imu_after_adoption_is_a_refused_pass_not_a_crash():
+    """The untold bus's second drive with the rear accelerometer silent (NaN) from 30 to 270 m:
+    with a wheelbase adopted, the window is re-synchronised before it is checked; the pass is
+    refused for its data gap, as without adoption, and detect_batches returns."""
+    from vbi_ros.detector.core import Detector
+    from vbi_ros.detector.offline import TOPIC_REAR, detect_batches
+    from vbi_ros.scenario import scenario_from_dict
+    from vbi_ros.simulate import simulate
+    from vbi_ros.suites import real_world as rw
+
+    case = ev.case_for(ev.CONDITIONS["bus_not_told"], 0)
+    cfg = ev.detector_config(case)
+    refs = rw.build_references(simulate(scenario_from_dict(case.reference)), cfg)
+    for r in refs:
+        r.meta["wheelbase_m"] = cfg.wheelbase_m
+    drive = simulate(scenario_from_dict(case.test))
+    odom_s, odom_m = np.asarray(drive.odom.t_s), np.asarray(drive.odom.distance_m)
+    dead = [drive.t0_ns + int(1e9 * float(np.interp(m, odom_m, odom_s))) for m in (30.0, 270.0)]
+
+    def rear_dead(batches):
+        for b in batches:
+            if b.topic == TOPIC_REAR:
+                v, t = np.array(b.values["acc_z_mps2"], float), np.asarray(b.stamp_ns)
+                v[(t > dead[0]) & (t < dead[1])] = np.nan
+                b = dataclasses.replace(b, values={**b.values, "acc_z_mps2": v})
+            yield b
+    det = Detector(refs, cfg)
+    assert len(detect_batches(rw.drive_batches(drive), refs, detector=det)) == 2
+    assert det.adopted_wheelbase_m() == pytest.approx(6.0, abs=0.03)
+    assert detect_batches(rear_dead(rw.drive_batches(drive)), refs, detector=det) == []
+    d = det.diagnostics()
+    assert "data gap" in d["last_reason"] and not d.get("alignment_errors"), d

@@ -143,14 +143,26 @@ def rescaled_to_reference(win: DistanceWindow, scale: float) -> DistanceWindow:
 
 def shift_rear(window: DistanceWindow, lag_m: float) -> DistanceWindow:
     """The window with its rear channel moved by ``lag_m`` (S2'(x) = S2(x - lag), cubic), so that
-    a rear measured as S2(x) = S1(x + lag) lines up with the front."""
+    a rear measured as S2(x) = S1(x + lag) lines up with the front.
+
+    Where x - lag falls in a gap of the rear channel (a NaN sample on either side of it) the
+    result is NaN, so the window's gap checks see the gap where it now lies; beyond the first and
+    last finite samples their values are held (as :func:`~.wheel_inputs.clean_window` holds a
+    window's edges). A rear channel with fewer than two finite samples gives an all-NaN rear."""
     from scipy.interpolate import CubicSpline
 
     x = window.x_m
     r = np.asarray(window.rear_mps2, float)
     ok = np.isfinite(r)
-    rs = CubicSpline(x[ok], r[ok])(np.clip(x - lag_m, x[ok][0], x[ok][-1]))
-    rs[~ok] = np.nan
+    if np.count_nonzero(ok) < 2:
+        rs = np.full(r.shape, np.nan)
+    else:
+        src = np.clip(x - lag_m, x[ok][0], x[ok][-1])
+        rs = CubicSpline(x[ok], r[ok])(src)
+        u = (src - window.x0_m) / window.step_m
+        below = np.clip(np.floor(u + 1e-9).astype(np.int64), 0, r.size - 1)
+        above = np.clip(np.ceil(u - 1e-9).astype(np.int64), 0, r.size - 1)
+        rs[~(ok[below] & ok[above])] = np.nan
     return DistanceWindow(window.x0_m, window.step_m, window.front_mps2, rs, window.speed_mps,
                           window.stamp_ns)
 

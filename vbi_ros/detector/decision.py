@@ -211,7 +211,13 @@ class PassDecider:
         """Align ``win`` with the pass's reference searching +- ``search_m`` around ``pred``."""
         c = self.config
         ref = p.ref
-        settings, win, adopted = self._synchronised(win)
+        try:
+            settings, win, adopted = self._synchronised(win)
+        except Exception as exc:  # noqa: BLE001 - as an alignment failure: never kill the service
+            self.record.count("alignment_errors")
+            self.log.error("re-synchronising bridge %s's window failed: %s", ref.bridge_id,
+                           traceback.format_exc(limit=4))
+            return Attempt(f"re-synchronising with the adopted wheelbase failed: {type(exc).__name__}: {exc}")
         prep = prepare_window(ref, win, pred, search_m, settings)
         if isinstance(prep, str):
             return Attempt(prep)
