@@ -198,3 +198,32 @@ def test_a_dead_rear_imu_after_adoption_is_a_refused_pass_not_a_crash():
     assert detect_batches(rear_dead(rw.drive_batches(drive)), refs, detector=det) == []
     d = det.diagnostics()
     assert "data gap" in d["last_reason"] and not d.get("alignment_errors"), d
+
+
+def test_a_reference_without_a_recorded_wheelbase_is_taken_as_recorded_with_the_configured_one():
+    """A reference built through the Python API may carry no meta["wheelbase_m"]; the detector
+    accepts it as recorded with its configured 3.75 m, so re-synchronising it to the adopted
+    wheelbase must start from 3.75 m too: the untold light car's ends are those with the key
+    (0.29 / 0.44 m off when it was left un-shifted)."""
+    from vbi_ros.alignment.cache import ReferenceCache
+    from vbi_ros.detector.core import Detector
+    from vbi_ros.detector.offline import detect_batches
+    from vbi_ros.scenario import scenario_from_dict
+    from vbi_ros.simulate import simulate
+    from vbi_ros.suites import real_world as rw
+
+    case = ev.case_for(ev.CONDITIONS["car_not_told"], 0)
+    cfg = ev.detector_config(case)
+    drive = simulate(scenario_from_dict(case.test))
+    ref_drive = simulate(scenario_from_dict(case.reference))
+    got = []
+    for keep in (True, False):
+        refs = rw.build_references(ref_drive, cfg)
+        for r in refs:
+            r.meta.pop("wheelbase_m", None)
+            if keep:
+                r.meta["wheelbase_m"] = cfg.wheelbase_m
+        det = Detector(refs, cfg, reference_cache=ReferenceCache())
+        got.append([(e.event, e.odom_m, e.uncertainty_m) for e in detect_batches(rw.drive_batches(drive), refs, detector=det)])
+        assert refs[0].meta.get("wheelbase_m") == (cfg.wheelbase_m if keep else None)   # the caller's left alone
+    assert len(got[0]) == 2 and got[1] == got[0], got

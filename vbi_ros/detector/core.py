@@ -72,6 +72,18 @@ def check_compatible(ref: ReferenceSignature, config: DetectorConfig) -> None:
                                      f"the reference's (--vehicle FILE.yaml)")
 
 
+def _with_recorded_wheelbase(ref, wheelbase_m: float):
+    """``ref``, or a copy of it whose ``meta["wheelbase_m"]`` says the configured wheelbase when it
+    has none (a reference built through the Python API): check_compatible takes such a reference
+    as recorded with it, and re-synchronising its rear to an adopted wheelbase starts from it."""
+    meta = getattr(ref, "meta", None)
+    if not isinstance(meta, dict) or isinstance(meta.get("wheelbase_m"), (int, float)):
+        return ref
+    if not dataclasses.is_dataclass(ref):
+        return ref
+    return dataclasses.replace(ref, meta={**meta, "wheelbase_m": float(wheelbase_m)})
+
+
 class Detector:
     """Streaming detector; see the module docstring. API as in DESIGN.md."""
 
@@ -93,7 +105,7 @@ class Detector:
             raise ReferenceFileError(f"duplicate bridge ids in references: {ids}")
         for r in refs:
             check_compatible(r, config)
-        self.references = refs
+        self.references = refs = [_with_recorded_wheelbase(r, config.wheelbase_m) for r in refs]
         # derived signals of the references (shared by the process's detectors unless given)
         self.reference_cache = reference_cache if reference_cache is not None else alignment.shared_cache()
         self._default_align = align is None
