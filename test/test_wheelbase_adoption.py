@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -94,6 +95,9 @@ def test_an_untold_bus_is_found_with_the_wheelbase_its_axles_show(seed, monkeypa
     assert o.found == 1, o.reasons
     assert o.diagnostics["vehicle_measured"]["wheelbase_m"] == pytest.approx(6.0, abs=0.06)
     assert o.diagnostics.get("alignments_wheelbase_adopted", 0) >= 1, o.diagnostics
+    d = o.diagnostics             # the odometer scale error of the residual lag at the wheelbase used
+    assert math.isfinite(d["last_wheelbase_residual_m"]), d
+    assert d["odometer_scale_error_est"] == pytest.approx(-d["last_wheelbase_residual_m"] / d["wheelbase_adopted_m"])
     c = DetectorConfig().confidence
     for e in o.events:            # the untold half-car's model delay: sigma >= v x 8 ms
         assert abs(e.error_m) <= 0.3, e

@@ -221,8 +221,9 @@ class PassDecider:
         prep = prepare_window(ref, win, pred, search_m, settings)
         if isinstance(prep, str):
             return Attempt(prep)
-        if prep.mapping.lag_measured:
-            self.record.note(last_wheelbase_residual_m=prep.mapping.residual_m)
+        if prep.mapping.lag_measured:          # (measured against, and a scale error of, this wheelbase)
+            self.record.note(last_wheelbase_residual_m=prep.mapping.residual_m,
+                             last_wheelbase_residual_of_m=float(settings.wheelbase_m))
         if prep.mapping.rear_shift_m != 0.0:
             self.record.count("wheelbase_lag_corrected")
         if prep.reason:
@@ -260,7 +261,6 @@ class PassDecider:
         if wa is None:
             return self.settings, win, False
         self.record.count("alignments_wheelbase_adopted")
-        self.record.note(wheelbase_adopted_m=float(wa))
         return (dataclasses.replace(self.settings, wheelbase_m=float(wa)),
                 resynchronised(win, self.config.wheelbase_m, float(wa)), True)
 

@@ -113,5 +113,6 @@ def render_diagnostics(record: StreamRecord, pipeline_keys, *, streams_lagging: 
              last_reason=r.value("last_reason", ""), last_wheelbase_residual_m=resid,
              last_road_cancellation_db=r.value("last_road_cancellation_db", _NAN),
              last_road_cancellation_plain_db=r.value("last_road_cancellation_plain_db", _NAN),
-             odometer_scale_error_est=-resid / wheelbase_m, odometer_m=odometer_m)
+             odometer_scale_error_est=-resid / r.value("last_wheelbase_residual_of_m", wheelbase_m),
+             odometer_m=odometer_m)
     return d
