@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from vbi_ros.alignment.cache import _synchronised_reference
+from vbi_ros.alignment.cache import synchronised_reference
 from vbi_ros.detector.config import DetectorConfig
 from vbi_ros.detector.vehicle_check import VehicleCheck
 from vbi_ros.dsp.window import DistanceWindow
@@ -72,11 +72,11 @@ def test_the_references_rear_is_reshifted_to_the_adopted_wheelbase():
     rear = _road(x - 2.25)
     win = DistanceWindow(0.0, step, front, rear, np.full(x.size, 10.0), (x / 10.0 * 1e9).astype(np.int64))
     ref = SimpleNamespace(window=win, meta={"wheelbase_m": 3.75})
-    assert _synchronised_reference(ref, 3.75) is win                  # recorded wheelbase: untouched
-    out = _synchronised_reference(ref, 6.0).rear_mps2
+    assert synchronised_reference(ref, 3.75) is win                  # recorded wheelbase: untouched
+    out = synchronised_reference(ref, 6.0).rear_mps2
     inner = (x > 5.0) & (x < 95.0)
     assert np.max(np.abs(out[inner] - front[inner])) < 1e-3 * np.max(np.abs(front))
-    wrong_way = _synchronised_reference(ref, 1.5).rear_mps2          # the other sign misregisters it more
+    wrong_way = synchronised_reference(ref, 1.5).rear_mps2          # the other sign misregisters it more
     assert np.max(np.abs(wrong_way[inner] - front[inner])) > 0.5 * np.max(np.abs(front))
 
 
@@ -231,3 +231,23 @@ def test_a_reference_without_a_recorded_wheelbase_is_taken_as_recorded_with_the_
         got.append([(e.event, e.odom_m, e.uncertainty_m) for e in detect_batches(rw.drive_batches(drive), refs, detector=det)])
         assert refs[0].meta.get("wheelbase_m") == (cfg.wheelbase_m if keep else None)   # the caller's left alone
     assert len(got[0]) == 2 and got[1] == got[0], got
+
+
+def test_the_signature_fallback_correlates_d_synchronised_like_the_window():
+    """The paper's xcorr of D (the short-recording fallback) with an adopted wheelbase: the live
+    window's rear is re-synchronised to W, so the reference's D must be too. A window that is the
+    reference pass itself, re-synchronised 3.75 -> 6.0 m, is found at shift 0 with rho ~ 1 (against
+    the reference's un-shifted D: rho 0.95 with a rival lobe at 0.81, refused)."""
+    from vbi_ros.alignment import AlignConfig
+    from vbi_ros.alignment.odometer import resynchronised
+    from vbi_ros.detector.signature import signature_align
+
+    step = 0.01
+    x = np.arange(0.0, 200.0, step)
+    on = np.exp(-0.5 * ((x - 95.0) / 8.0) ** 2)                       # a bridge response around 80-110 m
+    win = DistanceWindow(0.0, step, on * np.sin(3.1 * x), on * np.sin(2.3 * x + 1.0),
+                         np.full(x.size, 10.0), (x / 10.0 * 1e9).astype(np.int64))
+    ref = SimpleNamespace(window=win, entry_m=80.0, exit_m=110.0, meta={"wheelbase_m": 3.75})
+    live = resynchronised(win, 3.75, 6.0)
+    al = signature_align(ref, live, AlignConfig(prior_shift_m=0.0, search_m=10.0, wheelbase_m=6.0))
+    assert al.ok and abs(al.shift_m) < 0.02 and al.details["sig_rho"] > 0.99, al

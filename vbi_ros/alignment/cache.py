@@ -15,7 +15,8 @@ from vbi_ros.alignment.params import AlignParams
 from vbi_ros.alignment.wheel_inputs import WindowSignals, window_signals
 from vbi_ros.params import VehicleParams
 
-__all__ = ["CACHE_REFERENCES", "DerivedReference", "ReferenceCache", "derive_reference", "shared_cache"]
+__all__ = ["CACHE_REFERENCES", "DerivedReference", "ReferenceCache", "derive_reference", "shared_cache",
+           "synchronised_reference"]
 
 CACHE_REFERENCES = 64     # derived signals of this many references are kept (LRU)
 
@@ -38,7 +39,7 @@ def derive_reference(reference, wheelbase_m: float, vehicle: VehicleParams,
     measured on its wheel inputs (:func:`wheel_input_lag_m`); a lag above ``lag_min_m`` is
     removed from the rear channel and the axle identified again on the corrected pass."""
     bridge = (reference.entry_m, reference.exit_m)
-    rwin = _synchronised_reference(reference, wheelbase_m)
+    rwin = synchronised_reference(reference, wheelbase_m)
     veh, cancel = identify_rear_axle(rwin, wheelbase_m, vehicle, p, bridge)
     lag, peak = (wheel_input_lag_m(rwin, wheelbase_m, veh, p, (bridge[0] - 5.0, bridge[1] + 5.0))
                  if p.lag_refine else (float("nan"), 0.0))
@@ -54,7 +55,7 @@ def derive_reference(reference, wheelbase_m: float, vehicle: VehicleParams,
     return DerivedReference(sig, fits)
 
 
-def _synchronised_reference(reference, wheelbase_m: float):
+def synchronised_reference(reference, wheelbase_m: float):
     """The reference's window with its rear re-shifted from the wheelbase it was recorded with
     (``meta["wheelbase_m"]``) to ``wheelbase_m`` when they differ (a detector that adopted a
     measured wheelbase, :mod:`vbi_ros.detector.vehicle_check`): :func:`resynchronised`."""

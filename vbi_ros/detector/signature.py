@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from vbi_ros.alignment import Alignment
+from vbi_ros.alignment.cache import synchronised_reference
 
 MIN_RHO = 0.9
 MIN_GAP = 0.15        # the best rival lobe stays this far (and 2 x (1 - rho)) below the peak
@@ -31,7 +32,8 @@ RIVAL_M = 1.0
 def signature_align(reference, window, config, previous: Alignment | None = None) -> Alignment:
     """The signature correlation, or ``previous`` (the hybrid's verdict) when not unambiguous."""
     prev = previous if previous is not None else Alignment(False, method="signature", reason="not tried")
-    rw = reference.window
+    # the reference's D synchronised like the window's (an adopted wheelbase re-shifts both rears)
+    rw = synchronised_reference(reference, float(config.wheelbase_m))
     if abs(rw.step_m - window.step_m) > 1e-12:
         return prev
     rx = rw.x_m
