@@ -251,3 +251,35 @@ def test_the_signature_fallback_correlates_d_synchronised_like_the_window():
     live = resynchronised(win, 3.75, 6.0)
     al = signature_align(ref, live, AlignConfig(prior_shift_m=0.0, search_m=10.0, wheelbase_m=6.0))
     assert al.ok and abs(al.shift_m) < 0.02 and al.details["sig_rho"] > 0.99, al
+
+
+class _Log:
+    def __init__(self) -> None:
+        self.warnings: list[str] = []
+
+    def warning(self, msg, *args) -> None:
+        self.warnings.append(msg % args if args else msg)
+
+    info = error = debug = lambda self, *a: None
+
+
+def test_a_wheelbase_adopted_after_the_first_warning_is_logged_too():
+    """The mismatch warning is logged once; a wheelbase adopted later (the first warning was about
+    the axle hops) or moved beyond the hold gets its own line, and nothing more while it holds."""
+    log = _Log()
+    chk = VehicleCheck(DetectorConfig(), log)
+
+    def window(w, hops=None):
+        chk.wheelbases.append(w)
+        chk.confident.append(True)
+        chk.peaks.append(0.9)
+        if hops is not None:
+            chk.hops.append(hops)
+        chk._verdict()
+    window(3.76, (1.2 * chk.expected_hops[0], 1.2 * chk.expected_hops[1]))
+    assert len(log.warnings) == 1 and "axle hop" in log.warnings[0] and "synchronising" not in log.warnings[0]
+    window(6.0)                                    # median 4.88 m: adopted
+    window(6.0)                                    # median 6.0 m: moved beyond the hold
+    window(6.0)                                    # median 6.0 m: held, nothing logged
+    assert log.warnings[1:] == ["vehicle mismatch: synchronising with the measured wheelbase 4.880 m",
+                                "vehicle mismatch: synchronising with the measured wheelbase 6.000 m"], log.warnings

@@ -50,6 +50,7 @@ class VehicleCheck:
         self.hops: list[tuple[float, float]] = []
         self.mismatch = ""
         self._warned = False
+        self._announced_m: float | None = None   # the adopted wheelbase last logged
         self._adopted_m: float | None = None     # adopted wheelbase over the first ...
         self._adopted_seen = 0                   # ... this many confident wheelbases
         try:
@@ -143,12 +144,19 @@ class VehicleCheck:
                 if math.isfinite(exp) and abs(got - exp) > HOP_TOL * exp:
                     why.append(f"{name} axle hop {got:.1f} Hz, the configured half-car's {exp:.1f} Hz")
         self.mismatch = "; ".join(why)
+        adopted = self.adopted_wheelbase_m()
         if self.mismatch and not self._warned:
             self._warned = True
-            adopted = self.adopted_wheelbase_m()
+            self._announced_m = adopted
             self.log.warning("vehicle mismatch: %s (%sset the detector up with --vehicle / vehicle_file, or "
                              "run vbi-ros vehicle identify)", self.mismatch,
                              f"synchronising with the measured {adopted:.2f} m; " if adopted is not None else "")
+        elif self._warned and adopted != self._announced_m:
+            # adopted after a first warning about the axle hops, moved beyond the hold, or given up
+            self._announced_m = adopted
+            self.log.warning("vehicle mismatch: %s", f"synchronising with the measured wheelbase {adopted:.3f} m"
+                             if adopted is not None else f"synchronising with the configured "
+                             f"{float(self.config.wheelbase_m):.2f} m again")
 
     @property
     def confident_windows(self) -> int:
