@@ -79,7 +79,7 @@ def _with_recorded_wheelbase(ref, wheelbase_m: float):
     meta = getattr(ref, "meta", None)
     if not isinstance(meta, dict) or isinstance(meta.get("wheelbase_m"), (int, float)):
         return ref
-    if not dataclasses.is_dataclass(ref):
+    if not dataclasses.is_dataclass(ref) or isinstance(ref, type):
         return ref
     return dataclasses.replace(ref, meta={**meta, "wheelbase_m": float(wheelbase_m)})
 
