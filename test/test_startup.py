@@ -117,25 +117,3 @@ def test_simulate_does_not_load_the_rosbags_typestore(tmp_path):
     _, loaded = modules_after_command(["simulate", "-o", str(tmp_path / "d")],
                                       "m.startswith('rosbags.typesys.stores.ros2')")
     assert loaded == []
-
-
-def test_simulate_does_not_load_apsw_yet_sqlite3_bags_still_work(tmp_path):
-    """The bag writer imports rosbags with apsw (its sqlite3 storage, ~0.1 s) deferred: simulate
-    never loads it, and a sqlite3 bag written by rosbags after the bag writer was imported, in
-    the same interpreter, holds every message of the MCAP it was copied from."""
-    _, loaded = modules_after_command(["simulate", "-o", str(tmp_path / "d")], "m == 'apsw'")
-    assert loaded == []
-    code = f"""
-import json, sys
-import vbi_ros.bag.writer
-assert 'apsw' not in sys.modules
-sys.path.insert(0, 'test')
-from bag_twins import write_rosbag2
-from vbi_ros.bag.reader import bag_info
-write_rosbag2({str(tmp_path / 'd')!r}, {str(tmp_path / 'sq')!r}, storage='sqlite3')
-counts = [{{t: i.count for t, i in bag_info(p).topics.items()}} for p in ({str(tmp_path / 'd')!r}, {str(tmp_path / 'sq')!r})]
-print(json.dumps([type(sys.modules['apsw']).__name__, counts]))
-"""
-    kind, (mcap_counts, sqlite_counts) = fresh_json(code)
-    assert kind != "_Deferred"               # the real extension module, loaded on first use
-    assert sqlite_counts == mcap_counts and sum(mcap_counts.values()) > 9000, (mcap_counts, sqlite_counts)

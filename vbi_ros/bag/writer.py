@@ -32,20 +32,17 @@ if sys.version_info >= (3, 14):  # the zstd module rosbags itself uses
     from compression import zstd as _zstd
 else:
     from backports import zstd as _zstd
-from vbi_ros._deferred_import import deferred
-
-with deferred("apsw"):  # rosbags' sqlite3 storage, never used here (MCAP): ~0.1 s, loaded if used
-    from rosbags.rosbag2 import Writer
-    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
-    from rosbags.rosbag2.storage_mcap import (
-        McapWriter,
-        PendingChunk,
-        write_record,
-        write_string,
-        write_uint16,
-        write_uint32,
-        write_uint64,
-    )
+from rosbags.rosbag2 import Writer
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
+from rosbags.rosbag2.storage_mcap import (
+    McapWriter,
+    PendingChunk,
+    write_record,
+    write_string,
+    write_uint16,
+    write_uint32,
+    write_uint64,
+)
 
 from vbi_ros.bag import cdr
 from vbi_ros.bag.msgdefs import connection_definition
