@@ -299,6 +299,9 @@ CONDITIONS: dict[str, Condition] = dict([
        sigma_mps2=(0.005, 0.03), speed_mps=(5.0, 25.0)),
     _c("snippet_resurfaced", "a snippet of a road resurfaced since the reference pass: no road to match, "
        "a stress row for chance fingerprints", targeted=False, recording="snippet", resurfaced=True),
+    _c("smooth_varying", "a smooth road, any of the vehicles, 5-25 m/s steady, braking or accelerating: kinks "
+       "alone, a stress row for confident wrong events (a corner of mixed)", targeted=False,
+       road=("smooth",), speed_kind="any", speed_mps=(5.0, 25.0)),
     _c("long_drive", "1.3-2.5 km drive with the bridge in it", recording="long"),
     _c("drive_like", "reference and test recorded from 40-46 m before the bridge to 30 m after it (the "
        "shape of the independent simulator's sample drives), GPS +-40 m", recording="drive_like",
