@@ -190,30 +190,25 @@ def _frame(d: dict, window) -> tuple[float, float]:
     return k, x0
 
 
-def _resolution_m(window, entry_m: float, exit_m: float, speed_mps: float) -> float:
-    """Distance travelled at ``speed_mps`` between two IMU samples on the bridge, over sqrt(12)."""
-    try:
+def _bridge_speed_and_resolution(window, entry_m: float, exit_m: float) -> tuple[float, float]:
+    """(Median speed on the bridge, 0 when unknown; the distance travelled at it between two IMU
+    samples there, over sqrt(12), 0 when unknown)."""
+    try:                                   # the window is only a helper here
         x = window.x_m
         sel = (x >= entry_m) & (x <= exit_m)
-        st = np.asarray(window.stamp_ns[sel], np.int64)
-        st = np.unique(st)
-        if st.size < 3:
-            return 0.0
-        dt = float(np.median(np.diff(st))) * 1e-9
-        return speed_mps * dt / math.sqrt(12.0)
-    except (ValueError, IndexError, TypeError, AttributeError):  # the window is only a helper here
-        return 0.0
-
-
-def _bridge_speed_mps(window, entry_m: float, exit_m: float) -> float:
-    """Median speed on the bridge (0 when unknown)."""
+    except (ValueError, IndexError, TypeError, AttributeError):
+        return 0.0, 0.0
     try:
-        x = window.x_m
-        sel = (x >= entry_m) & (x <= exit_m)
         v = float(np.nanmedian(np.asarray(window.speed_mps)[sel])) if np.any(sel) else float("nan")
     except (ValueError, IndexError, TypeError, AttributeError):
-        return 0.0
-    return max(v, 0.0) if math.isfinite(v) else 0.0
+        v = float("nan")
+    v = max(v, 0.0) if math.isfinite(v) else 0.0
+    try:
+        st = np.unique(np.asarray(window.stamp_ns[sel], np.int64))
+        res = v * float(np.median(np.diff(st))) * 1e-9 / math.sqrt(12.0) if st.size >= 3 else 0.0
+    except (ValueError, IndexError, TypeError, AttributeError):
+        res = 0.0
+    return v, res
 
 
 def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceConfig(),
@@ -266,8 +261,7 @@ def assess(alignment, reference, window, config: ConfidenceConfig = ConfidenceCo
         parts["fp_overruled_dev_m"] = dis
     if math.isfinite(_num(d, "env_shift_m")):
         parts["env_dev_m"] = abs(shift - _num(d, "env_shift_m"))   # recorded, not used (see above)
-    v = _bridge_speed_mps(window, float(alignment.entry_m), float(alignment.exit_m))
-    res = _resolution_m(window, float(alignment.entry_m), float(alignment.exit_m), v)
+    v, res = _bridge_speed_and_resolution(window, float(alignment.entry_m), float(alignment.exit_m))
     parts["resolution_m"] = res
     if wheelbase_adopted:
         veh = max(c.adopted_wheelbase_sigma_m, v * c.adopted_model_sigma_s)

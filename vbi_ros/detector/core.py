@@ -105,7 +105,7 @@ class Detector:
             raise ReferenceFileError(f"duplicate bridge ids in references: {ids}")
         for r in refs:
             check_compatible(r, config)
-        self.references = refs = [_with_recorded_wheelbase(r, config.wheelbase_m) for r in refs]
+        self.references = [_with_recorded_wheelbase(r, config.wheelbase_m) for r in refs]
         # derived signals of the references (shared by the process's detectors unless given)
         self.reference_cache = reference_cache if reference_cache is not None else alignment.shared_cache()
         self._default_align = align is None

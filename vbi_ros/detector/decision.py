@@ -214,10 +214,7 @@ class PassDecider:
         try:
             settings, win, adopted = self._synchronised(win)
         except Exception as exc:  # noqa: BLE001 - as an alignment failure: never kill the service
-            self.record.count("alignment_errors")
-            self.log.error("re-synchronising bridge %s's window failed: %s", ref.bridge_id,
-                           traceback.format_exc(limit=4))
-            return Attempt(f"re-synchronising with the adopted wheelbase failed: {type(exc).__name__}: {exc}")
+            return self._failed(ref, "re-synchronising with the adopted wheelbase", exc)
         prep = prepare_window(ref, win, pred, search_m, settings)
         if isinstance(prep, str):
             return Attempt(prep)
@@ -238,9 +235,7 @@ class PassDecider:
                                       wheelbase_adopted=adopted) if al.ok else None)
             al = to_live(al, prep, ref)
         except Exception as exc:  # a bug or a degenerate window must not kill the service
-            self.record.count("alignment_errors")
-            self.log.error("alignment of bridge %s failed: %s", ref.bridge_id, traceback.format_exc(limit=4))
-            return Attempt(f"alignment failed: {type(exc).__name__}: {exc}")
+            return self._failed(ref, "alignment", exc)
         self.record.count("alignments")
         self.record.note(last_score=float(al.score), last_method=al.method, **_cancellation(al))
         if not al.ok:
@@ -251,6 +246,13 @@ class PassDecider:
                 and win.x0_m <= al.entry_m < al.exit_m <= win.x_end_m):
             return Attempt(f"aligned ends {al.entry_m:.2f}/{al.exit_m:.2f} m outside the window", al)
         return Attempt("", al, win, conf)
+
+    def _failed(self, ref, what: str, exc: Exception) -> Attempt:
+        """An exception while aligning: counted, logged with its traceback, the pass refused
+        with "<what> failed: ..." (``_align_narrow_then_wide`` does not retry "alignment failed")."""
+        self.record.count("alignment_errors")
+        self.log.error("%s of bridge %s failed: %s", what, ref.bridge_id, traceback.format_exc(limit=4))
+        return Attempt(f"{what} failed: {type(exc).__name__}: {exc}")
 
     def _synchronised(self, win: DistanceWindow) -> tuple[WindowSettings, DistanceWindow, bool]:
         """The settings and window the alignment uses: with the wheelbase the vehicle check

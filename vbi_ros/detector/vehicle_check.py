@@ -169,11 +169,14 @@ class VehicleCheck:
     def wheelbase_mismatch_m(self) -> float:
         """Median measured minus configured wheelbase over the confident windows (road before
         and after the bridge agree) when it is a mismatch, else 0."""
-        sure = self._confident_wheelbases()
-        if not sure:
+        return self._mismatch_of(self._confident_wheelbases())
+
+    def _mismatch_of(self, wheelbases: list[float]) -> float:
+        """Median of ``wheelbases`` minus the configured wheelbase when beyond the tolerance, else 0."""
+        if not wheelbases:
             return 0.0
         w0 = float(self.config.wheelbase_m)
-        d = float(np.median(sure)) - w0
+        d = float(np.median(wheelbases)) - w0
         return d if abs(d) > WHEELBASE_TOL * w0 else 0.0
 
     def adopted_wheelbase_m(self) -> float | None:
@@ -191,8 +194,8 @@ class VehicleCheck:
         sure = self._confident_wheelbases()
         w0 = float(self.config.wheelbase_m)
         for n in range(self._adopted_seen + 1, len(sure) + 1):
-            d = float(np.median(sure[:n])) - w0
-            if abs(d) <= WHEELBASE_TOL * w0:
+            d = self._mismatch_of(sure[:n])
+            if d == 0.0:
                 self._adopted_m = None
             elif self._adopted_m is None or abs(w0 + d - self._adopted_m) > ADOPTED_HOLD_M:
                 self._adopted_m = w0 + d
